@@ -1,0 +1,50 @@
+"""Shared fixtures: a seeded rng, the shared real data (skipped with a reason when absent)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = Path(os.environ.get("KINESICS_SHARED_DATA", ROOT.parent / "shared" / "data"))
+REACTIDLE = SHARED_DATA / "motion" / "reactidle"
+SPEECH = SHARED_DATA / "speech"
+DATA_SKIP = (f"shared real data not found at {SHARED_DATA} (set KINESICS_SHARED_DATA or put "
+             "the project's shared/data folder beside the repository)")
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """A seeded random generator: tests are deterministic."""
+    return np.random.default_rng(12345)
+
+
+def reactidle_files() -> list[Path]:
+    """All shared ReActIdle BVH files (empty when the data is absent)."""
+    return sorted(REACTIDLE.glob("*/*.bvh")) if REACTIDLE.is_dir() else []
+
+
+def speech_files(folder: str) -> list[Path]:
+    """Shared speech WAV files of one corpus folder (empty when absent)."""
+    d = SPEECH / folder
+    return sorted(d.glob("*.wav")) if d.is_dir() else []
+
+
+@pytest.fixture
+def reactidle() -> list[Path]:
+    """The shared ReActIdle BVH files; skips the test when they are absent."""
+    files = reactidle_files()
+    if not files:
+        pytest.skip(DATA_SKIP)
+    return files
+
+
+@pytest.fixture
+def speech_dir() -> Path:
+    """The shared speech folder; skips the test when it is absent."""
+    if not SPEECH.is_dir():
+        pytest.skip(DATA_SKIP)
+    return SPEECH
