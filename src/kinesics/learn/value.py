@@ -1,0 +1,419 @@
+"""The value function over graph edges and voice-feature combinations (method steps 5 and 7).
+
+For an edge ``e`` and a feature combination ``f`` (a tuple of discrete voice levels):
+
+``V0[e, f]``
+    the share of the selected voice dimensions whose level in ``f`` equals the training level,
+    averaged over the frames of the edge's motion ``M_e`` (a transition edge's motion is the
+    continuation clip of its end node, since that is what the character plays after the blend).
+    The paper counts matching features; we divide by the number of dimensions so that the
+    refinement labels good = 1, bad = 0, very bad = -1 sit on the same scale (1 = perfect).
+``V*[e, f] = V0[e, f] + gamma * sum_f' P_e[f -> f'] <V*>(n_e, f')``
+    where ``n_e`` is the node where the next choice happens after ``e`` and ``P_e`` is the
+    feature transition matrix over the edge's duration (``P ** k`` for ``k`` frames; the
+    paper's one-step ``P`` as an option).
+``<V*>(n, f)``
+    the expected value of the next choice at node ``n``: the best edge by ``p_t V*`` is taken
+    with probability ``P_max``, else the continuation edge. The default is the exact expectation
+    ``P_max V[max] + (1 - P_max) V[cont]``; ``expectation="paper"`` uses the printed form
+    ``P_max p_t V[max] + (1 - P_max) V[cont]`` (it squares ``p_t V`` in the numerator).
+
+Choice probability rule (:func:`choice_probability`), defined for any sign:
+``P_max = s_max / (s_max + s_cont)`` with ``s_max = max(p_t V[max], 0)`` and
+``s_cont = max(V[cont], 0)``; when both are 0 the larger raw score wins (ties: 1/2). So
+``P_max`` is always in [0, 1], nothing divides by zero, and an edge marked "very bad" (-1) is
+never preferred over a non-negative alternative. A node without a continuation edge takes its
+best edge (``P_max = 1``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from kinesics.errors import KinesicsError, NotFittedError
+
+CONTINUATION = 0
+TRANSITION = 1
+LABELS = {"good": 1.0, "bad": 0.0, "very_bad": -1.0}
+
+
+@dataclass(frozen=True, eq=False)
+class EdgeTable:
+    """What the value function needs to know of a motion graph, as flat arrays.
+
+    Parameters
+    ----------
+    n_nodes : int
+    src : ndarray of int, shape (E,)
+        Node where the edge starts (where it is chosen).
+    next_node : ndarray of int, shape (E,)
+        Node where the next choice happens after the edge has played (for a transition edge:
+        after its blend and the continuation clip of its end node).
+    kind : ndarray of int8, shape (E,)
+        0 continuation, 1 transition.
+    distance : ndarray, shape (E,)
+        Frame distance ``D`` of a transition (0 for continuations).
+    duration : ndarray of int, shape (E,)
+        Frames played from the choice of ``e`` to the next choice (>= 1).
+    motion_start, motion_stop : ndarray of int, shape (E,)
+        Frame-store range ``[start, stop)`` of the edge's motion ``M_e``.
+    """
+
+    n_nodes: int
+    src: np.ndarray
+    next_node: np.ndarray
+    kind: np.ndarray
+    distance: np.ndarray
+    duration: np.ndarray
+    motion_start: np.ndarray
+    motion_stop: np.ndarray
+
+    def __post_init__(self) -> None:
+        E = len(self.src)
+        for name in ("next_node", "kind", "distance", "duration", "motion_start", "motion_stop"):
+            if len(getattr(self, name)) != E:
+                raise KinesicsError(f"edge table: {name} has {len(getattr(self, name))} rows, "
+                                    f"expected {E}")
+        if E and (np.any(self.duration < 1) or np.any(self.motion_stop <= self.motion_start)):
+            raise KinesicsError("edge table: every edge needs a duration and a motion of >= 1 "
+                                "frame")
+        order = np.argsort(self.src, kind="stable")
+        ptr = np.zeros(self.n_nodes + 1, dtype=np.int64)
+        np.add.at(ptr, np.asarray(self.src) + 1, 1)
+        cont = np.full(self.n_nodes, -1, dtype=np.int64)
+        is_cont = np.asarray(self.kind) == CONTINUATION
+        cont[np.asarray(self.src)[is_cont]] = np.flatnonzero(is_cont)
+        object.__setattr__(self, "out_order", order)
+        object.__setattr__(self, "out_ptr", np.cumsum(ptr))
+        object.__setattr__(self, "continuation", cont)
+
+    @property
+    def n_edges(self) -> int:
+        return int(len(self.src))
+
+    def out_edges(self, node: int) -> np.ndarray:
+        """Edge ids leaving ``node``."""
+        return self.out_order[self.out_ptr[node]:self.out_ptr[node + 1]]
+
+
+def edge_table_from_graph(graph) -> EdgeTable:
+    """Flatten a :class:`kinesics.graph.MotionGraph` into an :class:`EdgeTable`.
+
+    A transition edge ``a -> b`` plays its blend, then the continuation clip of ``b``; its next
+    choice is at the end of that clip and its motion ``M_e`` is that clip. When ``b`` has no
+    continuation edge, the next choice is at ``b`` and ``M_e`` is the ``blend_frames`` of the take
+    leading into ``b`` (what the blend converges to).
+    """
+    src = np.asarray(graph.edge_src, dtype=np.int64)
+    dst = np.asarray(graph.edge_dst, dtype=np.int64)
+    kind = np.asarray(graph.edge_kind, dtype=np.int8)
+    frames = np.asarray(graph.edge_frames, dtype=np.int64)
+    node_frame = np.asarray(graph.node_frame, dtype=np.int64)
+    N = len(node_frame)
+    cont = np.full(N, -1, dtype=np.int64)
+    is_cont = kind == CONTINUATION
+    cont[src[is_cont]] = np.flatnonzero(is_cont)
+    start = node_frame[src].copy()
+    stop = start + frames
+    next_node = dst.copy()
+    duration = frames.copy()
+    tr = np.flatnonzero(~is_cont)
+    c = cont[dst[tr]]
+    has = c >= 0
+    t_has, c_has = tr[has], c[has]
+    start[t_has] = node_frame[dst[t_has]]
+    stop[t_has] = start[t_has] + frames[c_has]
+    next_node[t_has] = dst[c_has]
+    duration[t_has] = frames[t_has] + frames[c_has]
+    t_no = tr[~has]
+    k = max(int(getattr(graph, "blend_frames", 1)), 1)
+    stop[t_no] = node_frame[dst[t_no]]
+    start[t_no] = stop[t_no] - k
+    return EdgeTable(
+        n_nodes=N, src=src, next_node=next_node, kind=kind,
+        distance=np.asarray(graph.edge_distance, dtype=float), duration=duration,
+        motion_start=start, motion_stop=stop,
+    )
+
+
+def feature_transition_matrix(index: np.ndarray, n_combinations: int,
+                              groups: np.ndarray | None = None, prior: float = 0.5) -> np.ndarray:
+    """One-step transition matrix ``P[f, f']`` of a feature-combination sequence.
+
+    Parameters
+    ----------
+    index : ndarray of int, shape (T,)
+        Feature combination per frame.
+    n_combinations : int
+    groups : ndarray of int, shape (T,), optional
+        Take id per frame; steps across a take boundary are not counted.
+    prior : float
+        Additive (Dirichlet) count on every entry, so rows of unseen combinations are defined.
+
+    Returns
+    -------
+    ndarray, shape (n_f, n_f)
+        Row-stochastic.
+    """
+    index = np.asarray(index, dtype=np.int64)
+    counts = np.full((n_combinations, n_combinations), float(prior))
+    if len(index) > 1:
+        ok = np.ones(len(index) - 1, dtype=bool)
+        if groups is not None:
+            groups = np.asarray(groups)
+            ok = groups[1:] == groups[:-1]
+        np.add.at(counts, (index[:-1][ok], index[1:][ok]), 1.0)
+    rows = counts.sum(axis=1, keepdims=True)
+    rows[rows == 0] = 1.0
+    if prior == 0:
+        empty = counts.sum(axis=1) == 0
+        counts[empty, empty] = 1.0
+        rows = counts.sum(axis=1, keepdims=True)
+    return counts / rows
+
+
+def matrix_powers(P: np.ndarray, powers: np.ndarray) -> np.ndarray:
+    """``P ** k`` for each ``k`` in ``powers`` (sorted unique ints >= 1), by repeated squaring.
+
+    Returns
+    -------
+    ndarray, shape (len(powers), n, n)
+    """
+    powers = np.asarray(powers, dtype=np.int64)
+    out = np.empty((len(powers),) + P.shape)
+    for i, k in enumerate(powers):
+        out[i] = np.linalg.matrix_power(P, int(k))
+    return out
+
+
+def match_values(levels: np.ndarray, combinations: np.ndarray, start: np.ndarray,
+                 stop: np.ndarray) -> np.ndarray:
+    """``V0[e, f]``: mean over frames ``[start_e, stop_e)`` of the share of dims where ``f`` matches.
+
+    Parameters
+    ----------
+    levels : ndarray of int, shape (T, S)
+        Training levels per frame (frame store order).
+    combinations : ndarray of int, shape (n_f, S)
+    start, stop : ndarray of int, shape (E,)
+
+    Returns
+    -------
+    ndarray, shape (E, n_f), values in [0, 1]
+    """
+    levels = np.asarray(levels, dtype=np.int64)
+    if levels.ndim != 2:
+        raise KinesicsError(f"levels must have shape (T, S), got {levels.shape}")
+    T, S = levels.shape
+    start = np.asarray(start, dtype=np.int64)
+    stop = np.asarray(stop, dtype=np.int64)
+    if len(start) and (start.min() < 0 or stop.max() > T):
+        raise KinesicsError(f"edge motion ranges exceed the {T} training frames")
+    n_f = len(combinations)
+    V0 = np.zeros((len(start), n_f))
+    length = (stop - start).astype(float)
+    for s in range(S):
+        L = int(max(levels[:, s].max(initial=0), np.max(combinations[:, s], initial=0))) + 1
+        onehot = np.zeros((T + 1, L))
+        onehot[np.arange(1, T + 1), levels[:, s]] = 1.0
+        csum = np.cumsum(onehot, axis=0)  # (T+1, L)
+        share = (csum[stop] - csum[start]) / length[:, None]  # (E, L)
+        V0 += share[:, combinations[:, s]]
+    return V0 / max(S, 1)
+
+
+def choice_probability(best: np.ndarray, cont: np.ndarray) -> np.ndarray:
+    """Probability ``P_max`` of taking the best edge (score ``best = p_t V[max]``) over the
+    continuation (score ``cont = V[cont]``). Defined for any sign; always in [0, 1].
+    """
+    best = np.asarray(best, dtype=float)
+    cont = np.asarray(cont, dtype=float)
+    sb = np.maximum(best, 0.0)
+    sc = np.maximum(cont, 0.0)
+    tot = sb + sc
+    p = np.divide(sb, tot, out=np.zeros_like(tot), where=tot > 0)
+    fallback = np.where(best > cont, 1.0, np.where(best < cont, 0.0, 0.5))
+    return np.where(tot > 0, p, fallback)
+
+
+class ValueFunction:
+    """Solve ``V*`` over edges x feature combinations by Bellman iteration.
+
+    Parameters
+    ----------
+    gamma : float
+        Discount of the future (0.2 in the paper).
+    sigma : float or None
+        Scale of ``p_t = exp(-D / sigma)``. ``None``: the median transition distance of the graph
+        (unit-free, whatever the distance's scale).
+    transition : {"edge", "one_step"}
+        ``"edge"``: feature transitions over each edge's duration (``P ** k``); ``"one_step"``:
+        the paper's one-step ``P``.
+    expectation : {"exact", "paper"}
+        Form of ``<V*>`` (see the module docstring).
+    tol : float
+        Stop when the largest change of a sweep is below ``tol``.
+    max_sweeps : int
+    """
+
+    def __init__(self, gamma: float = 0.2, sigma: float | None = None,
+                 transition: str = "edge", expectation: str = "exact", tol: float = 1e-9,
+                 max_sweeps: int = 1000, prior: float = 0.5):
+        self.gamma = gamma
+        self.sigma = sigma
+        self.transition = transition
+        self.expectation = expectation
+        self.tol = tol
+        self.max_sweeps = max_sweeps
+        self.prior = prior
+
+    # ------------------------------------------------------------------ fitting
+    def _check_params(self) -> None:
+        if not 0 <= self.gamma < 1:
+            raise KinesicsError(f"gamma must be in [0, 1), got {self.gamma}")
+        if self.transition not in ("edge", "one_step"):
+            raise KinesicsError(f"transition must be 'edge' or 'one_step', got "
+                                f"{self.transition!r}")
+        if self.expectation not in ("exact", "paper"):
+            raise KinesicsError(f"expectation must be 'exact' or 'paper', got "
+                                f"{self.expectation!r}")
+        if self.sigma is not None and not self.sigma > 0:
+            raise KinesicsError(f"sigma must be positive, got {self.sigma}")
+
+    def fit(self, table: EdgeTable, levels: np.ndarray, combinations: np.ndarray,
+            feature_index: np.ndarray, groups: np.ndarray | None = None) -> ValueFunction:
+        """Compute ``V0``, ``P`` and solve ``V*``.
+
+        Parameters
+        ----------
+        table : EdgeTable
+        levels : ndarray of int, shape (T, S)
+            Training voice levels per frame-store frame.
+        combinations : ndarray of int, shape (n_f, S)
+            The level tuple of each feature combination.
+        feature_index : ndarray of int, shape (T,)
+            Combination index per frame (``levels`` encoded).
+        groups : ndarray of int, shape (T,), optional
+            Take id per frame (no feature transition is counted across takes).
+        """
+        self._check_params()
+        self.table_ = table
+        combinations = np.asarray(combinations, dtype=np.int64)
+        self.n_combinations_ = len(combinations)
+        self.V0_ = match_values(levels, combinations, table.motion_start, table.motion_stop)
+        self.P_ = feature_transition_matrix(feature_index, self.n_combinations_, groups,
+                                            self.prior)
+        self._prepare(table)
+        self.V_, self.sweeps_ = self.solve(self.V0_)
+        return self
+
+    def _prepare(self, table: EdgeTable) -> None:
+        D = np.asarray(table.distance, dtype=float)
+        tr = np.asarray(table.kind) == TRANSITION
+        sigma = self.sigma
+        if sigma is None:
+            pos = D[tr & (D > 0)]
+            sigma = float(np.median(pos)) if len(pos) else 1.0
+        self.sigma_ = float(sigma)
+        self.p_t_ = np.where(tr, np.exp(-D / self.sigma_), 1.0)
+        if self.transition == "edge":
+            lengths, self._length_index = np.unique(table.duration, return_inverse=True)
+            self._P_powers = matrix_powers(self.P_, lengths)
+        else:
+            self._length_index = np.zeros(table.n_edges, dtype=np.int64)
+            self._P_powers = self.P_[None]
+        order = np.argsort(self._length_index, kind="stable")
+        bounds = np.flatnonzero(np.diff(self._length_index[order])) + 1
+        self._groups = [(int(self._length_index[g[0]]), g) for g in np.split(order, bounds)
+                        if len(g)]
+        # Nodes' out-edges, sorted by node, for segment maxima.
+        self._order = table.out_order
+        self._ptr = table.out_ptr
+        self._has_out = np.diff(self._ptr) > 0
+
+    def _require(self) -> None:
+        if not hasattr(self, "V_"):
+            raise NotFittedError("this ValueFunction is not fitted yet: call fit() first")
+
+    # ------------------------------------------------------------------ Bellman
+    def node_values(self, V: np.ndarray) -> np.ndarray:
+        """``<V>(n, f)`` for every node and combination, shape ``(N, n_f)``."""
+        table = self.table_
+        scores = self.p_t_[:, None] * V  # (E, n_f)
+        N = table.n_nodes
+        n_f = V.shape[1]
+        best_score = np.full((N, n_f), -np.inf)
+        best_val = np.zeros((N, n_f))
+        if table.n_edges:
+            s_sorted = scores[self._order]
+            starts = self._ptr[:-1][self._has_out]
+            seg_max = np.maximum.reduceat(s_sorted, starts, axis=0)
+            best_score[self._has_out] = seg_max
+            # value of the arg-max edge (first maximum in each segment)
+            node_of = table.src[self._order]
+            is_max = s_sorted >= best_score[node_of]
+            # first position per (node, f) where is_max holds
+            pos = np.arange(len(self._order))[:, None] * np.ones((1, n_f), dtype=np.int64)
+            pos = np.where(is_max, pos, np.iinfo(np.int64).max)
+            first = np.minimum.reduceat(pos, starts, axis=0)
+            arg = self._order[first]  # (n_has, n_f) edge ids
+            cols = np.arange(n_f)[None, :]
+            best_val[self._has_out] = V[arg, cols]
+        cont = table.continuation
+        has_c = cont >= 0
+        v_cont = np.zeros((N, n_f))
+        v_cont[has_c] = V[cont[has_c]]
+        finite = np.isfinite(best_score)
+        bs = np.where(finite, best_score, 0.0)
+        p = np.where(has_c[:, None], choice_probability(bs, v_cont), 1.0)
+        take_best = bs if self.expectation == "paper" else best_val
+        out = p * take_best + (1.0 - p) * v_cont
+        return np.where(finite, out, 0.0)
+
+    def solve(self, V0: np.ndarray, warm: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+        """Iterate ``V = V0 + gamma * P_e <V>(next)`` to the tolerance.
+
+        Returns
+        -------
+        V : ndarray, shape (E, n_f)
+        sweeps : int
+            Sweeps used.
+        """
+        table = self.table_
+        V = (V0 if warm is None else warm).astype(float, copy=True)
+        nxt = table.next_node
+        for sweep in range(1, self.max_sweeps + 1):
+            W = self.node_values(V)[nxt]  # (E, n_f): value of the next choice per next feature
+            new = np.empty_like(V)
+            for li, idx in self._groups:
+                new[idx] = W[idx] @ self._P_powers[li].T
+            new = V0 + self.gamma * new
+            delta = float(np.max(np.abs(new - V))) if V.size else 0.0
+            V = new
+            if delta < self.tol:
+                return V, sweep
+        return V, self.max_sweeps
+
+    # ------------------------------------------------------------------ refinement
+    def refine(self, edges: np.ndarray, combos: np.ndarray, labels: np.ndarray) -> int:
+        """Set ``V0[edge, combo] = label`` (1, 0 or -1) for each item and re-solve, warm-started.
+
+        Returns the sweeps used.
+        """
+        self._require()
+        edges = np.asarray(edges, dtype=np.int64)
+        combos = np.asarray(combos, dtype=np.int64)
+        labels = np.asarray(labels, dtype=float)
+        E, n_f = self.V0_.shape
+        if len(edges) and (edges.min() < 0 or edges.max() >= E):
+            raise KinesicsError(f"feedback names an edge outside 0..{E - 1}")
+        if len(combos) and (combos.min() < 0 or combos.max() >= n_f):
+            raise KinesicsError(f"feedback names a feature combination outside 0..{n_f - 1}")
+        V0 = self.V0_.copy()
+        V0[edges, combos] = labels
+        self.V0_ = V0
+        self.V_, sweeps = self.solve(V0, warm=self.V_)
+        self.sweeps_ = sweeps
+        return sweeps

@@ -1,0 +1,169 @@
+"""Value function: hand-computed V0 and V*, the choice rule on edge cases, refinement."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kinesics.errors import KinesicsError, NotFittedError
+from kinesics.learn.value import (
+    EdgeTable,
+    ValueFunction,
+    choice_probability,
+    feature_transition_matrix,
+    match_values,
+)
+
+
+def toy_table() -> EdgeTable:
+    # Nodes 0, 1, 2 at frames 0, 3, 6; one take of 9 frames.
+    # e0: 0 -> 1 continuation, frames [0, 3)
+    # e1: 1 -> 2 continuation, frames [3, 6)
+    # e2: 2 -> 0 transition (blend 1 frame, D = 1), then cont of 0 (e0): M = [0, 3), next = 1
+    # e3: 1 -> 0 transition (D = 2), then e0: M = [0, 3), next = 1
+    return EdgeTable(
+        n_nodes=3,
+        src=np.array([0, 1, 2, 1]),
+        next_node=np.array([1, 2, 1, 1]),
+        kind=np.array([0, 0, 1, 1], dtype=np.int8),
+        distance=np.array([0.0, 0.0, 1.0, 2.0]),
+        duration=np.array([3, 3, 4, 4]),
+        motion_start=np.array([0, 3, 0, 0]),
+        motion_stop=np.array([3, 6, 3, 3]),
+    )
+
+
+LEVELS = np.array([[0], [0], [0], [1], [1], [1], [0], [0], [1]])
+COMBOS = np.array([[0], [1]])
+
+
+def test_match_values_hand_computed():
+    V0 = match_values(LEVELS, COMBOS, np.array([0, 3, 6, 5]), np.array([3, 6, 9, 7]))
+    expected = np.array([[1, 0], [0, 1], [2 / 3, 1 / 3], [0.5, 0.5]])
+    np.testing.assert_allclose(V0, expected)
+
+
+def test_match_values_two_dims_share():
+    levels = np.array([[0, 1], [1, 1], [0, 0], [1, 0]])
+    combos = np.array([[0, 0], [0, 1], [1, 0], [1, 1]])
+    V0 = match_values(levels, combos, np.array([0]), np.array([4]))
+    # each dim is level 0 half the time and level 1 half the time: every combo matches 1 of 2
+    np.testing.assert_allclose(V0, [[0.5, 0.5, 0.5, 0.5]])
+    V0 = match_values(levels, combos, np.array([0]), np.array([2]))
+    # frames (0,1), (1,1): dim0 matches 0 half, 1 half; dim1 always 1
+    np.testing.assert_allclose(V0, [[0.25, 0.75, 0.25, 0.75]])
+
+
+def test_transition_matrix_counts_and_groups():
+    idx = np.array([0, 0, 1, 1, 0])
+    P = feature_transition_matrix(idx, 2, prior=0.0)
+    np.testing.assert_allclose(P, [[0.5, 0.5], [0.5, 0.5]])
+    P = feature_transition_matrix(idx, 2, groups=np.array([0, 0, 0, 1, 1]), prior=0.0)
+    # steps counted: 0->0, 0->1 (take 0); 1->0 (take 1)
+    np.testing.assert_allclose(P, [[0.5, 0.5], [1.0, 0.0]])
+    P = feature_transition_matrix(np.array([0, 0]), 3, prior=0.0)
+    np.testing.assert_allclose(P.sum(axis=1), 1.0)
+
+
+@pytest.mark.parametrize("best,cont,expected", [
+    (1.0, 1.0, 0.5), (3.0, 1.0, 0.75), (0.0, 0.0, 0.5), (-1.0, 0.5, 0.0), (0.5, -1.0, 1.0),
+    (-1.0, -0.5, 0.0), (-0.5, -1.0, 1.0), (-1.0, -1.0, 0.5), (0.0, 2.0, 0.0),
+])
+def test_choice_probability_edge_cases(best, cont, expected):
+    p = choice_probability(np.array(best), np.array(cont))
+    assert 0.0 <= p <= 1.0
+    assert p == pytest.approx(expected)
+
+
+def reference_solve(table, V0, P, gamma, p_t, expectation="exact", sweeps=200):
+    """Plain-loop Bellman iteration, written independently of the vectorised code."""
+    E, n_f = V0.shape
+    V = V0.copy()
+    for _ in range(sweeps):
+        node_val = np.zeros((table.n_nodes, n_f))
+        for n in range(table.n_nodes):
+            out = [e for e in range(E) if table.src[e] == n]
+            cont = [e for e in out if table.kind[e] == 0]
+            for f in range(n_f):
+                best = max(out, key=lambda e: (p_t[e] * V[e, f], -e))
+                sb = p_t[best] * V[best, f]
+                vb = sb if expectation == "paper" else V[best, f]
+                if not cont:
+                    node_val[n, f] = vb
+                    continue
+                vc = V[cont[0], f]
+                a, b = max(sb, 0), max(vc, 0)
+                pm = a / (a + b) if a + b > 0 else (1.0 if sb > vc else 0.0 if sb < vc else 0.5)
+                node_val[n, f] = pm * vb + (1 - pm) * vc
+        new = np.zeros_like(V)
+        for e in range(E):
+            Pk = np.linalg.matrix_power(P, int(table.duration[e]))
+            new[e] = V0[e] + gamma * Pk @ node_val[table.next_node[e]]
+        V = new
+    return V
+
+
+@pytest.mark.parametrize("expectation", ["exact", "paper"])
+def test_value_iteration_matches_reference(expectation):
+    table = toy_table()
+    index = LEVELS[:, 0]
+    vf = ValueFunction(gamma=0.5, sigma=1.0, expectation=expectation, prior=0.0, tol=1e-12)
+    vf.fit(table, LEVELS, COMBOS, index)
+    np.testing.assert_allclose(vf.V0_, [[1, 0], [0, 1], [1, 0], [1, 0]])
+    p_t = np.array([1.0, 1.0, np.exp(-1.0), np.exp(-2.0)])
+    np.testing.assert_allclose(vf.p_t_, p_t)
+    ref = reference_solve(table, vf.V0_, vf.P_, 0.5, p_t, expectation)
+    np.testing.assert_allclose(vf.V_, ref, atol=1e-9)
+    assert 1 < vf.sweeps_ < 100
+
+
+def test_two_node_cycle_by_hand():
+    # Two nodes, each with one continuation to the other, one feature combination, P = [[1]].
+    # V* = V0 + gamma * V*(other) => V*a = (V0a + g V0b) / (1 - g^2).
+    table = EdgeTable(n_nodes=2, src=np.array([0, 1]), next_node=np.array([1, 0]),
+                      kind=np.array([0, 0], dtype=np.int8), distance=np.zeros(2),
+                      duration=np.array([2, 2]), motion_start=np.array([0, 2]),
+                      motion_stop=np.array([2, 4]))
+    levels = np.array([[0], [0], [0], [1]])
+    vf = ValueFunction(gamma=0.2, prior=0.0, tol=1e-14).fit(table, levels, np.array([[0]]),
+                                                           np.zeros(4, dtype=int))
+    a, b = 1.0, 0.5
+    g = 0.2
+    np.testing.assert_allclose(vf.V_[:, 0], [(a + g * b) / (1 - g * g), (b + g * a) / (1 - g * g)])
+
+
+def test_gamma_zero_gives_v0_and_one_step_option():
+    table = toy_table()
+    vf = ValueFunction(gamma=0.0).fit(table, LEVELS, COMBOS, LEVELS[:, 0])
+    np.testing.assert_allclose(vf.V_, vf.V0_)
+    one = ValueFunction(gamma=0.5, transition="one_step", prior=0.0).fit(
+        table, LEVELS, COMBOS, LEVELS[:, 0])
+    edge = ValueFunction(gamma=0.5, transition="edge", prior=0.0).fit(
+        table, LEVELS, COMBOS, LEVELS[:, 0])
+    assert not np.allclose(one.V_, edge.V_)
+
+
+def test_refine_sets_v0_and_stays_bounded():
+    table = toy_table()
+    vf = ValueFunction(gamma=0.5, sigma=1.0, prior=0.0, tol=1e-12).fit(
+        table, LEVELS, COMBOS, LEVELS[:, 0])
+    before = vf.V_.copy()
+    vf.refine(np.array([0, 3]), np.array([0, 1]), np.array([-1.0, 1.0]))
+    assert vf.V0_[0, 0] == -1.0 and vf.V0_[3, 1] == 1.0
+    ref = reference_solve(table, vf.V0_, vf.P_, 0.5, vf.p_t_)
+    np.testing.assert_allclose(vf.V_, ref, atol=1e-9)
+    assert vf.V_[0, 0] < before[0, 0]
+    assert np.all(np.isfinite(vf.V_))
+    # node values stay finite and within the range a choice can produce
+    nv = vf.node_values(vf.V_)
+    assert np.all(nv <= vf.V_.max() + 1e-12) and np.all(nv >= vf.V_.min() - 1e-12)
+
+
+def test_errors():
+    with pytest.raises(NotFittedError):
+        ValueFunction().refine(np.array([0]), np.array([0]), np.array([1.0]))
+    with pytest.raises(KinesicsError, match="gamma"):
+        ValueFunction(gamma=1.5).fit(toy_table(), LEVELS, COMBOS, LEVELS[:, 0])
+    vf = ValueFunction().fit(toy_table(), LEVELS, COMBOS, LEVELS[:, 0])
+    with pytest.raises(KinesicsError, match="edge"):
+        vf.refine(np.array([9]), np.array([0]), np.array([1.0]))
