@@ -44,6 +44,13 @@ class Skeleton:
         like this), ``False`` when they are added to OFFSET. Ignored for joints without position
         channels. The BVH reader decides it from the data; the writer honours it, so a file is
         reproduced channel for channel.
+    euler_reference : ndarray, shape (J, 3), optional
+        Per joint, the Euler angles (radians) of its rotation channels in file order at frame 0
+        of the file it was read from (zero-padded for joints with fewer than 3 rotation
+        channels). A rotation has several Euler triples; the BVH writer starts from the one
+        nearest to these, so that ``write(read(f))`` reproduces the file's values even where they
+        lie outside the principal range. A hint only: ignored by :meth:`equals` and by the
+        topology checks.
     """
 
     names: tuple[str, ...]
@@ -53,6 +60,7 @@ class Skeleton:
     end_site_parents: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     end_site_offsets: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     position_absolute: tuple[bool, ...] | None = None
+    euler_reference: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         names = tuple(str(n) for n in self.names)
@@ -85,6 +93,13 @@ class Skeleton:
         pa = tuple([True] * J) if pa is None else tuple(bool(x) for x in pa)
         if len(pa) != J:
             raise KinesicsError(f"position_absolute must list {J} joints, got {len(pa)}")
+        ref = self.euler_reference
+        if ref is not None:
+            ref = np.asarray(ref, dtype=float)
+            if ref.shape != (J, 3) or not np.all(np.isfinite(ref)):
+                raise KinesicsError(f"euler_reference must be finite with shape ({J}, 3), "
+                                    f"got {ref.shape}")
+            object.__setattr__(self, "euler_reference", _frozen(ref))
         object.__setattr__(self, "names", names)
         object.__setattr__(self, "parents", _frozen(parents))
         object.__setattr__(self, "offsets", _frozen(offsets))
