@@ -106,9 +106,17 @@ class Motion:
 
     # ------------------------------------------------------------------ slicing / joining
     def __getitem__(self, key: slice | np.ndarray | Sequence[int]) -> Motion:
-        """Frames selected by a slice or an index array, as a new Motion."""
+        """Frames selected by a slice or an index array, as a new Motion.
+
+        An integer ``k`` gives the one-frame Motion of frame ``k`` (negative counts from the
+        end); out of range raises ``IndexError``.
+        """
         if isinstance(key, int | np.integer):
-            key = slice(int(key), int(key) + 1 if int(key) != -1 else None)
+            k = int(key)
+            if not -self.n_frames <= k < self.n_frames:
+                raise IndexError(f"frame {k} out of range for a motion of {self.n_frames} frames")
+            k %= self.n_frames
+            key = slice(k, k + 1)
         return Motion(self.skeleton, self.translations[key], self.rotations[key], self.fps)
 
     def slice(self, start: int, stop: int) -> Motion:
@@ -123,7 +131,7 @@ class Motion:
         """
         self.skeleton.check_same_topology(skeleton)
         t = self.translations.copy()
-        fixed = ~skeleton.animated_translation
+        fixed = ~_animated_components(skeleton)  # (J, 3): per axis, not per joint
         t[:, fixed] = skeleton.offsets[fixed]
         return Motion(skeleton, t, self.rotations, self.fps)
 
@@ -184,6 +192,16 @@ class Motion:
         t = self.translations[i0] * (1 - a[..., None]) + self.translations[i1] * a[..., None]
         r = quat.slerp(self.rotations[i0], self.rotations[i1], a)
         return Motion(self.skeleton, t, r, self.fps if fps is None else fps)
+
+
+def _animated_components(skeleton: Skeleton) -> np.ndarray:
+    """Bool ``(J, 3)``: which translation components come from position channels."""
+    out = np.zeros((skeleton.n_joints, 3), dtype=bool)
+    for j, ch in enumerate(skeleton.channels):
+        for c in ch:
+            if c.endswith("position"):
+                out[j, "XYZ".index(c[0])] = True
+    return out
 
 
 def forward_kinematics(skeleton: Skeleton, translations: np.ndarray,
