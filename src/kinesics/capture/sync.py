@@ -16,8 +16,9 @@ Events
 * Motion: the actor holds a still posture (through the countdown) and then moves sharply out of
   it. The detector works on the overall joint speed (root-relative joint positions, scaled by
   ``Skeleton.size()``, mean over joints) with thresholds relative to the take's own median speed;
-  the event time is the onset of the move: where the speed first rises by ``onset_fraction`` of
-  the way from the hold's level to the move's peak (interpolated between frames).
+  the event time is the onset of the move: its rising edge (through 20 % and 50 % of the way
+  from the hold's level to the move's peak, interpolated between frames) extended back down to
+  the hold's level.
 
 The actor's reaction time becomes part of the fitted offset unless it is given
 (``reaction_s``); it is the same at both ends, so it does not bias the drift.
@@ -29,7 +30,7 @@ from dataclasses import asdict, dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
-from scipy import signal
+from scipy import ndimage, signal
 
 from kinesics.capture.countdown import _check_rate, cue_waveform
 from kinesics.errors import CaptureError
@@ -242,8 +243,16 @@ def detect_audio_cues(audio: Any, sample_rate: float | None = None, *,
 # ---------------------------------------------------------------------------- motion events
 
 
-def motion_speed(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
+def motion_speed(motion: Motion, smooth_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Overall joint speed of a take, unit-free.
+
+    Parameters
+    ----------
+    motion : Motion
+    smooth_s : float
+        Average the joint velocity vectors over a centred window of about this length (s)
+        before taking their norm; this removes the jitter of high-rate captures, whose
+        per-frame speed is mostly noise. 0: per-frame speed.
 
     Returns
     -------
@@ -260,8 +269,11 @@ def motion_speed(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
     rel = pos - pos[:, :1]
     if motion.n_joints > 1:
         rel = rel[:, 1:]
-    v = np.linalg.norm(np.diff(rel, axis=0), axis=2) * motion.fps
-    speed = v.mean(axis=1) / motion.skeleton.size()
+    vel = np.diff(rel, axis=0) * motion.fps
+    w = 2 * int(round(smooth_s * motion.fps / 2)) + 1
+    if w > 1:
+        vel = ndimage.uniform_filter1d(vel, w, axis=0, mode="nearest")
+    speed = np.linalg.norm(vel, axis=2).mean(axis=1) / motion.skeleton.size()
     return (np.arange(F - 1) + 0.5) / motion.fps, speed
 
 
@@ -276,14 +288,19 @@ class MotionEventConfig:
     hold_share : float
         Share of the hold window that must be below the still level (tolerates blips).
     still_factor : float
-        Still level = ``still_factor`` x the take's median speed.
+        Still level = ``still_factor`` x the take's median (smoothed) speed.
     move_factor : float
-        The move's speed must reach ``move_factor`` x the median speed.
+        The move's (smoothed) speed must reach ``move_factor`` x the median speed.
     rise_s : float
         The speed must go from still to the move level within this time (s): "sharp".
-    onset_fraction : float
-        The onset is where the speed has risen by this fraction of the way from the hold's
-        median level to the move's peak.
+    smooth_s : float
+        Velocity smoothing for the still/move decision (:func:`motion_speed`); the onset
+        itself is timed on the unsmoothed speed.
+    onset_levels : tuple of float
+        The onset is found by extending the rising edge, through the points where the
+        per-frame speed crosses these two fractions of the way from the hold's median level to
+        the move's peak, back down to the hold's level (robust to jitter, unbiased for a move
+        whose speed rises linearly).
     """
 
     hold_s: float = 1.0
@@ -291,7 +308,15 @@ class MotionEventConfig:
     still_factor: float = 1.0
     move_factor: float = 5.0
     rise_s: float = 0.3
-    onset_fraction: float = 0.1
+    smooth_s: float = 0.1
+    onset_levels: tuple[float, float] = (0.2, 0.5)
+
+
+def _crossing(t: np.ndarray, s: np.ndarray, i: int, level: float) -> float:
+    """Time where ``s`` rises through ``level`` between samples ``i`` and ``i + 1``."""
+    ds = s[i + 1] - s[i]
+    frac = float(np.clip((level - s[i]) / ds, 0.0, 1.0)) if ds > 0 else 0.0
+    return float(t[i] + frac * (t[i + 1] - t[i]))
 
 
 def find_motion_events(motion: Motion, config: MotionEventConfig | None = None) -> np.ndarray:
@@ -303,7 +328,12 @@ def find_motion_events(motion: Motion, config: MotionEventConfig | None = None) 
         Onset times of the moves in seconds from motion frame 0, ascending.
     """
     cfg = config or MotionEventConfig()
-    t, s = motion_speed(motion)
+    lo_f, hi_f = cfg.onset_levels
+    if not 0 < lo_f < hi_f < 1:
+        raise CaptureError(f"onset_levels must be two fractions 0 < a < b < 1, got "
+                           f"{cfg.onset_levels}")
+    t, raw = motion_speed(motion)
+    _, s = motion_speed(motion, cfg.smooth_s)
     if s.size < 3:
         return np.zeros(0)
     scale = float(np.median(s))
@@ -312,15 +342,15 @@ def find_motion_events(motion: Motion, config: MotionEventConfig | None = None) 
     if scale <= 0:
         return np.zeros(0)
     fps = motion.fps
+    M = s.size
     still = s <= cfg.still_factor * scale
     high = s >= cfg.move_factor * scale
     n_hold = max(1, int(round(cfg.hold_s * fps)))
     n_rise = max(1, int(round(cfg.rise_s * fps)))
+    n_smooth = int(round(cfg.smooth_s * fps / 2)) + 1
     cs = np.concatenate(([0], np.cumsum(still)))
     still_idx = np.flatnonzero(still)
     ups = np.flatnonzero(high[1:] & ~high[:-1]) + 1
-    if high[0]:
-        ups = np.concatenate(([0], ups))
     events = []
     for h in ups:
         k = np.searchsorted(still_idx, h) - 1
@@ -332,17 +362,23 @@ def find_motion_events(motion: Motion, config: MotionEventConfig | None = None) 
         lo = o + 1 - n_hold
         if cs[o + 1] - cs[lo] < cfg.hold_share * n_hold:
             continue
-        base = float(np.median(s[lo:o + 1]))
-        peak = float(s[h:h + n_rise + 1].max())
-        level = base + cfg.onset_fraction * (peak - base)
-        seg = s[o:h + 1]
-        below = np.flatnonzero(seg < level)
-        i = o + int(below[-1]) if below.size else o
-        if i + 1 < s.size and s[i + 1] > s[i]:
-            frac = float(np.clip((level - s[i]) / (s[i + 1] - s[i]), 0.0, 1.0))
-        else:
-            frac = 0.0
-        events.append(t[i] + frac / fps)
+        base = float(np.median(raw[lo:o + 1]))
+        r0, r1 = max(lo, o - n_smooth), min(M, h + n_rise + n_smooth)
+        seg = raw[r0:r1]
+        peak = float(seg.max())
+        l_lo = base + lo_f * (peak - base)
+        l_hi = base + hi_f * (peak - base)
+        i_hi = int(np.argmax(seg >= l_hi))  # first sample at or above the upper level
+        if i_hi == 0:
+            continue
+        below = np.flatnonzero(seg[:i_hi] < l_lo)
+        if below.size == 0:
+            continue
+        i_lo = int(below[-1])
+        t_lo = _crossing(t[r0:r1], seg, i_lo, l_lo)
+        t_hi = _crossing(t[r0:r1], seg, i_hi - 1, l_hi)
+        onset = t_lo - (t_hi - t_lo) * lo_f / (hi_f - lo_f)
+        events.append(onset)
     return np.unique(np.asarray(events, dtype=float))
 
 
@@ -444,8 +480,8 @@ class SyncReport:
     """What :func:`align_take` found and did.
 
     Times: ``*_events_s`` in each stream's own clock; ``start_frame``/``end_frame`` the kept
-    motion frames ``[start_frame, end_frame)`` of the input; ``audio_start_s`` the input audio
-    time of output sample 0.
+    motion frames ``[start_frame, end_frame)`` of the input (end exclusive); ``audio_start_s``
+    the input audio time of output sample 0.
     """
 
     offset_s: float
@@ -478,9 +514,11 @@ def align_take(motion: Motion, audio: Any, sample_rate: float | None = None, *,
                max_drift: float = 0.01) -> tuple[Motion, np.ndarray, SyncReport]:
     """Find the sync events in both streams, fit the clocks, and cut one aligned take.
 
-    The aligned take keeps what lies between the two cues: motion frames from the one nearest
-    the start cue (plus ``trim_start_s``) up to, not including, the one nearest the end cue
-    (minus ``trim_end_s``). The kept span therefore still holds the actor's sync move after the
+    The aligned take keeps what lies between the two cues: motion frames from the one holding
+    the start cue (frame ``k`` holds the times ``[k / fps, (k + 1) / fps)``; the cue time is
+    moved later by ``trim_start_s``) to the one holding the end cue (moved earlier by
+    ``trim_end_s``), both included. So the start cue's onset is inside the aligned audio's first
+    frame. The kept span therefore still holds the actor's sync move after the
     start cue and the closing countdown's hold; trim them with ``trim_start_s``/``trim_end_s``
     (the stimulus meta of :func:`make_stimulus` gives the speech's place relative to the cues).
     The audio is resampled onto the motion clock (drift undone) at its own nominal rate, so that
@@ -520,8 +558,8 @@ def align_take(motion: Motion, audio: Any, sample_rate: float | None = None, *,
     # the cues on the motion clock, from the fit (equal to mev with two events)
     c0, c1 = ((np.array([a0, a1]) - fit.offset_s) / fit.drift)
     fps = motion.fps
-    k0 = max(0, int(round((c0 + trim_start_s) * fps)))
-    k1 = min(motion.n_frames, int(round((c1 - trim_end_s) * fps)))
+    k0 = max(0, int(np.floor((c0 + trim_start_s) * fps + 1e-9)))
+    k1 = min(motion.n_frames, int(np.floor((c1 - trim_end_s) * fps + 1e-9)) + 1)
     if k1 - k0 < 1:
         raise CaptureError(
             f"nothing left between the sync events: start cue at {c0:.3f} s + trim "
