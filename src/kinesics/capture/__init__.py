@@ -1,1 +1,57 @@
-"""kinesics.capture"""
+"""Takes and captures on disk, the sync stimulus, sync-event detection and alignment.
+
+* :mod:`kinesics.capture.take`: capture folders (``NAME.bvh`` + ``NAME.wav`` + optional
+  ``capture.toml``), :func:`load_capture`, :func:`save_take`, :func:`write_capture_toml`.
+* :mod:`kinesics.capture.countdown`: the stimulus played to the actor (:func:`make_stimulus`).
+* :mod:`kinesics.capture.sync`: finding the cue in the audio and the sharp move in the motion,
+  fitting offset and clock drift, and cutting an aligned take (:func:`align_take`).
+"""
+
+from kinesics.capture.countdown import cue_waveform, make_stimulus
+from kinesics.capture.sync import (
+    MotionEventConfig,
+    SyncFit,
+    SyncReport,
+    align_take,
+    detect_audio_cues,
+    detect_motion_events,
+    find_audio_cues,
+    find_motion_events,
+    fit_sync,
+    motion_speed,
+    resample_clock,
+)
+from kinesics.capture.take import (
+    Capture,
+    Take,
+    load_capture,
+    read_capture_toml,
+    save_audio,
+    save_take,
+    take_features,
+    write_capture_toml,
+)
+
+__all__ = [
+    "Capture",
+    "MotionEventConfig",
+    "SyncFit",
+    "SyncReport",
+    "Take",
+    "align_take",
+    "cue_waveform",
+    "detect_audio_cues",
+    "detect_motion_events",
+    "find_audio_cues",
+    "find_motion_events",
+    "fit_sync",
+    "load_capture",
+    "make_stimulus",
+    "motion_speed",
+    "read_capture_toml",
+    "resample_clock",
+    "save_audio",
+    "save_take",
+    "take_features",
+    "write_capture_toml",
+]
