@@ -1,0 +1,83 @@
+"""``kinesics countdown`` and ``kinesics sync`` through the dispatcher."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import soundfile as sf
+
+from kinesics.capture import detect_audio_cues, load_capture, save_audio
+from kinesics.cli import main
+from kinesics.motion.bvh import read_bvh, write_bvh
+from tests.capture.synthetic import fake_speech, synthetic_take
+
+SR = 16000
+
+
+def test_countdown_command(tmp_path, capsys):
+    speech = tmp_path / "speech.wav"
+    save_audio(speech, fake_speech(5.0, SR, seed=1), SR)
+    out, meta = tmp_path / "stim.wav", tmp_path / "stim.json"
+    rc = main(["countdown", str(speech), "--out", str(out), "--meta", str(meta), "--json"])
+    assert rc == 0
+    printed = json.loads(capsys.readouterr().out)
+    saved = json.loads(meta.read_text())
+    assert printed["start_cue_s"] == saved["start_cue_s"]
+    x, sr = sf.read(out, dtype="float64")
+    assert sr == SR and x.size / sr == pytest.approx(saved["duration_s"], abs=1e-3)
+    s, e = detect_audio_cues(x, sr)
+    assert s == pytest.approx(saved["start_cue_s"], abs=1e-3)
+    assert e == pytest.approx(saved["end_cue_s"], abs=1e-3)
+    assert saved["speech_end_s"] - saved["speech_start_s"] == pytest.approx(5.0, abs=1e-3)
+    rc = main(["countdown", str(speech), "--out", str(tmp_path / "b.wav")])
+    assert rc == 0 and "start cue at" in capsys.readouterr().out
+
+
+@pytest.fixture(scope="module")
+def raw_take(tmp_path_factory):
+    d = tmp_path_factory.mktemp("raw")
+    tk = synthetic_take(fake_speech(10.0, SR, seed=4), SR, offset_s=0.7, drift=1 + 300e-6,
+                        fps=30.0, seed=6)
+    write_bvh(tk.motion, d / "t1.bvh")
+    save_audio(d / "t1.wav", tk.audio, SR)
+    return d, tk
+
+
+def test_sync_command_writes_a_loadable_aligned_take(raw_take, tmp_path, capsys):
+    d, tk = raw_take
+    out = tmp_path / "capture"
+    rc = main(["sync", str(d / "t1.bvh"), str(d / "t1.wav"), "--out", str(out), "--json"])
+    assert rc == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert abs(rep["offset_s"] - 0.7) < 1 / 30
+    assert abs(rep["drift"] - (1 + 300e-6)) * tk.motion.duration_s < 1 / 30
+    assert rep["residual_s"] == 0.0
+    m = read_bvh(out / "t1.bvh")
+    x, sr = sf.read(out / "t1.wav", dtype="float64")
+    assert m.n_frames == rep["n_frames"] and x.size == rep["n_samples"] and sr == SR
+    np.testing.assert_allclose(m.rotations, tk.motion.rotations[rep["start_frame"]:
+                                                                 rep["end_frame"]], atol=1e-5)
+    cap = load_capture(out)  # an aligned take is a valid capture: durations agree exactly
+    assert cap.names == ("t1",) and cap["t1"].features.n_frames == m.n_frames
+    # human-readable report
+    rc = main(["sync", str(d / "t1.bvh"), str(d / "t1.wav"), "--out", str(out), "--name", "x",
+               "--trim-start", "1.0"])
+    text = capsys.readouterr().out
+    assert rc == 0 and "offset +0.7" in text and "ppm" in text and "residual" in text
+    assert read_bvh(out / "x.bvh").n_frames == pytest.approx(m.n_frames - 30, abs=1)
+
+
+def test_sync_command_error_names_stream_and_end(raw_take, tmp_path, capsys):
+    d, tk = raw_take
+    x = tk.audio.copy()
+    i = int(round(tk.audio_cues_s[1] * SR))
+    x[i - 100:] = 0.0  # recording stopped before the end cue
+    save_audio(tmp_path / "cut.wav", x, SR)
+    rc = main(["sync", str(d / "t1.bvh"), str(tmp_path / "cut.wav"), "--out",
+               str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "no sync cue found in the audio at the end of the take" in err
+    assert not (tmp_path / "o" / "t1.bvh").exists()
