@@ -487,16 +487,20 @@ def _layer_rotvecs(bm: BodyMap, n_joints: int, t: np.ndarray, fps: float,
             rv[:, j] += per_torso * (np.outer(roll, Fw) + np.outer(yaw, U))
         for s in ("l", "r"):
             rs = _rng(seed, 22 if s == "l" else 23)
-            ev = _events(rs, D, 2.0, 0.8)
+            ev = _events(rs, D, 2.0, 1.0)
             fr = np.minimum(np.round(ev * fps).astype(np.int64), F - 1)
             ev = ev[fidget[fr]] if len(ev) else ev
             kk = len(ev)
             ramp = rs.uniform(0.35, 0.6, kk)
             hold = rs.uniform(0.2, 1.5, kk)
-            lift = _bumps(t, fps, ev, ramp, hold, rs.uniform(15, 30, kk) * _DEG)
+            # Gestures of one arm do not overlap: each ends before the next starts.
+            gap = np.diff(ev, append=np.inf)  # >= 1 s, so ramps stay >= 0.35 s
+            ramp = np.minimum(ramp, gap / 2)
+            hold = np.clip(np.minimum(hold, gap - 2 * ramp), 0.0, None)
+            lift = _bumps(t, fps, ev, ramp, hold, rs.uniform(12, 28, kk) * _DEG)
             swing = _bumps(t, fps, ev, ramp, hold, rs.uniform(2, 10, kk) * _DEG)
-            twist = _bumps(t, fps, ev, ramp, hold, rs.uniform(-25, 25, kk) * _DEG)
-            twist = twist + 8.0 * _DEG * _noise(rs, t, 0.6, D)
+            twist = _bumps(t, fps, ev, ramp, hold, rs.uniform(-18, 18, kk) * _DEG)
+            twist = twist + 6.0 * _DEG * _noise(rs, t, 0.6, D)
             flex = 6.0 * _DEG * _noise(rs, t, 0.6, D) + 5.0 * _DEG * _noise(rs, t, 0.8, D)
             parts = (("upper_arm", swing, "flex"), ("forearm", lift + 0.5 * flex, "flex"),
                      ("hand", 0.5 * flex, "flex"), ("hand", twist, "twist"))
