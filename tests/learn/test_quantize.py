@@ -200,8 +200,12 @@ def test_greedy_selection_of_three_dimensions():
     assert sorted(q.selected_.tolist()) == [0, 3, 5]
     assert q.joint_mi_ == pytest.approx(entropy(m), abs=1e-9)  # about 3 bits
     assert q.n_combinations_ == 8
-    with pytest.raises(KinesicsError, match="greedy"):
-        MIQuantizer(n_dims=2).fit(X, m)
+    # n_dims alone implies greedy selection; rule="greedy" alone takes two
+    q2 = MIQuantizer(n_dims=2, n_shifts=0).fit(X, m)
+    assert q2.selection_ == "greedy" and q2.selected_.size == 2
+    assert set(q2.selected_.tolist()) <= {0, 3, 5}
+    assert MIQuantizer(rule="greedy", n_shifts=0).fit(X, m).selected_.tolist() == \
+        q2.selected_.tolist()
 
 
 def test_levels_three_and_encode_decode_roundtrip():
@@ -312,3 +316,54 @@ def test_groups_argument_changes_the_baseline_not_the_fit():
     b = MIQuantizer(n_shifts=10).fit(X, m, NAMES, groups=g)
     np.testing.assert_array_equal(a.mi_, b.mi_)
     assert not np.array_equal(a.chance_mean_, b.chance_mean_)
+
+
+# ---------------------------------------------------------------- command line
+def _state_capture(folder, seconds=40.0, fps=30.0, sr=16000):
+    """A take whose arm pose follows the voice: loud high voice -> arm up, quiet low -> down."""
+    from kinesics.capture import save_take
+    from kinesics.motion import Motion, quat
+    from tests.learn.test_codes import skeleton
+
+    rng = np.random.default_rng(0)
+    seg = np.repeat(rng.integers(0, 2, int(seconds / 2)), 2)  # a state per 2 s block
+    n = int(seconds * sr)
+    state_s = seg[np.minimum((np.arange(n) / sr).astype(int), seg.size - 1)]
+    f0 = np.where(state_s == 1, 220.0, 110.0)
+    phase = 2 * np.pi * np.cumsum(f0) / sr
+    amp = np.where(state_s == 1, 0.3, 0.03)
+    audio = amp * sum(np.sin(k * phase) / k for k in range(1, 6)) / 2.3
+    F = int(seconds * fps)
+    sk = skeleton()
+    t = np.arange(F) / fps
+    rv = 0.03 * np.sin(2 * np.pi * rng.uniform(0.1, 0.5, (sk.n_joints, 3))[None]
+                       * t[:, None, None])
+    state_f = seg[np.minimum(t.astype(int), seg.size - 1)]
+    rv[:, 4, 2] += 1.3 * state_f  # the arm
+    root = np.tile([0.0, 0.95, 0.0], (F, 1))
+    save_take(folder, "take1", Motion.from_root(sk, root, quat.from_rotvec(rv), fps), audio, sr)
+
+
+def test_quantize_command_on_a_tiny_capture(tmp_path, capsys):
+    import json
+
+    from kinesics.cli import main
+
+    _state_capture(tmp_path)
+    rc = main(["quantize", str(tmp_path), "--codes", "6", "--shifts", "30", "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["takes"] == ["take1"] and out["n_frames"] == 1200
+    dims = {d["name"]: d for d in out["dimensions"]}
+    assert set(dims) >= {"pitch_mean", "intensity_mean"}
+    for name in ("pitch_mean", "intensity_mean"):
+        assert dims[name]["above_chance"], dims[name]
+        assert dims[name]["mi_bits"] > 2 * dims[name]["chance_mean_bits"], dims[name]
+    sel = out["selection"]
+    assert sel["names"] and all(dims[n]["selected"] for n in sel["names"])
+    assert sel["joint_mi_bits"] > sel["joint_chance_p95_bits"]
+    # the text form names every dimension and the selection
+    assert main(["quantize", str(tmp_path), "--codes", "6", "--shifts", "5"]) == 0
+    text = capsys.readouterr().out
+    assert "selected:" in text and all(n in text for n in dims)
+    assert main(["quantize", str(tmp_path / "nowhere")]) == 2

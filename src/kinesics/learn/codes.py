@@ -102,7 +102,8 @@ class MotionCodes:
     algorithm : {"kmeans", "minibatch"}
         :class:`sklearn.cluster.KMeans` (Lloyd) or :class:`sklearn.cluster.MiniBatchKMeans`.
     n_init : int
-        k-means restarts (the best inertia is kept).
+        k-means restarts (the best inertia is kept). 1 by default: on 60k frames of idle motion
+        a second restart lowered the inertia by under 1 % and doubled the time.
     max_iter : int
         k-means iteration limit.
     max_fit_frames : int or None
@@ -132,7 +133,7 @@ class MotionCodes:
 
     def __init__(self, n_codes: int = 100, n_components: float | int = 0.95, *,
                  velocity_weight: float = 1.0, scaling: str = "block",
-                 algorithm: str = "kmeans", n_init: int = 2, max_iter: int = 300,
+                 algorithm: str = "kmeans", n_init: int = 1, max_iter: int = 300,
                  max_fit_frames: int | None = None, seed: int = 0):
         self.n_codes = n_codes
         self.n_components = n_components

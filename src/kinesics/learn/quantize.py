@@ -279,10 +279,12 @@ class MIQuantizer:
         nothing, ``margin = 1`` always the single dimension. When no non-constant pitch or
         intensity dimension exists, the single dimension is chosen.
     n_dims : int or None
-        Only with ``rule="greedy"`` (default 2 there): select this many dimensions, each new one
-        the one that maximises the joint MI of the selection (thresholds per dimension as found
-        alone).
+        Beyond the paper: select this many dimensions greedily (whatever ``rule``), each new one
+        the one that maximises the joint MI of the selection with the thresholds each dimension
+        got alone; the first is the best single dimension. ``None``: ``rule`` decides.
     rule : {"paper", "greedy"}
+        ``"paper"``: the rule described under ``margin`` (used when ``n_dims`` is None).
+        ``"greedy"``: greedy selection of ``n_dims`` (default 2) dimensions.
     n_shifts : int
         Random circular shifts for the chance baseline (0: no baseline, NaN in the table).
     min_shift : int
@@ -347,9 +349,6 @@ class MIQuantizer:
             raise KinesicsError(f"margin must be in [0, 1], got {self.margin!r}")
         if self.rule not in _RULES:
             raise KinesicsError(f"rule must be one of {_RULES}, got {self.rule!r}")
-        if self.rule == "paper" and self.n_dims is not None:
-            raise KinesicsError("n_dims selects dimensions greedily: use rule='greedy' with it "
-                                "(the paper's rule picks one or two dimensions itself)")
         if self.n_dims is not None and (not isinstance(self.n_dims, int | np.integer)
                                         or self.n_dims < 1):
             raise KinesicsError(f"n_dims must be a positive integer, got {self.n_dims!r}")
@@ -419,7 +418,7 @@ class MIQuantizer:
             p = int(pitch[int(np.argmax(mi[pitch]))])
             q = int(inten[int(np.argmax(mi[inten]))])
             pair, pair_mi = np.array([p, q], dtype=np.int64), joint([p, q])
-        if self.rule == "paper":
+        if self.rule == "paper" and self.n_dims is None:
             if pair[0] < 0 or mi[best] >= (1.0 - self.margin) * pair_mi:
                 selected, selection = [best], "single"
             else:
