@@ -14,6 +14,8 @@ the OFFSET (absolute) or are *added* to it (relative): absolute when the median 
 all frames lies within half the offset's length of the offset (an all-zero offset counts as
 absolute), else relative. In the shared ReActIdle files the root is relative (OFFSET y = 0.72,
 channel y ~ 0) and the non-root 6-channel joints are absolute (their values equal their OFFSET).
+For a joint with only some position channels the rule looks at those components of the OFFSET
+only; the other components always come from the OFFSET.
 The choice is stored in ``Skeleton.position_absolute`` and the writer honours it. A file with no
 frames gives no evidence: its root is taken as relative and other joints as absolute.
 
@@ -339,28 +341,34 @@ def _parse_motion_header(text: str, pos: int, lineno: int,
     return n_frames, ft, after, ln + 1, frames_line
 
 
-def _locate_bad_rows(block: str, first_line: int, n_channels: int, n_frames: int,
-                     frames_line: int, path: str) -> None:
-    """Slow path: find the first offending frame row and raise a precise :class:`BVHError`."""
-    rows = 0
-    last_ln = first_line
-    for line, ln, after in _lines(block, 0, first_line):
+def _read_rows_slowly(block: str, first_line: int, n_channels: int, n_frames: int,
+                      frames_line: int, path: str) -> tuple[np.ndarray, int, int]:
+    """Row by row: the first ``n_frames`` rows, or a precise :class:`BVHError` at the first bad one.
+
+    Returns the rows, the number of extra non-blank lines after them (not checked) and the line
+    number of the first extra one.
+    """
+    rows: list[list[float]] = []
+    last_ln = first_line - 1  # the Frame Time line, until a row is seen
+    lines = _lines(block, 0, first_line)
+    for line, ln, after in lines:
         toks = line.split()
         if not toks:
             continue
         last_ln = ln
-        if rows >= n_frames:
-            # Extra rows are ignored (with a warning by the caller); do not judge them.
-            return
+        if len(rows) == n_frames:
+            extra = 1 + sum(1 for rest, _, _ in lines if rest.strip())
+            return np.array(rows, dtype=float).reshape(-1, n_channels), extra, ln
         if len(toks) != n_channels:
-            is_last = not block[after:].strip()
-            if is_last and len(toks) < n_channels:
+            if len(toks) < n_channels and not block[after:].strip():
                 raise BVHError(
                     f"file is truncated: the last frame row has {len(toks)} of {n_channels} "
-                    f"values; {rows} complete frames of the {n_frames} declared by 'Frames:' "
-                    f"(line {frames_line})", path, ln)
+                    f"values, after {len(rows)} complete frames of the {n_frames} declared by "
+                    f"'Frames:' (line {frames_line}); the file was cut short, re-export it",
+                    path, ln)
             raise BVHError(f"frame row has {len(toks)} values, expected {n_channels} (the sum "
                            "of the CHANNELS counts)", path, ln)
+        vals = []
         for k, t in enumerate(toks):
             try:
                 v = float(t)
@@ -370,20 +378,26 @@ def _locate_bad_rows(block: str, first_line: int, n_channels: int, n_frames: int
             if not math.isfinite(v):
                 raise BVHError(f"value {k + 1} of the frame row: expected a finite number, "
                                f"found {t!r}", path, ln)
-        rows += 1
-    if rows < n_frames:
-        raise BVHError(f"file is truncated: found {rows} frame rows, expected {n_frames} "
-                       f"(declared by 'Frames:' at line {frames_line})", path, last_ln)
+            vals.append(v)
+        rows.append(vals)
+    if len(rows) < n_frames:
+        raise BVHError(f"file is truncated: found {len(rows)} frame rows, expected {n_frames} "
+                       f"(declared by 'Frames:' at line {frames_line}); the file was cut short, "
+                       "re-export it or correct 'Frames:'", path, last_ln)
+    return np.array(rows, dtype=float).reshape(-1, n_channels), 0, 0
 
 
 def _read_frames(text: str, pos: int, first_line: int, n_channels: int, n_frames: int,
                  frames_line: int, path: str) -> np.ndarray:
-    """The frame rows as an ``(n_frames, n_channels)`` array, parsed in one vectorised pass."""
+    """The frame rows as an ``(n_frames, n_channels)`` array.
+
+    Fast path: the whole numeric block in one vectorised pass (``numpy.loadtxt``'s C parser);
+    only when that fails or finds something wrong are the rows walked one by one to report the
+    offending line.
+    """
     block = text[pos:]
-    data: np.ndarray | None
-    if not block.strip():
-        data = np.zeros((0, n_channels))
-    else:
+    data: np.ndarray | None = None
+    if block.strip():
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -391,22 +405,23 @@ def _read_frames(text: str, pos: int, first_line: int, n_channels: int, n_frames
                                   ndmin=2)
         except ValueError:
             data = None
-    if data is not None and data.shape[0] and data.shape[1] != n_channels:
-        data = None
-    if data is not None:
-        head = data[:n_frames]
-        if data.shape[0] < n_frames or not np.all(np.isfinite(head)):
+        if data is not None and (data.shape[1] != n_channels or data.shape[0] < n_frames
+                                 or not np.all(np.isfinite(data[:n_frames]))):
             data = None
-    if data is None:
-        _locate_bad_rows(block, first_line, n_channels, n_frames, frames_line, path)
-        raise BVHError("could not read the frame rows", path, first_line)  # pragma: no cover
-    if data.shape[0] > n_frames:
-        extra_line = _line_of_row(block, first_line, n_frames)
-        warnings.warn(
-            f"{path}:{extra_line}: {data.shape[0]} frame rows but 'Frames:' (line {frames_line}) "
-            f"declares {n_frames}; reading the first {n_frames} and ignoring the rest",
-            BVHWarning, stacklevel=4)
+    elif n_frames == 0:
+        data = np.zeros((0, n_channels))
+    if data is not None:
+        extra = data.shape[0] - n_frames
+        extra_line = _line_of_row(block, first_line, n_frames) if extra else 0
         data = data[:n_frames]
+    else:
+        data, extra, extra_line = _read_rows_slowly(block, first_line, n_channels, n_frames,
+                                                    frames_line, path)
+    if extra:
+        warnings.warn(
+            f"{path}:{extra_line}: {extra} frame row(s) more than the {n_frames} declared by "
+            f"'Frames:' (line {frames_line}); reading {n_frames} frames and ignoring the rest",
+            BVHWarning, stacklevel=4)
     return data
 
 
@@ -417,7 +432,7 @@ def _line_of_row(block: str, first_line: int, row: int) -> int:
             if k == row:
                 return ln
             k += 1
-    return first_line
+    return first_line  # pragma: no cover
 
 
 # ---------------------------------------------------------------------------------------------
@@ -454,7 +469,7 @@ def _build_motion(joints: list[_Joint], data: np.ndarray, frame_time: float) -> 
             axes = [a for a, _ in pos]
             vals = data[:, [s + k for _, k in pos]]
             off = offsets[j, axes]
-            length = float(np.linalg.norm(offsets[j]))
+            length = float(np.linalg.norm(off))  # of the animated components
             if F == 0:
                 absolute[j] = length == 0 or j != 0
             else:
@@ -534,7 +549,7 @@ def parse_bvh(text: str, path: str = "<string>") -> Motion:
     n_frames, ft, dpos, dline, fline = _parse_motion_header(text, pos, lineno, path)
     if n_channels == 0:
         raise BVHError("the hierarchy declares no CHANNELS: there is nothing to animate",
-                       path, lineno - 1)
+                       path, joints[0].line)
     data = _read_frames(text, dpos, dline, n_channels, n_frames, fline, path)
     return _build_motion(joints, data, ft)
 
@@ -570,7 +585,12 @@ def read_bvh(path: str | os.PathLike) -> Motion:
 # writing
 # ---------------------------------------------------------------------------------------------
 def _frame_time_text(fps: float) -> str:
-    """The shortest decimal frame time ``s`` with ``1 / float(s) == fps``."""
+    """The shortest decimal frame time ``s`` with ``1 / float(s) == fps``.
+
+    Such a decimal exists for most rates (for any rate read from a file, whose own Frame Time
+    text is then found again); where none does (e.g. 29.97) the float nearest to ``1 / fps`` is
+    written, whose reciprocal is within one unit in the last place of ``fps``.
+    """
     ft = 1.0 / fps
     for digits in range(1, 18):
         s = np.format_float_positional(ft, precision=digits, unique=False, fractional=False,
@@ -580,22 +600,49 @@ def _frame_time_text(fps: float) -> str:
     return np.format_float_positional(ft, unique=True, trim="-")
 
 
+def _partial_euler(q: np.ndarray, axes: str, ref: np.ndarray | None) -> np.ndarray:
+    """Angles ``(F, k)`` in radians of a joint with ``k < 3`` rotation channels ``axes``.
+
+    The rotation is decomposed in a completed three-axis order, choosing per frame the Euler
+    branch whose dropped angles are nearest zero (exactly zero when the rotation is one the
+    channels can express); the kept angles are then unwrapped to be continuous over time and
+    frame 0 is moved by whole turns to be nearest ``ref``.
+    """
+    k = len(axes)
+    e0 = quat.to_euler(q, _complete_order(axes))
+    e1 = np.stack((e0[:, 0] + np.pi, np.pi - e0[:, 1], e0[:, 2] + np.pi), axis=-1)
+
+    def dropped(e: np.ndarray) -> np.ndarray:
+        d = e[:, k:]
+        return np.sum(np.abs(d - 2 * np.pi * np.round(d / (2 * np.pi))), axis=-1)
+
+    e = np.where((dropped(e1) < dropped(e0) - 1e-12)[:, None], e1, e0)[:, :k]
+    if e.shape[0] == 0:
+        return e
+    if ref is not None:
+        e[0] += 2 * np.pi * np.round((ref[:k] - e[0]) / (2 * np.pi))
+    return np.unwrap(e, axis=0)
+
+
 def _euler_columns(motion: Motion) -> dict[int, np.ndarray]:
     """Per joint with rotation channels, its rotation channel values in degrees ``(F, k)``."""
     sk = motion.skeleton
-    ref = getattr(sk, "euler_reference", None)
+    ref = sk.euler_reference
     groups: dict[str, list[int]] = {}
+    out: dict[int, np.ndarray] = {}
     for j in range(sk.n_joints):
         order = sk.rotation_order(j)
-        if order:
-            groups.setdefault(_complete_order(order) if len(order) < 3 else order, []).append(j)
-    out: dict[int, np.ndarray] = {}
+        if len(order) == 3:
+            groups.setdefault(order, []).append(j)
+        elif order:
+            out[j] = np.rad2deg(_partial_euler(motion.rotations[:, j], order,
+                                               None if ref is None else ref[j]))
     for order, js in groups.items():
         q = motion.rotations[:, js]
         r0 = None if ref is None else ref[js]
         e = np.rad2deg(quat.to_euler_continuous(q, order, first_reference=r0, axis=0))
         for i, j in enumerate(js):
-            out[j] = e[:, i, : len(sk.rotation_order(j))]
+            out[j] = e[:, i]
     return out
 
 
@@ -659,7 +706,8 @@ def format_bvh(motion: Motion, precision: int = 6) -> str:
     -------
     str
         The file text with ``\\n`` line ends and tab indentation. ``Frame Time`` is the shortest
-        decimal whose reciprocal is exactly ``motion.fps``. Joints are written depth first, which
+        decimal whose reciprocal is exactly ``motion.fps`` (or within one ulp where no decimal
+        has that property). Joints are written depth first, which
         is the skeleton's own order for any skeleton read from BVH.
     """
     precision = int(precision)
