@@ -1,0 +1,124 @@
+"""StreamingExtractor gives exactly the batch values, for any way the audio is cut into blocks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kinesics.audio import (
+    Audio,
+    FeatureTrack,
+    ProsodyConfig,
+    StreamingExtractor,
+    extract_features,
+)
+from kinesics.errors import AudioError
+from tests.audio.signals import harmonic
+
+
+def _speechlike(seconds, sr, rng):
+    """Gliding-pitch bursts with pauses and noise: exercises voicing and the path finder."""
+    n = int(seconds * sr)
+    t = np.arange(n) / sr
+    f0 = 140 + 60 * np.sin(2 * np.pi * 0.7 * t)
+    phase = 2 * np.pi * np.cumsum(f0) / sr
+    x = sum(np.sin(h * phase) / h for h in range(1, 8))
+    gate = (np.sin(2 * np.pi * 1.3 * t) > -0.3).astype(float)
+    return 0.3 * x * gate + 0.01 * rng.standard_normal(n)
+
+
+def _stream(x, sr, fps, sizes, config=None, channel=None):
+    ex = StreamingExtractor(sr, fps, config, channel=channel)
+    out, i, j = [], 0, 0
+    while i < len(x):
+        n = sizes[j % len(sizes)]
+        out.append(ex.push(x[i:i + n]))
+        i += n
+        j += 1
+    out.append(ex.flush())
+    return FeatureTrack.concatenate(out), out, ex
+
+
+@pytest.mark.parametrize("sizes", [[1], [2], [7], [13], [97], [160], [1601], [4410], [10**7],
+                                   [1, 5000, 3, 17, 1, 1, 2999], [0, 400, 0, 0, 1, 33]])
+def test_stream_equals_batch_for_any_block_size(rng, sizes):
+    sr = 8000.0
+    x = _speechlike(2.4, sr, rng)
+    batch = extract_features(Audio(x, sr), 30.0)
+    got, parts, ex = _stream(x, sr, 30.0, sizes)
+    assert got.n_frames == batch.n_frames
+    np.testing.assert_array_equal(got.values, batch.values)  # bit-identical
+    np.testing.assert_allclose(got.times_s(), batch.times_s())
+    # each part starts where the previous one ended, and flush adds nothing new
+    assert parts[-1].n_frames == 0
+    starts = np.cumsum([0] + [p.n_frames for p in parts[:-1]])
+    for p, s in zip(parts, starts, strict=True):
+        assert p.start_s == pytest.approx(s / 30.0)
+    assert ex.n_frames == batch.n_frames and ex.n_samples == len(x)
+
+
+@pytest.mark.parametrize("sr,fps", [(16000.0, 1 / 0.041667), (48000.0, 30.0), (44100.0, 29.97),
+                                    (22050.0, 60.0)])
+def test_stream_equals_batch_at_other_rates(rng, sr, fps):
+    x = _speechlike(3.1, sr, rng)
+    batch = extract_features(Audio(x, sr), fps)
+    for sizes in ([509], [int(sr // 10)], [3, 20011, 1]):
+        got, _, _ = _stream(x, sr, fps, sizes)
+        np.testing.assert_array_equal(got.values, batch.values)
+
+
+@pytest.mark.parametrize("cfg", [ProsodyConfig(semitones=True),
+                                 ProsodyConfig(semitones=True, pitch_reference_hz=150.0),
+                                 ProsodyConfig(window_s=0.37, hop_s=0.2, time_step_s=0.015),
+                                 ProsodyConfig(analysis_rate_hz=None, hop_s=0.25)])
+def test_stream_equals_batch_with_other_configs(rng, cfg):
+    sr = 16000.0
+    x = _speechlike(3.3, sr, rng)
+    batch = extract_features(Audio(x, sr), 25.0, cfg)
+    got, _, _ = _stream(x, sr, 25.0, [777, 1, 3203], cfg)
+    np.testing.assert_array_equal(got.values, batch.values)
+
+
+def test_stream_stereo_blocks_match_batch_mixdown(rng):
+    sr = 16000.0
+    st = np.stack([_speechlike(2.2, sr, rng), harmonic(300.0, 2.2, sr)], axis=1)
+    for channel in (None, 1):
+        batch = extract_features(Audio.from_array(st, sr, channel=channel), 30.0)
+        got, _, _ = _stream(st, sr, 30.0, [1234, 55], channel=channel)
+        np.testing.assert_array_equal(got.values, batch.values)
+
+
+def test_frames_are_emitted_as_soon_as_their_time_is_reached(rng):
+    sr, fps = 16000.0, 30.0
+    x = _speechlike(3.0, sr, rng)
+    ex = StreamingExtractor(sr, fps)
+    total = 0
+    for i in range(0, len(x), 1000):
+        total += ex.push(x[i:i + 1000]).n_frames
+        # every frame whose time i/fps has been reached is out, none later
+        assert total == int(np.floor(min(i + 1000, len(x)) * fps / sr + 1e-9))
+    lo, hi = ex.latency_s
+    assert 0.04 < lo < hi <= lo + ProsodyConfig().hop_s + 1e-9
+
+
+def test_long_stream_memory_stays_bounded(rng):
+    sr = 8000.0
+    ex = StreamingExtractor(sr, 30.0, ProsodyConfig(semitones=True))
+    block = _speechlike(1.0, sr, rng)
+    sizes = []
+    for _ in range(120):  # 2 minutes: 12000 analysis frames, 240 segments
+        ex.push(block)
+        sizes.append((len(ex._buf), ex._seg.sums.shape[1], len(ex._seg.medians)))
+    assert max(s[0] for s in sizes) < 4 * sr  # samples kept
+    assert max(s[1] for s in sizes) < 1000  # cumulative-sum columns kept
+    assert max(s[2] for s in sizes) < 100  # running medians kept
+
+
+def test_stream_rejects_bad_blocks():
+    ex = StreamingExtractor(16000.0, 30.0)
+    with pytest.raises(AudioError, match="non-finite"):
+        ex.push(np.array([0.0, np.nan]))
+    with pytest.raises(AudioError, match="channel 3 does not exist"):
+        StreamingExtractor(16000.0, 30.0, channel=3).push(np.zeros((10, 2)))
+    with pytest.raises(AudioError, match="fps"):
+        StreamingExtractor(16000.0, -1.0)
