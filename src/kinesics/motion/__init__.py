@@ -1,6 +1,8 @@
 """Skeletons, motion arrays, quaternion math, forward kinematics, BVH input/output."""
 
+from kinesics.motion.bvh import BVHWarning, format_bvh, parse_bvh, read_bvh, write_bvh
 from kinesics.motion.motion import Motion, angular_velocity, concatenate, forward_kinematics
 from kinesics.motion.skeleton import Skeleton
 
-__all__ = ["Motion", "Skeleton", "angular_velocity", "concatenate", "forward_kinematics"]
+__all__ = ["BVHWarning", "Motion", "Skeleton", "angular_velocity", "concatenate",
+           "format_bvh", "forward_kinematics", "parse_bvh", "read_bvh", "write_bvh"]
