@@ -14,6 +14,7 @@ from kinesics.synth.rules import (
     fidget_flags,
     nod_onsets,
     posture_states,
+    two_means_split,
 )
 
 
@@ -176,9 +177,9 @@ def test_rule_resolves_thresholds_from_quantiles_and_roundtrips():
     rng = np.random.default_rng(0)
     a = Track({"pitch_var": rng.uniform(0, 10, 200), "voiced_share": np.ones(200)}, 10.0)
     b = Track({"pitch_var": rng.uniform(10, 20, 200), "voiced_share": np.ones(200)}, 10.0)
-    rule = ResponseRule("t", posture=PostureRule(smooth_s=0.0, low_quantile=0.25,
-                                                 high_quantile=0.75),
-                        nods=None, fidget=FidgetRule(quantile=0.5))
+    rule = ResponseRule("t", posture=PostureRule(smooth_s=0.0, split="quantile",
+                                                 low_quantile=0.25, high_quantile=0.75),
+                        nods=None, fidget=FidgetRule(split="quantile", quantile=0.5))
     assert not rule.resolved
     r = rule.resolve([a, b])
     assert r.resolved
@@ -193,3 +194,21 @@ def test_rule_resolves_thresholds_from_quantiles_and_roundtrips():
     with pytest.raises(KinesicsError, match="voice feature"):
         ResponseRule("t", posture=PostureRule(feature="nope", low=0, high=1), nods=None) \
             .posture.states(a)
+
+
+def test_two_means_thresholds_sit_in_the_gap():
+    a = Track({"pitch_var": np.r_[np.full(100, 1.0), np.full(300, 100.0)],
+               "voiced_share": np.ones(400)}, 10.0)
+    m1, split, m2 = two_means_split(a.column("pitch_var"))
+    assert (m1, split, m2) == (1.0, 50.5, 100.0)
+    r = PostureRule(smooth_s=0.0, gap_low=0.4, gap_high=0.6).resolve([a])
+    assert (r.low, r.high) == pytest.approx((40.6, 60.4))  # quantiles would both be 100
+    lg = PostureRule(smooth_s=0.0, log=True).resolve([a])
+    assert (lg.low, lg.high) == pytest.approx((0.8, 1.2))  # log10: groups at 0 and 2
+    states = lg.states(a)
+    np.testing.assert_array_equal(states[5:100], -1)
+    np.testing.assert_array_equal(states[120:], 1)
+    # silent frames (voiced_share below the minimum) hold the posture
+    b = Track({"pitch_var": np.r_[np.full(50, 100.0), np.zeros(50)],
+               "voiced_share": np.r_[np.ones(50), np.zeros(50)]}, 10.0)
+    np.testing.assert_array_equal(lg.states(b)[5:], 1)

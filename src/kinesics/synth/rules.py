@@ -11,11 +11,14 @@ the answer file.
 
 The three rules
 ---------------
-(a) :class:`PostureRule` -- posture follows one feature (e.g. windowed pitch variance, or mean
-    intensity): after a causal moving average over ``smooth_s``, the value is compared with two
-    thresholds ``low < high`` with a hysteresis band; above ``high`` the state is ``high_state``
-    (e.g. +1 lean in), below ``low`` it is ``low_state`` (e.g. -1 slump), between them 0
-    (neutral). A state is held at least ``min_dwell_s`` and the result is delayed by ``delay_s``.
+(a) :class:`PostureRule` -- posture follows one feature (e.g. windowed pitch variance, its
+    log, or mean intensity), ignoring silent frames (``voiced_share < min_voiced_share``: the
+    posture is held through pauses), optionally after a causal moving average over
+    ``smooth_s``. The value is compared with two thresholds ``low < high`` with a hysteresis
+    band; above ``high`` the state is ``high_state`` (e.g. +1 lean in), below ``low`` it is
+    ``low_state`` (e.g. -1 slump), between them 0 (neutral). Thresholds chosen from speech lie
+    in the gap between the two groups of values (two-means split) or at given quantiles. A
+    state is held at least ``min_dwell_s`` and the result is delayed by ``delay_s``.
 (b) :class:`NodRule` -- a nod after a pitch fall followed by a pause: a voiced stretch (short
     unvoiced gaps bridged) whose F0 falls by at least ``fall_st`` semitones over its last
     ``fall_window_s`` (least-squares line through the voiced frames there), followed by at least
@@ -49,6 +52,7 @@ __all__ = [
     "fidget_flags",
     "nod_onsets",
     "posture_states",
+    "two_means_split",
 ]
 
 
@@ -109,8 +113,8 @@ def _run_length(mask: np.ndarray) -> np.ndarray:
 
 # ---------------------------------------------------------------------------------- posture
 def posture_states(values: np.ndarray, fps: float, *, low: float, high: float,
-                   hysteresis: float = 0.1, smooth_s: float = 1.0, delay_s: float = 0.5,
-                   min_dwell_s: float = 1.5, high_state: int = 1, low_state: int = -1,
+                   hysteresis: float = 0.1, smooth_s: float = 0.0, delay_s: float = 0.5,
+                   min_dwell_s: float = 1.0, high_state: int = 1, low_state: int = -1,
                    initial: int = 0) -> np.ndarray:
     """Posture state per frame from one feature: the state machine of :class:`PostureRule`.
 
@@ -312,27 +316,48 @@ def _column(features, name: str) -> np.ndarray:
                             f"{', '.join(getattr(features, 'names', ()))}") from exc
 
 
-def _quantile(tracks: Sequence, name: str, q: float, mask_share: float | None = None) -> float:
-    vals = []
-    for tr in tracks:
-        x = _column(tr, name)
-        ok = np.isfinite(x)
-        if mask_share is not None:
-            ok &= _column(tr, "voiced_share") >= mask_share
-        vals.append(x[ok])
-    v = np.concatenate(vals) if vals else np.zeros(0)
-    if v.size == 0:
-        raise KinesicsError(f"cannot choose a threshold for {name!r}: no finite values in the "
-                            "speech (is it silent or unvoiced?); give the threshold explicitly")
-    return float(np.quantile(v, q))
+def two_means_split(values: np.ndarray) -> tuple[float, float, float]:
+    """Best split of 1-D values into two groups (Otsu: largest between-group variance).
+
+    Parameters
+    ----------
+    values : ndarray, shape (n,)
+        Finite values (n >= 2).
+
+    Returns
+    -------
+    lower_mean, split, upper_mean : float
+        The two groups' means and the split point (midway between the neighbouring values).
+    """
+    x = np.sort(np.asarray(values, dtype=float))
+    n = x.shape[0]
+    if n < 2 or x[0] == x[-1]:
+        m = float(x.mean()) if n else 0.0
+        return m, m, m
+    cs = np.cumsum(x)
+    k = np.arange(1, n)  # lower group = x[:k]
+    m1 = cs[:-1] / k
+    m2 = (cs[-1] - cs[:-1]) / (n - k)
+    between = k * (n - k) * (m1 - m2) ** 2
+    between[x[1:] == x[:-1]] = -1.0  # split only between distinct values
+    i = int(np.argmax(between))
+    return float(m1[i]), float(0.5 * (x[i] + x[i + 1])), float(m2[i])
 
 
 @dataclass(frozen=True)
 class PostureRule:
     """Rule (a): posture follows one voice feature. See :func:`posture_states`.
 
-    ``low``/``high`` default to the ``low_quantile``/``high_quantile`` of the (causally
-    smoothed) feature over the speech the rule is resolved on.
+    The feature (``log10`` of it with ``log``; frames with ``voiced_share < min_voiced_share``,
+    i.e. silence, count as no information: the posture is held through pauses) is causally
+    smoothed over ``smooth_s`` and compared with ``low`` and ``high`` (in the transformed
+    units). Unset thresholds are chosen from the smoothed values over the speech the rule is
+    resolved on:
+
+    - ``split="two_means"``: the values are split in two groups (:func:`two_means_split`) with
+      means ``m1 < m2``; ``low = m1 + gap_low * (m2 - m1)``, ``high = m1 + gap_high * (m2 -
+      m1)``: the neutral zone lies in the middle of the gap between the two kinds of voice;
+    - ``split="quantile"``: ``low``/``high`` are the ``low_quantile``/``high_quantile``.
     """
 
     feature: str = "pitch_var"
@@ -340,44 +365,74 @@ class PostureRule:
     low_state: int = -1
     low: float | None = None
     high: float | None = None
+    log: bool = False
+    split: str = "two_means"
+    gap_low: float = 0.4
+    gap_high: float = 0.6
     low_quantile: float = 0.35
     high_quantile: float = 0.65
     hysteresis: float = 0.1
-    smooth_s: float = 1.0
+    smooth_s: float = 0.0
     delay_s: float = 0.5
-    min_dwell_s: float = 1.5
+    min_dwell_s: float = 1.0
+    min_voiced_share: float = 0.2
+
+    def __post_init__(self) -> None:
+        if self.split not in ("two_means", "quantile"):
+            raise KinesicsError(f"PostureRule split must be 'two_means' or 'quantile', got "
+                                f"{self.split!r}")
+
+    def feature_values(self, features) -> np.ndarray:
+        """The rule's (transformed) feature per frame, NaN where the voice is absent.
+
+        Returns
+        -------
+        ndarray, shape (T,)
+            Before smoothing.
+        """
+        x = _column(features, self.feature).copy()
+        if self.log:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                x = np.log10(np.maximum(x, 1e-6))
+        if self.min_voiced_share > 0 and "voiced_share" in features.names:
+            x[_column(features, "voiced_share") < self.min_voiced_share] = np.nan
+        return x
+
+    def smoothed_values(self, features) -> np.ndarray:
+        """:meth:`feature_values` after the causal moving average: what is thresholded."""
+        x = self.feature_values(features)
+        return causal_mean(x, max(_frames(self.smooth_s, features.fps), 1)) \
+            if self.smooth_s > 0 else x
 
     def states(self, features) -> np.ndarray:
         """Posture per frame ``(T,) int8`` of a FeatureTrack (thresholds must be resolved)."""
         if self.low is None or self.high is None:
             raise KinesicsError("posture thresholds are not set; call ResponseRule.resolve first "
                                 "or give low and high")
-        return posture_states(_column(features, self.feature), features.fps, low=self.low,
+        return posture_states(self.feature_values(features), features.fps, low=self.low,
                               high=self.high, hysteresis=self.hysteresis, smooth_s=self.smooth_s,
                               delay_s=self.delay_s, min_dwell_s=self.min_dwell_s,
                               high_state=self.high_state, low_state=self.low_state)
 
     def resolve(self, tracks: Sequence) -> PostureRule:
-        """A copy with missing thresholds chosen as quantiles of the smoothed feature."""
+        """A copy with missing thresholds chosen from the smoothed feature of ``tracks``."""
         if self.low is not None and self.high is not None:
             return self
-        sm = [_Smoothed(tr, self.feature, self.smooth_s) for tr in tracks]
-        low = self.low if self.low is not None else _quantile(sm, self.feature, self.low_quantile)
-        high = self.high if self.high is not None else _quantile(sm, self.feature,
-                                                                 self.high_quantile)
+        vals = np.concatenate([self.smoothed_values(tr) for tr in tracks]) if tracks else \
+            np.zeros(0)
+        vals = vals[np.isfinite(vals)]
+        if vals.size < 2:
+            raise KinesicsError(f"cannot choose posture thresholds for {self.feature!r}: the "
+                                "speech has (almost) no voiced frames; give low and high")
+        if self.split == "two_means":
+            m1, _, m2 = two_means_split(vals)
+            low, high = m1 + self.gap_low * (m2 - m1), m1 + self.gap_high * (m2 - m1)
+        else:
+            low, high = (float(np.quantile(vals, self.low_quantile)),
+                         float(np.quantile(vals, self.high_quantile)))
+        low = self.low if self.low is not None else float(low)
+        high = self.high if self.high is not None else float(high)
         return dataclasses.replace(self, low=low, high=max(high, low))
-
-
-class _Smoothed:
-    """A FeatureTrack view whose one column is causally smoothed (for quantiles)."""
-
-    def __init__(self, track, name: str, smooth_s: float):
-        self.names = (name,)
-        x = _column(track, name)
-        self._x = causal_mean(x, _frames(smooth_s, track.fps)) if smooth_s > 0 else x
-
-    def column(self, name: str) -> np.ndarray:
-        return self._x
 
 
 @dataclass(frozen=True)
@@ -404,17 +459,35 @@ class NodRule:
 class FidgetRule:
     """Rule (c): fidget while the voice is flat. See :func:`fidget_flags`.
 
-    ``threshold`` defaults to the ``quantile`` of the feature over the voiced frames
-    (``voiced_share >= min_voiced_share``) of the speech the rule is resolved on.
+    The feature (``log10`` of it with ``log``) is compared with ``threshold`` (same units).
+    An unset threshold is chosen over the voiced frames (``voiced_share >= min_voiced_share``)
+    of the speech the rule is resolved on: ``split="two_means"`` puts it at ``m1 + gap * (m2 -
+    m1)`` between the means of the two groups of values (:func:`two_means_split`),
+    ``split="quantile"`` at the ``quantile``.
     """
 
     feature: str = "pitch_var"
     threshold: float | None = None
+    log: bool = False
+    split: str = "two_means"
+    gap: float = 0.5
     quantile: float = 0.3
     min_voiced_share: float = 0.3
     min_flat_s: float = 2.0
     hold_s: float = 0.5
     delay_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.split not in ("two_means", "quantile"):
+            raise KinesicsError(f"FidgetRule split must be 'two_means' or 'quantile', got "
+                                f"{self.split!r}")
+
+    def feature_values(self, features) -> np.ndarray:
+        """The (transformed) flatness feature per frame, shape (T,)."""
+        x = _column(features, self.feature)
+        if self.log:
+            x = np.log10(np.maximum(x, 1e-6))
+        return x
 
     def flags(self, features) -> np.ndarray:
         """Fidget flag per frame ``(T,) bool`` of a FeatureTrack."""
@@ -422,17 +495,31 @@ class FidgetRule:
             raise KinesicsError("fidget threshold is not set; call ResponseRule.resolve first "
                                 "or give threshold")
         vs = _column(features, "voiced_share") if "voiced_share" in features.names else None
-        return fidget_flags(_column(features, self.feature), vs, features.fps,
+        return fidget_flags(self.feature_values(features), vs, features.fps,
                             threshold=self.threshold, min_voiced_share=self.min_voiced_share,
                             min_flat_s=self.min_flat_s, hold_s=self.hold_s, delay_s=self.delay_s)
 
     def resolve(self, tracks: Sequence) -> FidgetRule:
-        """A copy with the threshold chosen as a quantile of the voiced frames' feature."""
+        """A copy with the threshold chosen from the voiced frames' feature of ``tracks``."""
         if self.threshold is not None:
             return self
-        share = self.min_voiced_share if all("voiced_share" in t.names for t in tracks) else None
-        return dataclasses.replace(
-            self, threshold=_quantile(tracks, self.feature, self.quantile, share))
+        vals = []
+        for tr in tracks:
+            x = self.feature_values(tr)
+            ok = np.isfinite(x)
+            if "voiced_share" in tr.names:
+                ok &= _column(tr, "voiced_share") >= self.min_voiced_share
+            vals.append(x[ok])
+        v = np.concatenate(vals) if vals else np.zeros(0)
+        if v.size < 2:
+            raise KinesicsError(f"cannot choose a fidget threshold for {self.feature!r}: the "
+                                "speech has (almost) no voiced frames; give threshold")
+        if self.split == "two_means":
+            m1, _, m2 = two_means_split(v)
+            thr = m1 + self.gap * (m2 - m1)
+        else:
+            thr = float(np.quantile(v, self.quantile))
+        return dataclasses.replace(self, threshold=float(thr))
 
 
 _PARTS = {"posture": PostureRule, "nods": NodRule, "fidget": FidgetRule}

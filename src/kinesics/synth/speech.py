@@ -178,22 +178,22 @@ STYLES: dict[str, SpeechStyle] = {
     "energetic": _NEUTRAL.replace(
         name="energetic", f0_base_hz=175.0, accent_st=5.0, accent_prob=0.5, final_st=4.0,
         declination_st_per_s=1.0, wander_st=1.0, syllable_rate_hz=5.5, phrase_syllables=(3, 8),
-        pause_s=(0.22, 0.4), level_dbfs=-16.0, level_var_db=3.0, accent_level_db=3.0,
+        pause_s=(0.22, 0.4), level_dbfs=-14.0, level_var_db=3.0, accent_level_db=3.0,
         closing_quotient=0.12),
     "calming": _NEUTRAL.replace(
         name="calming", f0_base_hz=95.0, accent_st=2.0, accent_prob=0.25, final_st=3.0,
         final_s=0.4, declination_st_per_s=0.6, wander_st=0.4, syllable_rate_hz=2.7,
-        phrase_syllables=(4, 8), pause_s=(0.6, 1.1), level_dbfs=-31.0, level_var_db=1.5,
+        phrase_syllables=(4, 8), pause_s=(0.6, 1.1), level_dbfs=-36.0, level_var_db=1.5,
         accent_level_db=1.0, closing_quotient=0.22, breathiness=0.06),
     # anger scenario: calm vs angry
     "calm": _NEUTRAL.replace(
         name="calm", f0_base_hz=110.0, accent_st=2.5, accent_prob=0.3, final_st=3.0,
         declination_st_per_s=0.8, wander_st=0.4, syllable_rate_hz=3.5, pause_s=(0.4, 0.8),
-        level_dbfs=-28.0, level_var_db=1.5, accent_level_db=1.0, closing_quotient=0.2),
+        level_dbfs=-32.0, level_var_db=1.5, accent_level_db=1.0, closing_quotient=0.2),
     "angry": _NEUTRAL.replace(
         name="angry", f0_base_hz=185.0, accent_st=8.0, accent_prob=0.6, accent_width_s=0.07,
         final_st=5.0, declination_st_per_s=1.2, rise_prob=0.05, wander_st=1.5,
-        syllable_rate_hz=5.2, phrase_syllables=(3, 9), pause_s=(0.22, 0.45), level_dbfs=-15.0,
+        syllable_rate_hz=5.2, phrase_syllables=(3, 9), pause_s=(0.22, 0.45), level_dbfs=-13.0,
         level_var_db=5.0, accent_level_db=4.0, open_quotient=0.35, closing_quotient=0.08,
         breathiness=0.015, unvoiced_prob=0.45),
 }
