@@ -182,6 +182,25 @@ def test_paper_rule_takes_the_single_dimension_when_good_enough():
     assert q.pair_mi_ < q.joint_mi_
 
 
+def test_chance_corrected_rule_ignores_the_pairs_plug_in_bias():
+    # pitch_var knows 1 bit of m; the intensity dimensions are noise. The pair's raw MI is
+    # higher only through plug-in bias, which the chance correction removes.
+    rng = np.random.default_rng(0)
+    T = 1000
+    m = np.repeat(rng.integers(0, 20, T // 10), 10)
+    X = rng.normal(size=(T, 5))
+    X[:, 1] = (m < 10) * 2 + rng.uniform(0, 1, T)
+    raw = MIQuantizer(margin=0.01, n_shifts=100, min_shift=30).fit(X, m, NAMES)
+    assert raw.selection_ == "pitch+intensity" and raw.pair_mi_ > raw.mi_[1]
+    cor = MIQuantizer(margin=0.01, n_shifts=100, min_shift=30, chance_corrected=True)
+    cor.fit(X, m, NAMES)
+    assert cor.selection_ == "single" and cor.selected_names_ == ("pitch_var",)
+    assert cor.pair_chance_mean_ - cor.chance_mean_[1] > cor.pair_mi_ - cor.mi_[1]
+    assert cor.joint_chance_mean_ == pytest.approx(cor.chance_mean_[1])
+    with pytest.raises(KinesicsError, match="n_shifts"):
+        MIQuantizer(chance_corrected=True, n_shifts=0).fit(X, m, NAMES)
+
+
 def test_without_pitch_and_intensity_names_the_rule_falls_back_to_single():
     X, m = planted()
     q = MIQuantizer(margin=0.0, n_shifts=0).fit(X, m)  # default names dim0..dim4
@@ -363,7 +382,8 @@ def test_quantize_command_on_a_tiny_capture(tmp_path, capsys):
     assert sel["names"] and all(dims[n]["selected"] for n in sel["names"])
     assert sel["joint_mi_bits"] > sel["joint_chance_p95_bits"]
     # the text form names every dimension and the selection
-    assert main(["quantize", str(tmp_path), "--codes", "6", "--shifts", "5"]) == 0
+    assert main(["quantize", str(tmp_path), "--codes", "6", "--shifts", "5",
+                 "--chance-corrected"]) == 0
     text = capsys.readouterr().out
     assert "selected:" in text and all(n in text for n in dims)
     assert main(["quantize", str(tmp_path / "nowhere")]) == 2

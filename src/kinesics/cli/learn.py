@@ -27,6 +27,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--margin", type=float, default=0.1,
                    help="paper's rule: keep the best single dimension if its MI is at least "
                         "(1 - margin) x the best pitch + intensity pair's (default 0.1)")
+    p.add_argument("--chance-corrected", action="store_true",
+                   help="apply the paper's rule to MI minus its chance mean (removes the "
+                        "plug-in bias that favours the pair)")
     p.add_argument("--dims", type=int, default=None,
                    help="instead select this many dimensions greedily by joint MI")
     p.add_argument("--shifts", type=int, default=100,
@@ -65,7 +68,7 @@ def quantize_command(args: argparse.Namespace) -> int:
     progress(f"quantizer: thresholds of {len(names)} dimensions, {args.shifts} chance shifts")
     q = MIQuantizer(n_levels=args.levels, margin=args.margin, n_dims=args.dims,
                     n_shifts=args.shifts, min_shift=int(round(args.min_shift_s * fps)),
-                    seed=args.seed)
+                    seed=args.seed, chance_corrected=args.chance_corrected)
     q.fit(feats, codes.labels_, names, groups=groups, n_codes=args.codes)
     table = q.mi_table_
     result = {
@@ -104,8 +107,14 @@ def quantize_command(args: argparse.Namespace) -> int:
     else:
         best = max(r["mi_bits"] for r in table["dimensions"])
         cmp = ">=" if sel["kind"] == "single" else "<"
-        why = (f"paper's rule: best single {best:.4f} {cmp} (1 - {sel['margin']:g}) x pair "
-               f"{sel['pair_mi_bits']:.4f}")
+        pair = sel["pair_mi_bits"]
+        if sel["chance_corrected"]:
+            b = max(table["dimensions"], key=lambda r: r["mi_bits"])
+            best -= b["chance_mean_bits"]
+            pair -= sel["pair_chance_mean_bits"]
+        what = "above chance " if sel["chance_corrected"] else ""
+        why = (f"paper's rule: best single {what}{best:.4f} {cmp} (1 - {sel['margin']:g}) x "
+               f"pair {what}{pair:.4f}")
     print(f"selected: {' + '.join(sel['names'])} ({why})")
     for n, th in zip(sel["names"], sel["thresholds"], strict=True):
         print(f"  {n}: thresholds {', '.join(f'{t:.6g}' for t in th)}")

@@ -291,6 +291,11 @@ class MIQuantizer:
         Smallest shift in frames (default 60: 2 s at 30 fps; see :func:`shift_permutations`).
     seed : int
         Seed of the shifts.
+    chance_corrected : bool
+        Beyond the paper: apply the paper's rule to MI minus its chance mean (``I1 - c1 >=
+        (1 - margin) (I2 - c2)``). The plug-in MI of a pair has four cells per code instead of
+        two, so it is biased upwards and the raw rule favours the pair even on noise; the
+        correction removes that bias (and any slow-autocorrelation leak). Needs ``n_shifts``.
 
     Attributes
     ----------
@@ -321,13 +326,16 @@ class MIQuantizer:
     joint_mi_, joint_chance_mean_, joint_chance_p95_ : float
         MI in bits of the selected combination and its shifted baseline (thresholds
         re-optimised per shift, selection kept).
-    pair_, pair_mi_ : the best pitch and intensity dimensions and their joint MI (or -1, NaN).
+    pair_, pair_mi_, pair_chance_mean_ : ndarray (2,), float, float
+        The best pitch and the best intensity dimension, their joint MI and its chance mean
+        (``[-1, -1]`` and NaN without such a pair).
     mi_table_ : dict
         All of the above as plain JSON-ready values.
     """
 
     def __init__(self, n_levels: int = 2, margin: float = 0.1, n_dims: int | None = None,
-                 rule: str = "paper", n_shifts: int = 100, min_shift: int = 60, seed: int = 0):
+                 rule: str = "paper", n_shifts: int = 100, min_shift: int = 60, seed: int = 0,
+                 chance_corrected: bool = False):
         self.n_levels = n_levels
         self.margin = margin
         self.n_dims = n_dims
@@ -335,12 +343,13 @@ class MIQuantizer:
         self.n_shifts = n_shifts
         self.min_shift = min_shift
         self.seed = seed
+        self.chance_corrected = chance_corrected
 
     def get_params(self) -> dict:
         """The constructor parameters (JSON-serialisable)."""
         return {"n_levels": self.n_levels, "margin": self.margin, "n_dims": self.n_dims,
                 "rule": self.rule, "n_shifts": self.n_shifts, "min_shift": self.min_shift,
-                "seed": self.seed}
+                "seed": self.seed, "chance_corrected": bool(self.chance_corrected)}
 
     def _check_params(self) -> None:
         if not isinstance(self.n_levels, int | np.integer) or self.n_levels < 2:
@@ -354,6 +363,9 @@ class MIQuantizer:
             raise KinesicsError(f"n_dims must be a positive integer, got {self.n_dims!r}")
         if self.n_shifts < 0 or self.min_shift < 0:
             raise KinesicsError("n_shifts and min_shift must be nonnegative")
+        if self.chance_corrected and self.n_shifts < 1:
+            raise KinesicsError("chance_corrected=True compares MI minus its chance baseline: "
+                                "it needs n_shifts >= 1")
 
     # ------------------------------------------------------------------ fitting
     def fit(self, features: np.ndarray, codes: np.ndarray, names: Sequence[str] | None = None,
@@ -418,18 +430,58 @@ class MIQuantizer:
             p = int(pitch[int(np.argmax(mi[pitch]))])
             q = int(inten[int(np.argmax(mi[inten]))])
             pair, pair_mi = np.array([p, q], dtype=np.int64), joint([p, q])
-        if self.rule == "paper" and self.n_dims is None:
-            if pair[0] < 0 or mi[best] >= (1.0 - self.margin) * pair_mi:
-                selected, selection = [best], "single"
-            else:
-                selected, selection = [int(pair[0]), int(pair[1])], "pitch+intensity"
-        else:
+        greedy = not (self.rule == "paper" and self.n_dims is None)
+        if greedy:
             k = min(int(self.n_dims or 2), ok.size)
-            selected, selection = [best], "greedy"
+            selected = [best]
             while len(selected) < k:
                 rest = [d for d in ok if d not in selected]
                 scores = [joint(selected + [d]) for d in rest]
                 selected.append(int(rest[int(np.argmax(scores))]))
+
+        # ---- chance baseline (per dimension, and for the multi-dimension candidates)
+        sets: dict[str, list[int]] = {}
+        if pair[0] >= 0:
+            sets["pair"] = [int(pair[0]), int(pair[1])]
+        if greedy:
+            sets["greedy"] = list(selected)
+        nan = np.full(D, np.nan)
+        chance_mean, chance_p95 = nan.copy(), nan.copy()
+        set_chance = {name: np.full(1, np.nan) for name in sets}
+        shift_mi = np.full((1, D), np.nan)
+        if self.n_shifts > 0:
+            bounds = _take_bounds(groups, T)
+            shifts, _ = shift_permutations(bounds, int(self.n_shifts), int(self.min_shift),
+                                           int(self.seed))
+            shift_mi = np.zeros((shifts.shape[0], D))
+            set_chance = {name: np.zeros(shifts.shape[0]) for name in sets}
+            need = sorted({d for dims in sets.values() for d in dims})
+            for r in range(shifts.shape[0]):
+                cs = codes[_shifted_index(bounds, shifts[r])]
+                lv = {}
+                for d, sv in enumerate(sorted_dims):
+                    cuts, shift_mi[r, d] = sv.search(cs, K, n_cuts)
+                    if d in need:
+                        lv[d] = levels_of(X[:, d], [sv.threshold(c) for c in np.sort(cuts)])
+                for name, dims in sets.items():
+                    lab = joint_labels(np.stack([lv[d] for d in dims], axis=1), nlev[dims])
+                    set_chance[name][r] = mutual_information(lab, cs)
+            chance_mean = shift_mi.mean(axis=0)
+            chance_p95 = np.percentile(shift_mi, 95, axis=0)
+
+        # ---- the paper's rule
+        pair_chance = float(set_chance["pair"].mean()) if "pair" in sets else float("nan")
+        if greedy:
+            selection, sel_chance = "greedy", set_chance["greedy"]
+        else:
+            single_v, pair_v = mi[best], pair_mi
+            if self.chance_corrected:
+                single_v, pair_v = mi[best] - chance_mean[best], pair_mi - pair_chance
+            if pair[0] < 0 or single_v >= (1.0 - self.margin) * pair_v:
+                selected, selection, sel_chance = [best], "single", shift_mi[:, best]
+            else:
+                selected, selection = [int(pair[0]), int(pair[1])], "pitch+intensity"
+                sel_chance = set_chance["pair"]
         self.names_ = names
         self.n_features_in_ = D
         self.mi_ = mi
@@ -438,36 +490,13 @@ class MIQuantizer:
         self.code_entropy_ = entropy(codes)
         self.pair_ = pair
         self.pair_mi_ = pair_mi
+        self.pair_chance_mean_ = pair_chance
         self.selection_ = selection
         self._set_selection(np.array(selected, dtype=np.int64))
         self.joint_mi_ = joint(selected)
-
-        # ---- chance baseline
-        nan = np.full(D, np.nan)
-        self.chance_mean_, self.chance_p95_ = nan.copy(), nan.copy()
-        self.joint_chance_mean_ = self.joint_chance_p95_ = float("nan")
-        if self.n_shifts > 0:
-            bounds = _take_bounds(groups, T)
-            shifts, _ = shift_permutations(bounds, int(self.n_shifts), int(self.min_shift),
-                                           int(self.seed))
-            shift_mi = np.zeros((shifts.shape[0], D))
-            shift_joint = np.zeros(shifts.shape[0])
-            for r in range(shifts.shape[0]):
-                cs = codes[_shifted_index(bounds, shifts[r])]
-                lv_sel = []
-                for d, sv in enumerate(sorted_dims):
-                    cuts, shift_mi[r, d] = sv.search(cs, K, n_cuts)
-                    if d in selected:
-                        t = np.array([sv.threshold(c) for c in np.sort(cuts)])
-                        lv_sel.append((d, levels_of(X[:, d], t)))
-                lv = dict(lv_sel)
-                lab = joint_labels(np.stack([lv[d] for d in selected], axis=1),
-                                   nlev[selected])
-                shift_joint[r] = mutual_information(lab, cs)
-            self.chance_mean_ = shift_mi.mean(axis=0)
-            self.chance_p95_ = np.percentile(shift_mi, 95, axis=0)
-            self.joint_chance_mean_ = float(shift_joint.mean())
-            self.joint_chance_p95_ = float(np.percentile(shift_joint, 95))
+        self.chance_mean_, self.chance_p95_ = chance_mean, chance_p95
+        self.joint_chance_mean_ = float(np.mean(sel_chance))
+        self.joint_chance_p95_ = float(np.percentile(sel_chance, 95))
         self.mi_table_ = self._table()
         return self
 
@@ -565,6 +594,8 @@ class MIQuantizer:
                 "joint_chance_p95_bits": num(self.joint_chance_p95_),
                 "pair": [int(d) for d in self.pair_] if self.pair_[0] >= 0 else None,
                 "pair_mi_bits": num(self.pair_mi_),
+                "pair_chance_mean_bits": num(self.pair_chance_mean_),
+                "chance_corrected": bool(self.chance_corrected),
             },
         }
 
@@ -590,6 +621,7 @@ class MIQuantizer:
             "joint": np.array([self.joint_mi_, self.joint_chance_mean_, self.joint_chance_p95_]),
             "pair": self.pair_.copy(),
             "pair_mi": np.array(self.pair_mi_),
+            "pair_chance_mean": np.array(self.pair_chance_mean_),
         }
 
     @classmethod
@@ -627,6 +659,7 @@ class MIQuantizer:
         self.joint_mi_, self.joint_chance_mean_, self.joint_chance_p95_ = map(float, j)
         self.pair_ = np.asarray(arrays.get("pair", [-1, -1]), dtype=np.int64)
         self.pair_mi_ = float(arrays.get("pair_mi", np.nan))
+        self.pair_chance_mean_ = float(arrays.get("pair_chance_mean", np.nan))
         self.selection_ = str(arrays.get("selection", "single"))
         self._set_selection(selected)
         self.mi_table_ = self._table()
