@@ -30,7 +30,8 @@ Rotation channels
 Joints with one or two rotation channels are read exactly (the product of the axis rotations in
 file order). On writing, a rotation that such a joint cannot represent (for example after
 blending) is projected: the angles of a completed three-axis order are computed and the missing
-axis is dropped. Joints without rotation channels are written without rotation.
+axis is dropped. Joints without rotation channels are written without rotation, and joints
+without position channels with their OFFSET: the file has no place for anything else.
 """
 
 from __future__ import annotations
@@ -213,7 +214,7 @@ def _parse_hierarchy(text: str, path: str) -> tuple[list[_Joint], int, int]:
                     brace_for = None
                 break
             if tok == "End":
-                if not rest or rest[0] != "Site":
+                if not rest or rest[0].lower() != "site":
                     raise BVHError("expected 'End Site'", path, ln)
                 if not stack or stack[-1] < 0:
                     raise BVHError("End Site outside a joint", path, ln)
