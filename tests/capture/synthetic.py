@@ -130,3 +130,43 @@ def synthetic_take(speech: np.ndarray, sample_rate: float, *, offset_s: float = 
     duration = (rec.size / sr - offset_s) / drift + motion_extra_s
     motion = listener_motion(duration, list(m_ev), fps=fps, seed=seed, sway_deg=sway_deg)
     return SyntheticTake(motion, rec, sr, offset_s, drift, m_ev, cues_a, meta)
+
+
+def insert_sync_moves(motion: Motion, events_s: list[float], joints: list[str],
+                      hold_s: float = 3.5, move_s: float = 0.25, angle_deg: float = 60.0,
+                      seed: int = 0) -> Motion:
+    """Real or procedural idle motion with a held posture before each event and a sharp raise
+    of ``joints`` at it: the figure settles into the pose of the event's frame over 0.6 s,
+    holds it for ``hold_s`` (with a little jitter), then raises the joints with a smooth step
+    of ``move_s`` and lowers them over 1.5 s."""
+    rng = np.random.default_rng(seed)
+    F, fps = motion.n_frames, motion.fps
+    t = np.arange(F) / fps
+    tr = motion.translations.copy()
+    rot = motion.rotations.copy()
+    raise_ = np.zeros(F)
+    for e in events_s:
+        k = min(F - 1, int(np.ceil(e * fps)))
+        # settle into the held pose over 0.6 s, hold it, then the sharp move at e
+        w = 1 - _smoothstep((t - (e - hold_s - 0.6)) / 0.6)  # 1 before settling, 0 in the hold
+        sel = (t >= e - hold_s - 0.6) & (t < e)
+        a = w[sel][:, None]
+        tr[sel] = a[..., None] * tr[sel] + (1 - a[..., None]) * tr[k]
+        rot[sel] = quat.slerp(np.broadcast_to(rot[k], rot[sel].shape), rot[sel], a)
+        raise_ = np.maximum(raise_, _smoothstep((t - e) / move_s)
+                            * (1 - _smoothstep((t - e - 1.0) / 1.5)))
+    sk = motion.skeleton
+    for name in joints:
+        j = sk.index(name)
+        # swing the bone: rotate about an axis across it (not about the bone itself)
+        bone = sk.offsets[sk.children(j)[0]] if sk.children(j) else np.array([0.0, -1.0, 0.0])
+        axis = np.cross(bone, [0.0, 0.0, 1.0])
+        if np.linalg.norm(axis) < 1e-6 * np.linalg.norm(bone):
+            axis = np.cross(bone, [1.0, 0.0, 0.0])
+        axis = axis / np.linalg.norm(axis)
+        swing = quat.from_axis_angle(np.broadcast_to(axis, (F, 3)),
+                                     np.radians(angle_deg) * raise_)
+        rot[:, j] = quat.mul(rot[:, j], swing)
+    jitter = quat.from_rotvec(np.radians(0.03) * rng.standard_normal(rot.shape[:2] + (3,)))
+    rot = quat.mul(rot, jitter)
+    return Motion(motion.skeleton, tr, rot, fps)

@@ -239,3 +239,32 @@ def test_motion_config_thresholds_matter():
     m = listener_motion(30.0, [4.0, 26.0], fps=30.0, seed=5)
     with pytest.raises(CaptureError, match="motion at the start"):
         detect_motion_events(m, MotionEventConfig(hold_s=10.0))
+
+
+# ---------------------------------------------------------------------------- real idle motion
+
+
+def test_events_on_real_idle_motion(reactidle):
+    """Real idle fidgets are not taken for the sync moves inserted around them."""
+    from kinesics.motion.bvh import read_bvh
+    from tests.capture.synthetic import insert_sync_moves
+
+    m = read_bvh(reactidle[0])
+    m = m[: int(60 * m.fps)]
+    ev = [6.013, 53.377]
+    mm = insert_sync_moves(m, ev, ["upper_arm.L", "upper_arm.R"], seed=1)
+    s, e = detect_motion_events(mm)
+    assert s == pytest.approx(ev[0], abs=1 / m.fps)
+    assert e == pytest.approx(ev[1], abs=1 / m.fps)
+
+
+def test_events_on_procedural_idle_motion():
+    procedural = pytest.importorskip("kinesics.motion.procedural")
+    from tests.capture.synthetic import insert_sync_moves
+
+    m = procedural.idle_motion(40.0, fps=60.0, seed=3)
+    ev = [5.51, 34.07]
+    mm = insert_sync_moves(m, ev, ["left_arm", "right_arm"], seed=2)
+    s, e = detect_motion_events(mm)
+    assert s == pytest.approx(ev[0], abs=1 / 60)
+    assert e == pytest.approx(ev[1], abs=1 / 60)

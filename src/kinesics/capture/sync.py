@@ -287,12 +287,19 @@ class MotionEventConfig:
         The still posture must last at least this long before the move (s).
     hold_share : float
         Share of the hold window that must be below the still level (tolerates blips).
-    still_factor : float
-        Still level = ``still_factor`` x the take's median (smoothed) speed.
+    still_factor, still_fraction : float
+        Still level = the larger of ``still_factor`` x the take's median (smoothed) speed and
+        ``still_fraction`` x the move's peak speed: a hold is still compared with the take's
+        typical motion or, for a very quiet actor whose hold is as still as their listening,
+        compared with the sync move itself.
     move_factor : float
         The move's (smoothed) speed must reach ``move_factor`` x the median speed.
     rise_s : float
-        The speed must go from still to the move level within this time (s): "sharp".
+        The speed must go from the still level to the move level within this time (s).
+    strength_fraction : float
+        :func:`detect_motion_events` considers only events whose peak speed reaches this
+        fraction of the strongest event in the same half of the take, so that a small fidget
+        after a quiet moment before the countdown is not taken for the sync move.
     smooth_s : float
         Velocity smoothing for the still/move decision (:func:`motion_speed`); the onset
         itself is timed on the unsmoothed speed.
@@ -303,11 +310,13 @@ class MotionEventConfig:
         whose speed rises linearly).
     """
 
-    hold_s: float = 1.0
+    hold_s: float = 1.5
     hold_share: float = 0.9
     still_factor: float = 1.0
-    move_factor: float = 5.0
+    still_fraction: float = 0.1
+    move_factor: float = 3.0
     rise_s: float = 0.3
+    strength_fraction: float = 0.5
     smooth_s: float = 0.1
     onset_levels: tuple[float, float] = (0.2, 0.5)
 
@@ -319,13 +328,16 @@ def _crossing(t: np.ndarray, s: np.ndarray, i: int, level: float) -> float:
     return float(t[i] + frac * (t[i + 1] - t[i]))
 
 
-def find_motion_events(motion: Motion, config: MotionEventConfig | None = None) -> np.ndarray:
-    """Every hold-then-sharp-move event of a take.
+def motion_event_candidates(motion: Motion, config: MotionEventConfig | None = None
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """Every hold-then-sharp-move event of a take, with its strength.
 
     Returns
     -------
-    ndarray, shape (K,)
+    times_s : ndarray, shape (K,)
         Onset times of the moves in seconds from motion frame 0, ascending.
+    peaks : ndarray, shape (K,)
+        Peak smoothed speed of each move, in multiples of the take's median speed.
     """
     cfg = config or MotionEventConfig()
     lo_f, hi_f = cfg.onset_levels
@@ -334,33 +346,31 @@ def find_motion_events(motion: Motion, config: MotionEventConfig | None = None) 
                            f"{cfg.onset_levels}")
     t, raw = motion_speed(motion)
     _, s = motion_speed(motion, cfg.smooth_s)
+    none = (np.zeros(0), np.zeros(0))
     if s.size < 3:
-        return np.zeros(0)
+        return none
     scale = float(np.median(s))
     if scale <= 0:
         scale = float(np.mean(s))
     if scale <= 0:
-        return np.zeros(0)
+        return none
     fps = motion.fps
     M = s.size
-    still = s <= cfg.still_factor * scale
     high = s >= cfg.move_factor * scale
     n_hold = max(1, int(round(cfg.hold_s * fps)))
     n_rise = max(1, int(round(cfg.rise_s * fps)))
     n_smooth = int(round(cfg.smooth_s * fps / 2)) + 1
-    cs = np.concatenate(([0], np.cumsum(still)))
-    still_idx = np.flatnonzero(still)
     ups = np.flatnonzero(high[1:] & ~high[:-1]) + 1
-    events = []
+    events: dict[float, float] = {}
     for h in ups:
-        k = np.searchsorted(still_idx, h) - 1
-        if k < 0:
-            continue
-        o = int(still_idx[k])  # last still sample before the rise
-        if h - o > n_rise or o + 1 < n_hold:
-            continue
+        peak_s = float(s[h:h + n_rise + 1].max())
+        still_level = max(cfg.still_factor * scale, cfg.still_fraction * peak_s)
+        before = np.flatnonzero(s[max(0, h - n_rise - 1):h] <= still_level)
+        if before.size == 0:
+            continue  # no still moment just before the rise: not sharp out of a hold
+        o = max(0, h - n_rise - 1) + int(before[-1])  # last still sample before the rise
         lo = o + 1 - n_hold
-        if cs[o + 1] - cs[lo] < cfg.hold_share * n_hold:
+        if lo < 0 or np.count_nonzero(s[lo:o + 1] <= still_level) < cfg.hold_share * n_hold:
             continue
         base = float(np.median(raw[lo:o + 1]))
         r0, r1 = max(lo, o - n_smooth), min(M, h + n_rise + n_smooth)
@@ -378,14 +388,21 @@ def find_motion_events(motion: Motion, config: MotionEventConfig | None = None) 
         t_lo = _crossing(t[r0:r1], seg, i_lo, l_lo)
         t_hi = _crossing(t[r0:r1], seg, i_hi - 1, l_hi)
         onset = t_lo - (t_hi - t_lo) * lo_f / (hi_f - lo_f)
-        events.append(onset)
-    return np.unique(np.asarray(events, dtype=float))
+        events[onset] = max(events.get(onset, 0.0), peak_s / scale)
+    times = np.array(sorted(events))
+    return times, np.array([events[x] for x in times])
+
+
+def find_motion_events(motion: Motion, config: MotionEventConfig | None = None) -> np.ndarray:
+    """Onset times ``(K,)`` (s, ascending) of every hold-then-sharp-move event of a take."""
+    return motion_event_candidates(motion, config)[0]
 
 
 def detect_motion_events(motion: Motion,
                          config: MotionEventConfig | None = None) -> tuple[float, float]:
     """Start and end sync events of a take's motion: the first hold-then-sharp-move in the
-    first half of the take and the last one in the second half.
+    first half of the take and the last one in the second half (among the events at least
+    ``strength_fraction`` as strong as the strongest one of that half).
 
     Returns
     -------
@@ -398,9 +415,9 @@ def detect_motion_events(motion: Motion,
         None found at the start or at the end; the message names the end and the stream.
     """
     cfg = config or MotionEventConfig()
-    ev = find_motion_events(motion, cfg)
+    ev, peaks = motion_event_candidates(motion, cfg)
     half = motion.duration_s / 2
-    _, s = motion_speed(motion)
+    _, s = motion_speed(motion, cfg.smooth_s)
     med = float(np.median(s)) if s.size else 0.0
     mx = float(s.max()) if s.size else 0.0
     out = []
@@ -410,13 +427,13 @@ def detect_motion_events(motion: Motion,
                 f"no sync event found in the motion at the {end} of the take "
                 f"({'first' if end == 'start' else 'second'} half of {motion.duration_s:.2f} s; "
                 f"events found at: {', '.join(f'{e:.2f} s' for e in ev) or 'none'}). Expected "
-                f"the actor to hold still for >= {cfg.hold_s} s (speed <= "
-                f"{cfg.still_factor} x median) and then move sharply (speed >= "
-                f"{cfg.move_factor} x median within {cfg.rise_s} s); the take's median speed "
+                f"the actor to hold still for >= {cfg.hold_s} s and then move sharply (speed "
+                f">= {cfg.move_factor} x median within {cfg.rise_s} s); the take's median speed "
                 f"is {med:.4g} and its peak {mx:.4g} figure sizes/s ({mx / med if med else 0:.1f}"
                 " x median). Check the take or adjust MotionEventConfig."
             )
-        e = ev[sel]
+        e, p = ev[sel], peaks[sel]
+        e = e[p >= cfg.strength_fraction * p.max()]
         out.append(float(e[0] if end == "start" else e[-1]))
     return out[0], out[1]
 
