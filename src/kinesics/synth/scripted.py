@@ -80,7 +80,7 @@ def _scenarios() -> dict[str, Scenario]:
     nods = NodRule(fall_st=2.0, fall_window_s=0.3, min_pause_s=0.2, delay_s=0.3,
                    refractory_s=2.5)
     posture = {"split": "two_means", "gap_low": 0.4, "gap_high": 0.6, "hysteresis": 0.1,
-               "smooth_s": 0.0, "delay_s": 0.5, "min_dwell_s": 1.0, "min_voiced_share": 0.2}
+               "smooth_s": 1.0, "delay_s": 0.5, "min_dwell_s": 1.0, "min_voiced_share": 0.2}
     return {
         "interest": Scenario(
             "interest", ("varied", "monotonous"),
@@ -301,7 +301,8 @@ def build_capture(out_dir: str | os.PathLike,
                                                           strict=True)):
             rng = np.random.default_rng(take_seeds[k])
             base, base_info = _base_for_take(base_motion, k, T, fps, rng)
-            motion = realise(sched, base, seed=int(rng.integers(0, 2**31 - 1)))
+            realise_seed = int(rng.integers(0, 2**31 - 1))
+            motion = realise(sched, base, seed=realise_seed)
             if motion.n_frames != T:
                 raise KinesicsError(f"realise gave {motion.n_frames} frames for take {name!r}, "
                                     f"expected {T} (one per feature frame)")
@@ -317,6 +318,7 @@ def build_capture(out_dir: str | os.PathLike,
                 "speech": info,
                 "base_motion": base_info,
                 "seed": int(seed),
+                "realise_seed": realise_seed,
             }
             _write_json(answer_path(tmp, name), answer)
             toml_takes[name] = {"notes": f"scripted listener {resolved.name!r}; known answer in "
@@ -381,7 +383,8 @@ def load_answer(path_or_dir: str | os.PathLike, name: str | None = None):
     meta : dict
         Everything else in the file: ``take``, ``rule`` (a dict, see
         :meth:`ResponseRule.from_dict`), ``speech`` (style segments and pauses when synthetic),
-        ``base_motion``, ``seed``.
+        ``base_motion`` (which base motion and where it was cut, or None), ``seed`` and
+        ``realise_seed`` (the seed given to ``procedural.realise``).
 
     Raises
     ------

@@ -166,8 +166,8 @@ STYLES: dict[str, SpeechStyle] = {
     "neutral": _NEUTRAL,
     # interest scenario: lively vs boring
     "varied": _NEUTRAL.replace(
-        name="varied", f0_base_hz=130.0, accent_st=7.0, accent_prob=0.55, final_st=6.0,
-        declination_st_per_s=1.5, rise_prob=0.2, wander_st=1.5, syllable_rate_hz=4.3,
+        name="varied", f0_base_hz=130.0, accent_st=7.0, accent_prob=0.65, final_st=6.0,
+        declination_st_per_s=1.5, rise_prob=0.2, wander_st=2.0, syllable_rate_hz=4.3,
         level_var_db=4.0, accent_level_db=3.0, level_dbfs=-22.0),
     "monotonous": _NEUTRAL.replace(
         name="monotonous", f0_base_hz=115.0, accent_st=0.4, accent_prob=0.1, final_st=0.4,
