@@ -488,3 +488,5 @@ def test_cli_errors_are_one_line_with_exit_code_2(tmp_path: Path, capsys) -> Non
                  "--fps", "-3"]) == 2
     assert "--fps" in capsys.readouterr().err
     assert not (tmp_path / "x.bvh").exists()
+    assert main(["bvh"]) == 2  # no subcommand: help on stderr
+    assert "convert" in capsys.readouterr().err

@@ -121,6 +121,11 @@ def test_euler_reference_recovers_angles_outside_principal_range(order: str) -> 
     np.testing.assert_allclose(quat.to_euler(q, order, reference=ang + 0.1), ang, atol=1e-9)
 
 
+def test_to_euler_of_a_non_unit_quaternion_is_that_of_its_direction() -> None:
+    q = quat.from_euler(np.array([0.3, -0.4, 1.2]), "ZXY")
+    np.testing.assert_allclose(quat.to_euler(1.7 * q, "ZXY"), [0.3, -0.4, 1.2], atol=1e-12)
+
+
 def test_unknown_euler_order_is_an_error() -> None:
     with pytest.raises(KinesicsError, match="unknown Euler order"):
         quat.from_euler(np.zeros(3), "XXY")

@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import os
+import sys
 import time
 
 from kinesics.cli import progress
@@ -39,7 +40,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     i.set_defaults(func=info_command)
 
     def no_sub(args: argparse.Namespace) -> int:
-        p.print_help()
+        p.print_help(sys.stderr)
         return 2
 
     p.set_defaults(func=no_sub)

@@ -256,7 +256,7 @@ def to_euler(q: np.ndarray, order: str, reference: np.ndarray | None = None) -> 
     order = _check_order(order)
     i, j, k = (_AXIS[c] for c in order)
     s = 1.0 if (j - i) % 3 == 1 else -1.0
-    m = to_matrix(q)
+    m = to_matrix(normalize(q))  # a slightly non-unit q (after blending) must not skew angles
     rik = m[..., i, k]
     ci = np.hypot(m[..., i, i], m[..., i, j])
     b = np.arctan2(s * rik, ci)
