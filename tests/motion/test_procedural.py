@@ -367,3 +367,42 @@ def test_score_nods_by_hand():
     # One-to-one: two detections near one true nod match once.
     assert P.score_nods(np.array([1.0, 1.1]), np.array([1.05]))["n_matched"] == 1
     assert P.score_nods(np.zeros(0), np.zeros(0))["f1"] == 1.0
+
+
+def test_idle_motion_survives_a_bvh_round_trip():
+    """The figure's mixed rotation orders, End Sites and float fps write and read back."""
+    try:
+        from kinesics.motion.bvh import format_bvh, parse_bvh
+    except ImportError:  # pragma: no cover - the BVH writer is another area's
+        pytest.skip("kinesics.motion.bvh.format_bvh is not available yet")
+    m = P.idle_motion(3.0, 29.97, seed=9)
+    back = parse_bvh(format_bvh(m))
+    assert back.skeleton.topology_difference(m.skeleton) is None
+    assert back.skeleton.channels == m.skeleton.channels
+    np.testing.assert_allclose(back.skeleton.offsets, m.skeleton.offsets, atol=1e-6)
+    np.testing.assert_allclose(back.skeleton.end_site_offsets, m.skeleton.end_site_offsets,
+                               atol=1e-6)
+    assert back.n_frames == m.n_frames and back.fps == pytest.approx(29.97, rel=1e-6)
+    assert np.degrees(quat.angle_between(back.rotations, m.rotations)).max() < 1e-4
+    np.testing.assert_allclose(back.translations, m.translations, atol=2e-6)
+    np.testing.assert_allclose(back.end_site_positions(), m.end_site_positions(), atol=1e-5)
+
+
+def test_nod_riding_on_a_posture_transition_is_found():
+    """A nod that starts as the figure leaves a lean is found: head pitch is measured on the
+    upper torso (a whole-body lean is not a nod) and high-passed by a top-hat (a running
+    median would halve the nod); the transitions alone are not nods."""
+    fps = 30.0
+    n = int(20 * fps)
+    t = np.arange(n) / fps
+    posture = np.where(t < 10.0, 1, 0).astype(np.int8)
+    posture[t >= 15.0] = -1
+    with_nod = P.BehaviourSchedule(fps, posture, [10.05], np.zeros(n, bool))
+    m = P.realise(with_nod, seed=0, double_nod_share=0.0)
+    det = P.detect_nods(m)
+    assert len(det) == 1 and abs(det[0] - 10.05) < 0.2
+    sig = P.nod_signal(m)
+    assert sig[int(10 * fps):int(11 * fps)].max() > 7 * DEG  # most of the 12-degree nod
+    without = P.realise(P.BehaviourSchedule(fps, posture, [], np.zeros(n, bool)), seed=0)
+    assert len(P.detect_nods(without)) == 0
+    assert P.nod_signal(without).max() < 3 * DEG

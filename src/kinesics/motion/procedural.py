@@ -441,7 +441,7 @@ def _layer_rotvecs(bm: BodyMap, n_joints: int, t: np.ndarray, fps: float,
     for j in upper:
         rv[:, j] += np.outer((5.0 * li * w_in + 1.0 * sl * w_sl) / len(upper), L)
     neck_pitch = 3.0 * li * w_in + 3.0 * sl * w_sl
-    head_pitch_ = 2.0 * li * w_in + 8.0 * sl * w_sl
+    head_pitch_ = 2.0 * li * w_in + 4.0 * sl * w_sl
     if bm.neck:
         for j in bm.neck:
             rv[:, j] += np.outer(neck_pitch / len(bm.neck), L)

@@ -4,10 +4,12 @@ Used to score generated motion against a known answer (a scripted listener's sch
 
 - :func:`posture_signal`: forward lean of the head relative to the hips, radians, in the
   character's own facing frame (positive = head ahead of the hips).
-- :func:`head_pitch` / :func:`nod_signal`: head pitch (positive = looking down) and its
-  high-passed version. The high pass subtracts a running *median* over ``window_s``: a median
-  follows monotone changes exactly (a posture transition leaves nothing), while a bump shorter
-  than half the window (a nod) stands out in full.
+- :func:`head_pitch` / :func:`nod_signal`: head pitch (positive = looking down) relative to
+  the upper torso, and its high-passed version, the white *top-hat* (signal minus its grey
+  opening over ``window_s``): the opening follows monotone changes exactly (a posture
+  transition leaves nothing) and cuts off every peak narrower than the window, so a nod stands
+  out at its full height even on a sloping background. (A running median does the same on
+  flat ground but loses nods that ride on a posture transition.)
 - :func:`classify_posture`, :func:`fit_posture_thresholds`, :func:`posture_agreement`: posture
   states from the signal and agreement with a known answer.
 - :func:`detect_nods`, :func:`score_nods`: nod onset times and precision / recall / F1 within a
@@ -21,7 +23,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from scipy.ndimage import median_filter
+from scipy.ndimage import grey_opening
 from scipy.signal import find_peaks
 
 from kinesics.errors import KinesicsError
@@ -67,31 +69,39 @@ def posture_signal(motion: Motion, joint_map: JointMap = None) -> np.ndarray:
     return np.arctan2(np.sum(d * fw, axis=1), d @ bm.up)
 
 
-def head_pitch(motion: Motion, joint_map: JointMap = None) -> np.ndarray:
+def head_pitch(motion: Motion, joint_map: JointMap = None, relative: bool = True) -> np.ndarray:
     """Head pitch per frame, radians, positive when looking down.
 
-    The head's rest forward direction, rotated by the head's global rotation: its angle below
-    the horizontal.
+    The head's rest forward direction, rotated by the head's global rotation, measured in the
+    sagittal frame of the upper torso (its rotated rest forward and up) when ``relative`` (the
+    default: a nod is the head moving on the body, and a whole-torso lean is not a nod), else
+    against the world horizontal.
     """
     bm = find_body_map(motion.skeleton, joint_map)
     _, rot = motion.forward_kinematics()
     v = quat.rotate(rot[:, bm.head], bm.forward)
-    return -np.arcsin(np.clip(v @ bm.up, -1.0, 1.0))
+    if not relative:
+        return -np.arcsin(np.clip(v @ bm.up, -1.0, 1.0))
+    top = rot[:, bm.torso[-1]]
+    f = quat.rotate(top, bm.forward)
+    u = quat.rotate(top, bm.up)
+    return np.arctan2(-np.sum(v * u, axis=1), np.sum(v * f, axis=1))
 
 
-def nod_signal(motion: Motion, joint_map: JointMap = None, window_s: float = 2.0) -> np.ndarray:
-    """High-passed head pitch ``(F,)`` in radians: pitch minus its running median over
-    ``window_s`` seconds (see the module notes); positive bumps are nods."""
+def nod_signal(motion: Motion, joint_map: JointMap = None, window_s: float = 1.0) -> np.ndarray:
+    """High-passed head pitch ``(F,)`` in radians, >= 0: pitch minus its grey opening over
+    ``window_s`` seconds (white top-hat, see the module notes); peaks narrower than the window
+    (nods, 0.4-0.9 s) keep their height, slower changes vanish."""
     if not (np.isfinite(window_s) and window_s > 0):
         raise KinesicsError(f"window_s must be a positive number, got {window_s!r}")
     p = head_pitch(motion, joint_map)
     w = max(3, int(round(window_s * motion.fps)) | 1)
-    return p - median_filter(p, size=w, mode="nearest")
+    return p - grey_opening(p, size=w, mode="nearest")
 
 
 def detect_nods(motion: Motion, joint_map: JointMap = None, *,
                 min_peak_rad: float = 6.0 * _DEG, min_separation_s: float = 0.8,
-                window_s: float = 2.0) -> np.ndarray:
+                window_s: float = 1.0) -> np.ndarray:
     """Nod onset times ``(K,)`` in seconds.
 
     A nod is a peak of :func:`nod_signal` of at least ``min_peak_rad``; peaks closer than
