@@ -301,8 +301,10 @@ class MotionEventConfig:
         fraction of the strongest event in the same half of the take, so that a small fidget
         after a quiet moment before the countdown is not taken for the sync move.
     smooth_s : float
-        Velocity smoothing for the still/move decision (:func:`motion_speed`); the onset
-        itself is timed on the unsmoothed speed.
+        Velocity smoothing for the still/move decision (:func:`motion_speed`).
+    onset_smooth_s : float
+        The lighter smoothing of the speed the onset is timed on (only acts from about 60 fps
+        up, where per-frame jitter would otherwise move the level crossings).
     onset_levels : tuple of float
         The onset is found by extending the rising edge, through the points where the
         per-frame speed crosses these two fractions of the way from the hold's median level to
@@ -318,6 +320,7 @@ class MotionEventConfig:
     rise_s: float = 0.3
     strength_fraction: float = 0.5
     smooth_s: float = 0.1
+    onset_smooth_s: float = 0.025
     onset_levels: tuple[float, float] = (0.2, 0.5)
 
 
@@ -344,7 +347,7 @@ def motion_event_candidates(motion: Motion, config: MotionEventConfig | None = N
     if not 0 < lo_f < hi_f < 1:
         raise CaptureError(f"onset_levels must be two fractions 0 < a < b < 1, got "
                            f"{cfg.onset_levels}")
-    t, raw = motion_speed(motion)
+    t, raw = motion_speed(motion, cfg.onset_smooth_s)
     _, s = motion_speed(motion, cfg.smooth_s)
     none = (np.zeros(0), np.zeros(0))
     if s.size < 3:
