@@ -266,7 +266,7 @@ def _frames_for(seconds: float, fps: float) -> tuple[int, float]:
 
 # ---------------------------------------------------------------------- the idle figure
 
-def _idle_curves(t: np.ndarray, seed: int, st: dict[str, float],
+def _idle_curves(t: np.ndarray, fps: float, seed: int, st: dict[str, float],
                  fidget_gate: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Joint angle curves ``name -> (F, 3)`` (radians about the rest X, Y, Z axes) and the
     desired root position ``(F, 3)`` of the idle figure (posture, nods and arm fidgets excluded:
@@ -300,7 +300,6 @@ def _idle_curves(t: np.ndarray, seed: int, st: dict[str, float],
     amp = r.uniform(0.5, 1.0, len(ev)) * np.where(r.random(len(ev)) < 0.2, 0.0, 1.0)
     states = np.concatenate(([0.0], side * amp))
     target = states[np.searchsorted(ev, t, side="right")]
-    fps = 1.0 / (t[1] - t[0]) if F > 1 else 30.0
     shift = 0.03 * _smooth_steps(target, fps, 1.6)
     shift += 0.004 * _noise(r, t, 2.5, D)
     shift += 0.015 * fidget_gate * _noise(r, t, 1.2, D) * st["fidget"]
@@ -597,7 +596,7 @@ def _procedural(t: np.ndarray, fps: float, seed: int, st: dict[str, float],
                 posture: np.ndarray, nods: np.ndarray, fidget: np.ndarray) -> Motion:
     sk = standing_skeleton()
     gate = _smooth_steps(fidget.astype(float), fps, 0.5)
-    ang, root = _idle_curves(t, seed, st, gate)
+    ang, root = _idle_curves(t, fps, seed, st, gate)
     m = _assemble(sk, fps, ang, root)
     bm = find_body_map(sk)
     rv = _layer_rotvecs(bm, sk.n_joints, t, fps, posture, nods, fidget, seed, st)
@@ -774,6 +773,10 @@ def realise(schedule: BehaviourSchedule, base: Motion | None = None, seed: int =
     bm = find_body_map(base.skeleton, joint_map)
     if abs(base.fps - fps) > 1e-9 * fps:
         base = base.resample(fps)
+    try:
+        start_s = float(start_s)
+    except (TypeError, ValueError):
+        raise KinesicsError(f"start_s must be a number of seconds, got {start_s!r}") from None
     if not (np.isfinite(start_s) and start_s >= 0):
         raise KinesicsError(f"start_s must be a finite number >= 0, got {start_s!r}")
     m = _fit_length(base, n, st["loop_crossfade_s"], int(round(start_s * fps)))
