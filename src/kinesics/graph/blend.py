@@ -1,0 +1,108 @@
+"""Root alignment (heading + floor translation) and transition blend clips."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kinesics.graph.features import heading, rotate_y, yaw_quat
+from kinesics.motion import quat
+
+
+def smoothstep(k: int) -> np.ndarray:
+    """Blend weights ``(k,)`` towards the destination: ``3 s^2 - 2 s^3`` at ``s = (t+1)/(k+1)``.
+
+    Strictly inside (0, 1) and symmetric, so neither the first nor the last blend frame repeats
+    a source or destination frame.
+    """
+    s = np.arange(1, k + 1) / (k + 1)
+    return s * s * (3.0 - 2.0 * s)
+
+
+def alignment(root_pos: np.ndarray, root_rot: np.ndarray, a: np.ndarray,
+              b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid floor transforms that put frame ``b``'s root onto frame ``a``'s root.
+
+    Parameters
+    ----------
+    root_pos : ndarray, shape (F, 3)
+    root_rot : ndarray, shape (F, 4)
+    a, b : ndarray of int, shape (n,)
+
+    Returns
+    -------
+    yaw : ndarray, shape (n,)
+        Rotation about +Y (radians).
+    shift : ndarray, shape (n, 2)
+        Floor translation ``(x, z)``, applied after the rotation: a point ``p`` of ``b``'s take
+        maps to ``rotate_y(p, yaw) + (shift_x, 0, shift_z)``.
+    """
+    yaw = heading(root_rot[a]) - heading(root_rot[b])
+    yaw = (yaw + np.pi) % (2 * np.pi) - np.pi
+    moved = rotate_y(root_pos[b], yaw)
+    shift = (root_pos[a] - moved)[:, [0, 2]]
+    return yaw, shift
+
+
+def apply_transform(translations: np.ndarray, rotations: np.ndarray, yaw: float,
+                    shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Frames with the root turned by ``yaw`` about +Y and moved by ``shift (x, z)``.
+
+    Parameters
+    ----------
+    translations : ndarray, shape (F, J, 3)
+    rotations : ndarray, shape (F, J, 4)
+
+    Returns
+    -------
+    translations, rotations : new arrays of the same shapes.
+    """
+    t = np.array(translations)
+    r = np.array(rotations)
+    if yaw != 0.0 or shift[0] != 0.0 or shift[1] != 0.0:
+        c, s = np.cos(yaw), np.sin(yaw)
+        x, z = translations[:, 0, 0], translations[:, 0, 2]
+        t[:, 0, 0] = c * x + s * z + shift[0]
+        t[:, 0, 2] = -s * x + c * z + shift[1]
+        if yaw != 0.0:
+            r[:, 0] = quat.mul(yaw_quat(yaw), rotations[:, 0])
+    return t, r
+
+
+def compose(yaw1: float, shift1: np.ndarray, yaw2: float,
+            shift2: np.ndarray) -> tuple[float, np.ndarray]:
+    """The transform ``T1 o T2`` (apply ``T2`` first), each given as ``(yaw, shift (x, z))``."""
+    c, s = np.cos(yaw1), np.sin(yaw1)
+    sx = c * shift2[0] + s * shift2[1] + shift1[0]
+    sz = -s * shift2[0] + c * shift2[1] + shift1[1]
+    yaw = (yaw1 + yaw2 + np.pi) % (2 * np.pi) - np.pi
+    return float(yaw), np.array([sx, sz])
+
+
+def blend_clip(translations: np.ndarray, rotations: np.ndarray, src: int, dst: int, k: int,
+               yaw: float, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` blend frames of a transition from frame ``src`` to frame ``dst``.
+
+    Source frames ``src .. src+k-1`` are mixed with destination frames ``dst-k .. dst-1``, the
+    destination's root first moved by the edge's alignment ``(yaw, shift)``; the weight of the
+    destination rises by :func:`smoothstep`. Rotations are slerped, translations (root and
+    non-root translation channels) interpolated linearly. Playback continues at frame ``dst``
+    (in the aligned frame).
+
+    Parameters
+    ----------
+    translations : ndarray, shape (F, J, 3)
+        The frame store's translations.
+    rotations : ndarray, shape (F, J, 4)
+        The frame store's rotations.
+
+    Returns
+    -------
+    translations : ndarray, shape (k, J, 3)
+    rotations : ndarray, shape (k, J, 4)
+    """
+    t0, r0 = translations[src:src + k], rotations[src:src + k]
+    t1, r1 = apply_transform(translations[dst - k:dst], rotations[dst - k:dst], yaw, shift)
+    w = smoothstep(k)
+    t = t0 + w[:, None, None] * (t1 - t0)
+    r = quat.slerp(r0, r1, w[:, None])
+    return t, r

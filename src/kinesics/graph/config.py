@@ -1,0 +1,130 @@
+"""Parameters of motion-graph construction."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from kinesics.errors import GraphError
+
+
+@dataclass(frozen=True)
+class GraphConfig:
+    """How a motion graph is built. Every length is in seconds or relative to the data.
+
+    Parameters
+    ----------
+    blend_s : float
+        Length of a transition's blend clip in seconds; ``blend_frames = max(2, round(blend_s *
+        fps))``.
+    min_clip_s : float
+        Minimum time between two nodes of one take (nodes closer than this are not created;
+        the better transition wins), so every continuation clip lasts at least this long.
+    exclude_s : float
+        No transition between two frames of the same take less than this many seconds apart
+        ("nearly the same place").
+    threshold_quantile : float
+        The transition threshold is ``threshold_factor`` times this quantile of the per-frame
+        nearest-neighbour distances (each sampled frame's distance to its most similar frame
+        outside its own exclusion window). Unit-free: it follows the data's own distances.
+    threshold_factor : float
+        Multiplier on that quantile.
+    threshold_neighbours : str
+        ``"per_kind"`` (default): with several takes there are two thresholds, one for pairs
+        across takes (from each sampled frame's nearest neighbour in the other takes) and one
+        for pairs within a take (nearest neighbour in its own take, outside the exclusion
+        window), so that takes get connected although idle motion has near-duplicates within a
+        take that would set a single threshold far lower. ``"any"``: one threshold from the
+        nearest neighbour anywhere (always so for a single take).
+    threshold_sample : int
+        How many evenly spaced frames the nearest-neighbour distances are measured on.
+    velocity_time_s : float or None
+        Time constant ``tau`` weighting velocity differences: a velocity difference ``dv`` counts
+        like a pose difference ``tau * dv`` (the drift it causes over ``tau``). Default
+        ``blend_s / 2``.
+    position_weight : float
+        Weight of translation terms (root height, root velocity in the heading frame, non-root
+        translation channels), measured relative to half the skeleton size.
+    joint_weights : dict of str to float, optional
+        Per-joint weight overrides by joint name (the defaults are each joint's share of bone
+        length that hangs below it, see :func:`kinesics.graph.features.default_joint_weights`).
+    max_transitions_per_node : int
+        At most this many outgoing transition edges per node (the lowest-distance ones).
+    block_size : int
+        Frames per block side in the distance pass (memory ~ ``4 * block_size**2`` bytes).
+    dtype : str
+        ``"float32"`` (fast GEMM screen) or ``"float64"``.
+    screen_rank_tol : float
+        The screen's embedding is projected onto the directions whose variance exceeds this
+        fraction of the largest (an orthogonal projection: distances change by at most that
+        order and never grow, so the screen stays a lower bound of the exact distance).
+    """
+
+    blend_s: float = 0.33
+    min_clip_s: float = 0.5
+    exclude_s: float = 2.0
+    threshold_quantile: float = 0.5
+    threshold_factor: float = 1.0
+    threshold_neighbours: str = "per_kind"
+    threshold_sample: int = 1024
+    velocity_time_s: float | None = None
+    position_weight: float = 1.0
+    joint_weights: dict[str, float] | None = field(default=None, hash=False)
+    max_transitions_per_node: int = 8
+    block_size: int = 4096
+    dtype: str = "float32"
+    screen_rank_tol: float = 1e-9
+
+    def __post_init__(self) -> None:
+        def positive(name: str, allow_zero: bool = False) -> None:
+            v = getattr(self, name)
+            ok = isinstance(v, int | float) and (v >= 0 if allow_zero else v > 0)
+            if not ok:
+                raise GraphError(f"GraphConfig.{name} must be a positive number, got {v!r}")
+
+        for name in ("blend_s", "threshold_factor", "position_weight"):
+            positive(name)
+        for name in ("min_clip_s", "exclude_s"):
+            positive(name, allow_zero=True)
+        if not 0.0 < float(self.threshold_quantile) <= 1.0:
+            raise GraphError("GraphConfig.threshold_quantile must be in (0, 1], got "
+                             f"{self.threshold_quantile!r}")
+        if self.velocity_time_s is not None:
+            positive("velocity_time_s", allow_zero=True)
+        for name in ("threshold_sample", "max_transitions_per_node", "block_size"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise GraphError(f"GraphConfig.{name} must be a positive integer, got {v!r}")
+        if self.threshold_neighbours not in ("per_kind", "any"):
+            raise GraphError("GraphConfig.threshold_neighbours must be 'per_kind' or 'any', "
+                             f"got {self.threshold_neighbours!r}")
+        if not 0.0 <= float(self.screen_rank_tol) < 1.0:
+            raise GraphError("GraphConfig.screen_rank_tol must be in [0, 1), got "
+                             f"{self.screen_rank_tol!r}")
+        if self.dtype not in ("float32", "float64"):
+            raise GraphError(f"GraphConfig.dtype must be 'float32' or 'float64', got "
+                             f"{self.dtype!r}")
+        if self.joint_weights is not None:
+            for k, v in self.joint_weights.items():
+                if not isinstance(v, int | float) or v < 0:
+                    raise GraphError(f"joint weight of {k!r} must be a number >= 0, got {v!r}")
+
+    @property
+    def tau_s(self) -> float:
+        """The velocity time constant in seconds."""
+        return self.blend_s / 2 if self.velocity_time_s is None else float(self.velocity_time_s)
+
+    def blend_frames(self, fps: float) -> int:
+        """Blend length in frames at ``fps``."""
+        return max(2, int(round(self.blend_s * fps)))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable form (for graph files)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> GraphConfig:
+        """Inverse of :meth:`to_dict`; unknown keys are ignored."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})

@@ -1,0 +1,250 @@
+"""The MotionGraph: frame store, nodes, edges, edge clips, and its file format."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+from kinesics.errors import ModelFileError
+from kinesics.fileio import load_archive, require, save_archive
+from kinesics.graph.blend import blend_clip
+from kinesics.motion.motion import Motion
+from kinesics.motion.skeleton import Skeleton
+
+CONTINUATION = 0
+TRANSITION = 1
+FILE_KIND = "graph"
+FILE_VERSION = 1
+
+
+class MotionGraph:
+    """A motion graph over a frame store of one or more takes.
+
+    A node is a frame of the store: "the next frame to play". An edge from node ``n`` plays a
+    clip and arrives at node ``m``:
+
+    - a continuation edge (kind 0) plays the store frames ``node_frame[n] .. node_frame[m]-1``
+      of the take (the next node along it);
+    - a transition edge (kind 1) plays ``blend_frames`` blend frames that mix the source frames
+      ``node_frame[n] ..`` with the destination frames ``.. node_frame[m]-1``; the destination
+      is first moved by the edge's alignment ``(edge_yaw, edge_shift)`` so its root continues
+      the source's (see :func:`kinesics.graph.blend.blend_clip`).
+
+    Attributes
+    ----------
+    skeleton : Skeleton
+    fps : float
+    take_names : tuple of str
+    take_offsets : ndarray of int, shape (T + 1,)
+        Take ``t`` is frame-store rows ``[take_offsets[t], take_offsets[t + 1])``.
+    frames : Motion
+        The frame store: all takes concatenated on the graph skeleton.
+    node_frame : ndarray of int, shape (N,)
+        Store frame of each node, increasing.
+    edge_src, edge_dst : ndarray of int, shape (E,)
+        Edges, sorted by source node (continuation first, then transitions by distance).
+    edge_kind : ndarray of int8, shape (E,)
+        0 continuation, 1 transition.
+    edge_distance : ndarray, shape (E,)
+        Frame distance ``D`` of a transition (0 for continuations).
+    edge_frames : ndarray of int, shape (E,)
+        Number of frames the edge's clip plays.
+    edge_yaw : ndarray, shape (E,)
+        Heading change (radians about +Y) of a transition's destination (0 for continuations).
+    edge_shift : ndarray, shape (E, 2)
+        Floor translation ``(x, z)`` of a transition's destination, after the yaw.
+    blend_frames : int
+        Length of every transition's blend clip.
+    stats : dict
+        Build statistics (frames, nodes, edges, share kept, seconds, threshold, ...).
+    config : dict
+        The :class:`GraphConfig` the graph was built with, as a dict.
+    """
+
+    def __init__(self, *, frames: Motion, take_names: tuple[str, ...], take_offsets: np.ndarray,
+                 node_frame: np.ndarray, edge_src: np.ndarray, edge_dst: np.ndarray,
+                 edge_kind: np.ndarray, edge_distance: np.ndarray, edge_yaw: np.ndarray,
+                 edge_shift: np.ndarray, blend_frames: int, stats: dict[str, Any] | None = None,
+                 config: dict[str, Any] | None = None):
+        self.frames = frames
+        self.skeleton: Skeleton = frames.skeleton
+        self.fps = float(frames.fps)
+        self.take_names = tuple(take_names)
+        self.take_offsets = np.asarray(take_offsets, dtype=np.int64)
+        self.node_frame = np.asarray(node_frame, dtype=np.int64)
+        order = np.lexsort((edge_distance, edge_kind, edge_src))
+        self.edge_src = np.asarray(edge_src, dtype=np.int64)[order]
+        self.edge_dst = np.asarray(edge_dst, dtype=np.int64)[order]
+        self.edge_kind = np.asarray(edge_kind, dtype=np.int8)[order]
+        self.edge_distance = np.asarray(edge_distance, dtype=float)[order]
+        self.edge_yaw = np.asarray(edge_yaw, dtype=float)[order]
+        self.edge_shift = np.asarray(edge_shift, dtype=float).reshape(-1, 2)[order]
+        self.blend_frames = int(blend_frames)
+        self.edge_frames = np.where(
+            self.edge_kind == CONTINUATION,
+            self.node_frame[self.edge_dst] - self.node_frame[self.edge_src],
+            self.blend_frames,
+        ).astype(np.int64)
+        self.stats = dict(stats or {})
+        self.config = dict(config or {})
+        N = self.node_frame.shape[0]
+        self._out_start = np.searchsorted(self.edge_src, np.arange(N + 1)).astype(np.int64)
+        self._continuation = np.full(N, -1, dtype=np.int64)
+        cont = np.flatnonzero(self.edge_kind == CONTINUATION)
+        self._continuation[self.edge_src[cont]] = cont
+        self.node_take = np.searchsorted(self.take_offsets, self.node_frame, side="right") - 1
+        self._trans = np.ascontiguousarray(frames.translations)
+        self._rots = np.ascontiguousarray(frames.rotations)
+        self._clip_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._edge_list: list[np.ndarray] = [np.arange(self._out_start[n],
+                                                       self._out_start[n + 1])
+                                             for n in range(N)]
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def n_nodes(self) -> int:
+        """Number of nodes ``N``."""
+        return int(self.node_frame.shape[0])
+
+    @property
+    def n_edges(self) -> int:
+        """Number of edges ``E``."""
+        return int(self.edge_src.shape[0])
+
+    def out_edges(self, node: int) -> np.ndarray:
+        """Ids of the edges leaving ``node`` (continuation first, then transitions by ``D``)."""
+        return self._edge_list[node]
+
+    def continuation_of(self, node: int) -> int:
+        """The continuation edge leaving ``node``, or ``-1`` (last node of its take)."""
+        return int(self._continuation[node])
+
+    def edge_clip(self, e: int) -> tuple[np.ndarray, np.ndarray]:
+        """Raw clip of edge ``e`` in the source take's coordinates (read-only arrays).
+
+        Returns
+        -------
+        translations : ndarray, shape (edge_frames[e], J, 3)
+        rotations : ndarray, shape (edge_frames[e], J, 4)
+        """
+        e = int(e)
+        if self.edge_kind[e] == CONTINUATION:
+            f0 = self.node_frame[self.edge_src[e]]
+            f1 = self.node_frame[self.edge_dst[e]]
+            return self._trans[f0:f1], self._rots[f0:f1]
+        clip = self._clip_cache.get(e)
+        if clip is None:
+            t, r = blend_clip(self._trans, self._rots, int(self.node_frame[self.edge_src[e]]),
+                              int(self.node_frame[self.edge_dst[e]]), self.blend_frames,
+                              float(self.edge_yaw[e]), self.edge_shift[e])
+            t.setflags(write=False)
+            r.setflags(write=False)
+            clip = (t, r)
+            self._clip_cache[e] = clip
+        return clip
+
+    def edge_motion(self, e: int) -> Motion:
+        """The frames edge ``e`` plays, as a Motion in the source take's coordinates."""
+        t, r = self.edge_clip(e)
+        return Motion(self.skeleton, t, r, self.fps)
+
+    def precompute_blends(self) -> None:
+        """Compute and cache every transition's blend clip now (else done on first use)."""
+        for e in np.flatnonzero(self.edge_kind == TRANSITION):
+            self.edge_clip(int(e))
+
+    def __repr__(self) -> str:
+        n_t = int(np.sum(self.edge_kind == TRANSITION))
+        return (f"MotionGraph({self.frames.n_frames} frames, {len(self.take_names)} takes, "
+                f"{self.n_nodes} nodes, {self.n_edges - n_t} continuation + {n_t} transition "
+                "edges)")
+
+    # ------------------------------------------------------------------ file format
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the graph to one versioned file (npz + JSON header, no pickle), atomically."""
+        sk = self.skeleton
+        arrays = {
+            "sk_names": np.array(sk.names, dtype=str),
+            "sk_parents": sk.parents,
+            "sk_offsets": sk.offsets,
+            "sk_channels": np.array([" ".join(c) for c in sk.channels], dtype=str),
+            "sk_end_parents": sk.end_site_parents,
+            "sk_end_offsets": sk.end_site_offsets,
+            "sk_position_absolute": np.array(sk.position_absolute, dtype=bool),
+            "take_names": np.array(self.take_names, dtype=str),
+            "take_offsets": self.take_offsets,
+            "frames_translations": self.frames.translations,
+            "frames_rotations": self.frames.rotations,
+            "node_frame": self.node_frame,
+            "edge_src": self.edge_src,
+            "edge_dst": self.edge_dst,
+            "edge_kind": self.edge_kind,
+            "edge_distance": self.edge_distance,
+            "edge_yaw": self.edge_yaw,
+            "edge_shift": self.edge_shift,
+        }
+        meta = {"fps": self.fps, "blend_frames": self.blend_frames, "stats": self.stats,
+                "config": self.config}
+        save_archive(path, FILE_KIND, FILE_VERSION, meta, arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> MotionGraph:
+        """Read a graph written by :meth:`save`.
+
+        Raises
+        ------
+        ModelFileError
+            Missing, truncated, damaged, foreign or unknown-version file.
+        """
+        meta, z, _ = load_archive(path, FILE_KIND, (FILE_VERSION,))
+        names = ["sk_names", "sk_parents", "sk_offsets", "sk_channels", "sk_end_parents",
+                 "sk_end_offsets", "sk_position_absolute", "take_names", "take_offsets",
+                 "frames_translations", "frames_rotations", "node_frame", "edge_src",
+                 "edge_dst", "edge_kind", "edge_distance", "edge_yaw", "edge_shift"]
+        require(z, path, names)
+        try:
+            sk = Skeleton(
+                names=tuple(str(n) for n in z["sk_names"]),
+                parents=z["sk_parents"], offsets=z["sk_offsets"],
+                channels=tuple(tuple(str(c).split()) for c in z["sk_channels"]),
+                end_site_parents=z["sk_end_parents"], end_site_offsets=z["sk_end_offsets"],
+                position_absolute=tuple(bool(x) for x in z["sk_position_absolute"]),
+            )
+            frames = Motion(sk, z["frames_translations"], z["frames_rotations"],
+                            float(meta["fps"]))
+            F = frames.n_frames
+            N = z["node_frame"].shape[0]
+            offs = z["take_offsets"]
+            E = z["edge_src"].shape[0]
+            problems = []
+            if offs.ndim != 1 or offs.shape[0] != len(z["take_names"]) + 1 or offs[0] != 0 \
+                    or offs[-1] != F or np.any(np.diff(offs) < 0):
+                problems.append("take offsets do not match the frames")
+            if N and (np.any(z["node_frame"] < 0) or np.any(z["node_frame"] >= F)
+                      or np.any(np.diff(z["node_frame"]) <= 0)):
+                problems.append("node frames out of range")
+            for n in ("edge_dst", "edge_kind", "edge_distance", "edge_yaw"):
+                if z[n].shape != (E,):
+                    problems.append(f"{n} has the wrong shape")
+            if z["edge_shift"].shape != (E, 2):
+                problems.append("edge_shift has the wrong shape")
+            if E and (np.any(z["edge_src"] < 0) or np.any(z["edge_src"] >= N)
+                      or np.any(z["edge_dst"] < 0) or np.any(z["edge_dst"] >= N)):
+                problems.append("edges point to missing nodes")
+            if E and not np.all(np.isin(z["edge_kind"], (CONTINUATION, TRANSITION))):
+                problems.append("unknown edge kinds")
+            bf = int(meta["blend_frames"])
+            if problems:
+                raise ModelFileError(f"{path}: damaged graph file: {'; '.join(problems)}")
+            return cls(frames=frames, take_names=tuple(str(n) for n in z["take_names"]),
+                       take_offsets=offs, node_frame=z["node_frame"], edge_src=z["edge_src"],
+                       edge_dst=z["edge_dst"], edge_kind=z["edge_kind"],
+                       edge_distance=z["edge_distance"], edge_yaw=z["edge_yaw"],
+                       edge_shift=z["edge_shift"], blend_frames=bf,
+                       stats=meta.get("stats"), config=meta.get("config"))
+        except ModelFileError:
+            raise
+        except Exception as exc:  # any inconsistency in a file that passed the header check
+            raise ModelFileError(f"{path}: damaged graph file ({exc})") from None
