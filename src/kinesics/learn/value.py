@@ -190,7 +190,7 @@ def matrix_powers(P: np.ndarray, powers: np.ndarray) -> np.ndarray:
 
 def match_values(levels: np.ndarray, combinations: np.ndarray, start: np.ndarray,
                  stop: np.ndarray) -> np.ndarray:
-    """``V0[e, f]``: mean over frames ``[start_e, stop_e)`` of the share of dims where ``f`` matches.
+    """``V0[e, f]``: mean over frames ``[start_e, stop_e)`` of the share of dims ``f`` matches.
 
     Parameters
     ----------
@@ -303,6 +303,7 @@ class ValueFunction:
         combinations = np.asarray(combinations, dtype=np.int64)
         self.n_combinations_ = len(combinations)
         self.V0_ = match_values(levels, combinations, table.motion_start, table.motion_stop)
+        self.V0_base_ = self.V0_.copy()  # before any refinement
         self.P_ = feature_transition_matrix(feature_index, self.n_combinations_, groups,
                                             self.prior)
         self._prepare(table)
