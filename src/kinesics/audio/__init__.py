@@ -12,6 +12,7 @@ from kinesics.audio.prosody import (
     ProsodyConfig,
     describe_latency,
     extract_features,
+    features_and_frames,
     no_pitch_value,
     prosody_frames,
 )
@@ -26,6 +27,7 @@ __all__ = [
     "StreamingExtractor",
     "describe_latency",
     "extract_features",
+    "features_and_frames",
     "n_frames_for",
     "no_pitch_value",
     "prosody_frames",

@@ -22,6 +22,9 @@ defined as the same thing: Praat run on **fixed, overlapping segments on a fixed
   ``[lookahead, lookahead + hop)``: that is the latency of the features, the same offline and
   live. A streaming extractor emits a frame as soon as the audio reaches its time.
 * Segments never depend on how the audio arrived, so the stream gives bit-identical values.
+* Praat calls a frame silent when its peak is below 3% of the peak of the whole sound it was
+  given. Here that reference is the loudest segment of the last 30 s (causal), not the
+  segment's own peak, so a segment of faint noise in a pause is not taken for voice.
 * Audio sampled above ``2 * analysis_rate_hz`` is low-pass filtered and decimated by an integer
   factor inside each segment (48 kHz -> 16 kHz), which makes Praat 2-3 times faster and changes
   pitch by ~0.01% (median) on speech; intensity then ignores energy above the new Nyquist
@@ -71,6 +74,8 @@ PRAAT_LOCK = threading.Lock()
 _PERIODS_PER_WINDOW = 3.0  # Praat's standard for to_pitch_ac (window = 3 / pitch floor)
 _INTENSITY_WINDOW = 6.4  # Praat's intensity window is 6.4 / minimum pitch long (3.2 effective)
 _INTENSITY_CENTRE_DB = 60.0  # shift for numerically safe sums of squares
+_SILENCE_THRESHOLD = 0.03  # Praat's standard, relative to the loudest recent audio
+_PEAK_MEMORY_S = 30.0  # how long a loud moment sets the silence level
 
 
 @dataclass(frozen=True)
@@ -273,6 +278,8 @@ class _Segments:
         self.medians = [math.nan]  # log2 median (shifted) after segment k; index 0 = none
         self.median_base = 0  # segment index of medians[0]
         self.keep_raw = keep_raw
+        self.peaks: list[float] = []  # peak amplitude of recent segments
+        self.peak_memory = max(1, int(round(_PEAK_MEMORY_S / plan.hop_time)))
         self.raw_pitch: list[np.ndarray] = []
         self.raw_intensity: list[np.ndarray] = []
 
@@ -290,10 +297,20 @@ class _Segments:
             x = y[first:first + plan.length]
         import parselmouth
 
+        # Praat judges silence relative to the peak of the sound it is given; make that the
+        # loudest audio of the last _PEAK_MEMORY_S seconds instead of this segment's own peak,
+        # or a segment of faint noise would be "voiced" (causal, so batch and stream agree).
+        peak = float(np.max(np.abs(x - np.mean(x))))
+        self.peaks.append(peak)
+        if len(self.peaks) > self.peak_memory:
+            self.peaks.pop(0)
+        loudest = max(self.peaks)
+        silence = _SILENCE_THRESHOLD * (loudest / peak) if peak > 0 else _SILENCE_THRESHOLD
         snd = parselmouth.Sound(x, sampling_frequency=plan.rate)
         with PRAAT_LOCK:
             pitch = snd.to_pitch_ac(time_step=plan.dt, pitch_floor=cfg.pitch_floor_hz,
-                                    pitch_ceiling=cfg.pitch_ceiling_hz)
+                                    pitch_ceiling=cfg.pitch_ceiling_hz,
+                                    silence_threshold=silence)
             f0 = np.asarray(pitch.selected_array["frequency"], dtype=np.float64)[plan.pitch_idx]
             inten = snd.to_intensity(minimum_pitch=cfg.pitch_floor_hz, time_step=plan.dt)
             db = np.asarray(inten.values, dtype=np.float64)[0, plan.intensity_idx]
@@ -452,21 +469,7 @@ def extract_features(audio: Audio, fps: float, config: ProsodyConfig | None = No
     AudioError
         The audio is shorter than the window.
     """
-    config = config or ProsodyConfig()
-    fps = _check_fps(fps)
-    if audio.duration_s + 1e-9 < config.window_s:
-        where = f"{audio.path}: " if audio.path else ""
-        raise AudioError(f"{where}the audio lasts {audio.duration_s:.3f} s, shorter than the "
-                         f"{config.window_s:g} s feature window; use a longer recording or a "
-                         "shorter window")
-    plan = _Plan(audio.sample_rate, config)
-    seg = _Segments(plan)
-    n = audio.n_samples
-    for k in range(1, plan.complete_segments(n) + 1):
-        seg.analyse(_segment_input(audio.samples, *plan.input_range(k)))
-    t = n_frames_for(n, audio.sample_rate, fps)
-    kf = plan.complete_segments(_frame_sample_counts(0, t, fps, audio.sample_rate))
-    return FeatureTrack(seg.stats(kf), FEATURE_NAMES, fps, 0.0)
+    return _run(audio, fps, config or ProsodyConfig(), raw=False)[0]
 
 
 def prosody_frames(audio: Audio, fps: float, config: ProsodyConfig | None = None
@@ -475,32 +478,54 @@ def prosody_frames(audio: Audio, fps: float, config: ProsodyConfig | None = None
 
     The analysis frame centred nearest to each frame time ``i / fps`` is taken from the same
     segment analysis as :func:`extract_features` (the end of the file is zero-padded to complete
-    the last segment). These values are not causal-windowed statistics: they sit on the audio's
-    own time axis.
+    the last segment). These are not windowed statistics and not causal: they sit on the
+    audio's own time axis. Any length of audio is accepted.
 
     Returns
     -------
     pitch_hz : ndarray, shape (T,)
-        F0 in Hz, NaN where unvoiced.
+        F0 in Hz, NaN where unvoiced (also with ``config.semitones``).
     intensity_db : ndarray, shape (T,)
         Intensity in dB, clamped below at ``config.intensity_floor_db``.
     """
     config = replace(config or ProsodyConfig(), semitones=False)
+    _, pitch, inten = _run(audio, fps, config, raw=True, check_length=False)
+    return pitch, inten
+
+
+def features_and_frames(audio: Audio, fps: float, config: ProsodyConfig | None = None
+                        ) -> tuple[FeatureTrack, np.ndarray, np.ndarray]:
+    """:func:`extract_features` and :func:`prosody_frames` from one analysis (half the cost)."""
+    return _run(audio, fps, config or ProsodyConfig(), raw=True)
+
+
+def _run(audio: Audio, fps: float, config: ProsodyConfig, raw: bool, check_length: bool = True
+         ) -> tuple[FeatureTrack, np.ndarray | None, np.ndarray | None]:
     fps = _check_fps(fps)
+    if check_length and audio.duration_s + 1e-9 < config.window_s:
+        where = f"{audio.path}: " if audio.path else ""
+        raise AudioError(f"{where}the audio lasts {audio.duration_s:.3f} s, shorter than the "
+                         f"{config.window_s:g} s feature window; use a longer recording or a "
+                         "shorter window")
     plan = _Plan(audio.sample_rate, config)
-    seg = _Segments(plan, keep_raw=True)
+    seg = _Segments(plan, keep_raw=raw)
     n = audio.n_samples
-    last_time = n / audio.sample_rate
-    k_max = max(1, int(math.ceil(last_time / plan.hop_time + 1e-9)) + 1)
+    k_stats = plan.complete_segments(n)
+    k_max = k_stats
+    if raw:  # zero-padded segments up to the end of the file, for the raw values only
+        k_max = max(k_stats, int(math.ceil(audio.duration_s / plan.hop_time + 1e-9)) + 1)
     for k in range(1, k_max + 1):
         seg.analyse(_segment_input(audio.samples, *plan.input_range(k)))
+    t = n_frames_for(n, audio.sample_rate, fps)
+    kf = plan.complete_segments(_frame_sample_counts(0, t, fps, audio.sample_rate))
+    track = FeatureTrack(seg.stats(kf), FEATURE_NAMES, fps, 0.0)
+    if not raw:
+        return track, None, None
     pitch = np.concatenate(seg.raw_pitch)
     inten = np.concatenate(seg.raw_intensity)
-    t = n_frames_for(n, audio.sample_rate, fps)
-    times = np.arange(t) / fps
-    j = np.rint((times - plan.first_centre) / plan.dt).astype(np.int64)
+    j = np.rint((np.arange(t) / fps - plan.first_centre) / plan.dt).astype(np.int64)
     j = np.clip(j, 0, len(pitch) - 1)
-    return pitch[j], inten[j]
+    return track, pitch[j], inten[j]
 
 
 def describe_latency(sample_rate: float, config: ProsodyConfig | None = None) -> dict:

@@ -1,0 +1,174 @@
+"""Command ``kinesics features``: prosody features of a speech recording as CSV (and a plot)."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from kinesics.cli import progress
+from kinesics.errors import KinesicsError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``features`` command."""
+    p = subparsers.add_parser(
+        "features", help="voice features (pitch, intensity, windowed statistics) as CSV",
+        description="Analyse AUDIO with Praat and write, for every frame at --fps: time_s, the "
+                    "raw pitch_hz (empty when unvoiced) and intensity_db at that time, then the "
+                    "windowed statistics the models use: pitch_mean, pitch_var (Hz and Hz^2, or "
+                    "semitones with --semitones; a window without voice gives pitch_mean 0 Hz "
+                    "(semitones: a constant below any real pitch) and pitch_var 0), "
+                    "intensity_mean (dB), intensity_var (dB^2) and voiced_share (0-1). The "
+                    "statistics summarise the causal window ending shortly before each frame "
+                    "(latency is printed).")
+    p.add_argument("audio", metavar="AUDIO.wav", help="WAV, FLAC or OGG speech recording")
+    p.add_argument("--out", required=True, metavar="F.csv", help="CSV file to write")
+    p.add_argument("--fps", type=float, default=30.0, metavar="FPS",
+                   help="frames per second of the output (default 30; any positive number)")
+    p.add_argument("--channel", type=int, default=None, metavar="N",
+                   help="use channel N (0-based) of a multi-channel file (default: mix down)")
+    p.add_argument("--window", type=float, default=None, metavar="S",
+                   help="length of the statistics window in seconds (default 1)")
+    p.add_argument("--semitones", action="store_true",
+                   help="pitch statistics in semitones relative to the running median F0")
+    p.add_argument("--pitch-floor", type=float, default=None, metavar="HZ",
+                   help="lowest F0 considered (default 75)")
+    p.add_argument("--pitch-ceiling", type=float, default=None, metavar="HZ",
+                   help="highest F0 considered (default 600)")
+    p.add_argument("--plot", default=None, metavar="F.png",
+                   help="also draw the features over time to this image (PNG, PDF or SVG)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=features_command)
+
+
+def _config(args: argparse.Namespace):
+    from kinesics.audio import ProsodyConfig
+
+    kw: dict = {"semitones": bool(args.semitones)}
+    if args.window is not None:
+        kw["window_s"] = args.window
+    if args.pitch_floor is not None:
+        kw["pitch_floor_hz"] = args.pitch_floor
+    if args.pitch_ceiling is not None:
+        kw["pitch_ceiling_hz"] = args.pitch_ceiling
+    return ProsodyConfig(**kw)
+
+
+def _fmt(v: float) -> str:
+    return "" if not math.isfinite(v) else f"{v:.6g}"
+
+
+def write_features_csv(path: str | Path, track, pitch_hz: np.ndarray,
+                       intensity_db: np.ndarray) -> None:
+    """Write ``time_s, pitch_hz, intensity_db`` and the track's columns, atomically."""
+    from kinesics.fileio import atomic_write
+
+    times = track.times_s()
+    with atomic_write(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["time_s", "pitch_hz", "intensity_db", *track.names])
+        for i in range(track.n_frames):
+            w.writerow([f"{times[i]:.6f}", _fmt(pitch_hz[i]), _fmt(intensity_db[i]),
+                        *(_fmt(v) for v in track.values[i])])
+
+
+def plot_features(path: str | Path, track, pitch_hz: np.ndarray, intensity_db: np.ndarray,
+                  title: str = "", semitones: bool = False) -> None:
+    """Draw raw pitch and intensity with their windowed mean +- one standard deviation."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from kinesics.fileio import atomic_write
+
+    t = track.times_s()
+    voiced = track.column("voiced_share") > 0
+    fig, axes = plt.subplots(3, 1, figsize=(11, 7), sharex=True,
+                             gridspec_kw={"height_ratios": [3, 3, 1.3]})
+    ax = axes[0]
+    m, sd = track.column("pitch_mean"), np.sqrt(track.column("pitch_var"))
+    pm = np.where(voiced, m, np.nan)
+    if not semitones:
+        ax.plot(t, pitch_hz, ".", ms=2.5, color="0.45", label="F0 (raw)")
+    ax.plot(t, pm, color="C0", label="window mean")
+    ax.fill_between(t, pm - sd, pm + sd, color="C0", alpha=0.2, lw=0, label="+- 1 sd")
+    ax.set_ylabel("pitch (semitones)" if semitones else "pitch (Hz)")
+    ax.legend(loc="upper right", fontsize=8)
+    ax = axes[1]
+    m, sd = track.column("intensity_mean"), np.sqrt(track.column("intensity_var"))
+    ax.plot(t, intensity_db, color="0.45", lw=0.8, label="intensity (raw)")
+    ax.plot(t, m, color="C1", label="window mean")
+    ax.fill_between(t, m - sd, m + sd, color="C1", alpha=0.2, lw=0, label="+- 1 sd")
+    ax.set_ylabel("intensity (dB)")
+    ax.legend(loc="upper right", fontsize=8)
+    ax = axes[2]
+    ax.fill_between(t, track.column("voiced_share"), color="C2", alpha=0.6, lw=0)
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("voiced")
+    ax.set_xlabel("time (s)")
+    if title:
+        axes[0].set_title(title, fontsize=10)
+    fig.tight_layout()
+    fmt = Path(path).suffix.lstrip(".").lower() or "png"
+    try:
+        with atomic_write(path, "wb") as fh:
+            fig.savefig(fh, format=fmt, dpi=110)
+    except ValueError as exc:
+        raise KinesicsError(f"cannot write plot {path}: {exc} (use .png, .pdf or .svg)") from None
+    finally:
+        plt.close(fig)
+
+
+def features_command(args: argparse.Namespace) -> int:
+    """``kinesics features AUDIO.wav --out F.csv [--plot F.png] ...``."""
+    from kinesics.audio import describe_latency, features_and_frames, read_audio
+
+    if not math.isfinite(args.fps) or args.fps <= 0:
+        raise KinesicsError(f"--fps must be a positive number, got {args.fps}")
+    config = _config(args)
+    t0 = time.perf_counter()
+    audio = read_audio(args.audio, channel=args.channel)
+    progress(f"read {args.audio}: {audio.duration_s:.2f} s at {audio.sample_rate:g} Hz")
+    track, pitch_hz, intensity_db = features_and_frames(audio, args.fps, config)
+    elapsed = time.perf_counter() - t0
+    write_features_csv(args.out, track, pitch_hz, intensity_db)
+    if args.plot:
+        plot_features(args.plot, track, pitch_hz, intensity_db, title=Path(args.audio).name,
+                      semitones=config.semitones)
+    lat = describe_latency(audio.sample_rate, config)
+    voiced = ~np.isnan(pitch_hz)
+    summary = {
+        "audio": str(args.audio),
+        "out": str(args.out),
+        "plot": args.plot,
+        "duration_s": audio.duration_s,
+        "sample_rate": audio.sample_rate,
+        "fps": track.fps,
+        "frames": track.n_frames,
+        "columns": ["time_s", "pitch_hz", "intensity_db", *track.names],
+        "voiced_share": float(voiced.mean()) if len(voiced) else 0.0,
+        "median_pitch_hz": float(np.median(pitch_hz[voiced])) if voiced.any() else None,
+        "median_intensity_db": float(np.median(intensity_db)) if len(intensity_db) else None,
+        "window_s": config.window_s,
+        "semitones": config.semitones,
+        "latency_s": [lat["latency_min_s"], lat["latency_max_s"]],
+        "seconds": elapsed,
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        med = summary["median_pitch_hz"]
+        print(f"{args.out}: {track.n_frames} frames at {track.fps:g} fps over "
+              f"{audio.duration_s:.2f} s; voiced {100 * summary['voiced_share']:.0f}%, median F0 "
+              f"{'-' if med is None else f'{med:.1f} Hz'}, median intensity "
+              f"{summary['median_intensity_db']:.1f} dB; statistics lag "
+              f"{lat['latency_min_s']:.2f}-{lat['latency_max_s']:.2f} s"
+              + (f"; plot {args.plot}" if args.plot else ""))
+    return 0
