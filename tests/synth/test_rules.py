@@ -8,6 +8,7 @@ import pytest
 from kinesics.errors import KinesicsError
 from kinesics.synth.rules import (
     FidgetRule,
+    NodRule,
     PostureRule,
     ResponseRule,
     causal_mean,
@@ -212,3 +213,25 @@ def test_two_means_thresholds_sit_in_the_gap():
     b = Track({"pitch_var": np.r_[np.full(50, 100.0), np.zeros(50)],
                "voiced_share": np.r_[np.ones(50), np.zeros(50)]}, 10.0)
     np.testing.assert_array_equal(lg.states(b)[5:], 1)
+
+
+@pytest.mark.parametrize("rise_prob", [0.0, 1.0])
+def test_nods_on_synthetic_speech_follow_commanded_falls(rise_prob):
+    """Through Praat: every phrase ending in a 6 st fall + pause gets a nod, rises get none."""
+    from kinesics.synth.rules import voice_frames
+    from kinesics.synth.speech import SpeechStyle, synthesize
+
+    style = SpeechStyle(name="x", final_st=6.0, rise_prob=rise_prob, accent_prob=0.2,
+                        pause_s=(0.35, 0.6))
+    s = synthesize(style, 12.0, seed=4)
+    feats, pitch, inten = voice_frames(s.to_audio(), 30.0)
+    rule = NodRule(refractory_s=0.5)
+    on = rule.onsets(pitch, 30.0, inten)
+    want = s.pauses[1:, 0] + rule.delay_s  # pause starts after each phrase, + delay
+    want = want[want < feats.n_frames / 30.0]
+    assert want.size >= 3
+    if rise_prob == 0.0:
+        assert on.size == want.size
+        assert np.max(np.abs(on - want)) < 0.07  # about two frames at 30 fps
+    else:
+        assert on.size == 0

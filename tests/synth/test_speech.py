@@ -186,3 +186,19 @@ def test_write_wav_roundtrip(tmp_path):
     x, sr = soundfile.read(p)
     assert sr == 16000 and x.shape == s.samples.shape
     assert np.max(np.abs(x - s.samples)) < 1e-4
+
+
+def test_styles_differ_in_the_model_features():
+    """The contrasts show in kinesics.audio's windowed features (what the model sees)."""
+    from kinesics.audio import extract_features
+
+    def med(style, col):
+        s = synthesize(style, 8.0, seed=9)
+        f = extract_features(s.to_audio(), 30.0)
+        return float(np.median(f.column(col)[45:]))  # after the first 1.5 s
+
+    assert med("varied", "pitch_var") > 20 * med("monotonous", "pitch_var")
+    assert med("angry", "pitch_var") > 10 * med("calm", "pitch_var")
+    assert med("angry", "pitch_mean") > 1.5 * med("calm", "pitch_mean")
+    assert med("angry", "intensity_mean") - med("calm", "intensity_mean") > 6.0
+    assert med("energetic", "intensity_mean") - med("calming", "intensity_mean") > 6.0

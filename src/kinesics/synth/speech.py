@@ -188,14 +188,14 @@ STYLES: dict[str, SpeechStyle] = {
     # anger scenario: calm vs angry
     "calm": _NEUTRAL.replace(
         name="calm", f0_base_hz=110.0, accent_st=2.5, accent_prob=0.3, final_st=3.0,
-        declination_st_per_s=0.8, wander_st=0.4, syllable_rate_hz=3.5, pause_s=(0.4, 0.8),
-        level_dbfs=-32.0, level_var_db=1.5, accent_level_db=1.0, closing_quotient=0.2),
+        declination_st_per_s=0.8, wander_st=0.4, syllable_rate_hz=3.5, pause_s=(0.45, 0.9),
+        level_dbfs=-34.0, level_var_db=1.5, accent_level_db=1.0, closing_quotient=0.2),
     "angry": _NEUTRAL.replace(
         name="angry", f0_base_hz=185.0, accent_st=8.0, accent_prob=0.6, accent_width_s=0.07,
         final_st=5.0, declination_st_per_s=1.2, rise_prob=0.05, wander_st=1.5,
-        syllable_rate_hz=5.2, phrase_syllables=(3, 9), pause_s=(0.22, 0.45), level_dbfs=-13.0,
-        level_var_db=5.0, accent_level_db=4.0, open_quotient=0.35, closing_quotient=0.08,
-        breathiness=0.015, unvoiced_prob=0.45),
+        syllable_rate_hz=5.2, phrase_syllables=(3, 9), pause_s=(0.22, 0.45), level_dbfs=-12.0,
+        level_var_db=3.5, accent_level_db=4.0, open_quotient=0.35, closing_quotient=0.08,
+        breathiness=0.015, unvoiced_prob=0.35),
 }
 
 
