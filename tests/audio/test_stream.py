@@ -122,3 +122,5 @@ def test_stream_rejects_bad_blocks():
         StreamingExtractor(16000.0, 30.0, channel=3).push(np.zeros((10, 2)))
     with pytest.raises(AudioError, match="fps"):
         StreamingExtractor(16000.0, -1.0)
+    with pytest.raises(AudioError, match="sample rate"):
+        StreamingExtractor("fast", 30.0)

@@ -54,6 +54,7 @@ offline; it settles within the first seconds of speech).
 
 from __future__ import annotations
 
+import functools
 import heapq
 import math
 import threading
@@ -254,9 +255,12 @@ class _Plan:
         stop = (a0 + self.length - 1) * self.q + self.offset + len(self.h)
         return start, stop
 
-    def frames_available(self, n_samples: np.ndarray) -> np.ndarray:
-        """Segments complete at each feature frame's time, as a count of analysis frames."""
-        return self.complete_segments(n_samples) * self.m
+
+
+@functools.lru_cache(maxsize=64)
+def _plan_for(sample_rate: float, config: ProsodyConfig) -> _Plan:
+    """The (immutable, shared) segment layout of a sample rate and config."""
+    return _Plan(sample_rate, config)
 
 
 class _Segments:
@@ -507,7 +511,7 @@ def _run(audio: Audio, fps: float, config: ProsodyConfig, raw: bool, check_lengt
         raise AudioError(f"{where}the audio lasts {audio.duration_s:.3f} s, shorter than the "
                          f"{config.window_s:g} s feature window; use a longer recording or a "
                          "shorter window")
-    plan = _Plan(audio.sample_rate, config)
+    plan = _plan_for(float(audio.sample_rate), config)
     seg = _Segments(plan, keep_raw=raw)
     n = audio.n_samples
     k_stats = plan.complete_segments(n)
@@ -530,7 +534,7 @@ def _run(audio: Audio, fps: float, config: ProsodyConfig, raw: bool, check_lengt
 
 def describe_latency(sample_rate: float, config: ProsodyConfig | None = None) -> dict:
     """Timing of the analysis for a sample rate: hop, lookahead, latency range (seconds)."""
-    plan = _Plan(sample_rate, config or ProsodyConfig())
+    plan = _plan_for(float(sample_rate), config or ProsodyConfig())
     return {"hop_s": plan.hop_time, "lookahead_s": plan.lookahead_s,
             "latency_min_s": plan.lookahead_s, "latency_max_s": plan.lookahead_s + plan.hop_time,
             "frame_step_s": plan.dt, "window_frames": plan.window_frames,

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 from kinesics.audio.features import FeatureTrack, n_frames_for
-from kinesics.audio.io import check_finite, mixdown
+from kinesics.audio.io import _check_rate, check_finite, mixdown
 from kinesics.audio.prosody import (
     FEATURE_NAMES,
     ProsodyConfig,
     _check_fps,
     _frame_sample_counts,
-    _Plan,
+    _plan_for,
     _Segments,
 )
 from kinesics.errors import AudioError
@@ -47,7 +47,7 @@ class StreamingExtractor:
                  channel: int | None = None):
         self.config = config or ProsodyConfig()
         self.fps = _check_fps(fps)
-        self._plan = _Plan(sample_rate, self.config)
+        self._plan = _plan_for(_check_rate(sample_rate, None), self.config)
         self.sample_rate = self._plan.sample_rate
         self.channel = channel
         self._seg = _Segments(self._plan)
