@@ -437,7 +437,12 @@ class PostureRule:
 
 @dataclass(frozen=True)
 class NodRule:
-    """Rule (b): a nod after a pitch fall followed by a pause. See :func:`nod_onsets`."""
+    """Rule (b): a nod after a pitch fall followed by a pause. See :func:`nod_onsets`.
+
+    For a model fed ``kinesics.audio`` features to be able to time the nod, ``delay_s`` should
+    exceed the features' latency (``kinesics.audio.describe_latency``: up to about 0.55 s with
+    the default 0.5 s hop); listeners' backchannels follow such cues by about 0.5-1 s anyway.
+    """
 
     fall_st: float = 2.0
     fall_window_s: float = 0.3
@@ -652,15 +657,12 @@ def voice_frames(audio, fps: float, config=None):
     """
     from kinesics import audio as ka
 
-    features = ka.extract_features(audio, fps, config)
-    cfg = config if config is not None else ka.ProsodyConfig()
-    pf = ka.prosody_frames(audio, fps, cfg)
-    if isinstance(pf, tuple):
-        pitch, intensity = pf[0], pf[1]
-    elif isinstance(pf, dict):
-        pitch, intensity = pf["pitch_hz"], pf["intensity_db"]
+    both = getattr(ka, "features_and_frames", None)
+    if both is not None:  # one Praat analysis for both
+        features, pitch, intensity = both(audio, fps, config)
     else:
-        pitch, intensity = pf.pitch_hz, pf.intensity_db
+        features = ka.extract_features(audio, fps, config)
+        pitch, intensity = ka.prosody_frames(audio, fps, config)
     pitch = np.asarray(pitch, dtype=float)
     intensity = np.asarray(intensity, dtype=float)
     T = features.n_frames

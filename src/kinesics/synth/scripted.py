@@ -77,7 +77,7 @@ class Scenario:
 
 
 def _scenarios() -> dict[str, Scenario]:
-    nods = NodRule(fall_st=2.0, fall_window_s=0.3, min_pause_s=0.2, delay_s=0.3,
+    nods = NodRule(fall_st=2.0, fall_window_s=0.3, min_pause_s=0.2, delay_s=0.6,
                    refractory_s=2.5)
     posture = {"split": "two_means", "gap_low": 0.4, "gap_high": 0.6, "hysteresis": 0.1,
                "smooth_s": 1.0, "delay_s": 0.5, "min_dwell_s": 1.0, "min_voiced_share": 0.2}
