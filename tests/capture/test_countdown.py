@@ -74,7 +74,7 @@ def test_tones_and_speech_do_not_look_like_the_cue(stimulus):
     far = np.ones(score.size, bool)
     for c in (c0, c1):
         far[max(0, c - 800):c + 800] = False
-    assert score[far].max() < 0.3
+    assert score[far].max() < 0.4
 
 
 def test_cue_found_in_a_recording_at_another_rate(stimulus):

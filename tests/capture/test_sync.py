@@ -152,19 +152,19 @@ def test_missing_audio_cue_names_end_and_stream(speech, missing):
 
 def test_cue_detection_survives_noise_and_speech(speech, rng):
     tk = synthetic_take(speech, SR, seed=5, noise=0.0)
-    # loud noise: 0 dB against the cue's level over the whole take
-    x = tk.audio + 0.3 * rng.standard_normal(tk.audio.size)
+    # loud noise: white noise 3 dB above the cue's RMS (0.8 / sqrt 2) over the whole take
+    x = tk.audio + 0.8 * rng.standard_normal(tk.audio.size)
     s, e = detect_audio_cues(x, SR)
     assert s == pytest.approx(tk.audio_cues_s[0], abs=2 / SR)
     assert e == pytest.approx(tk.audio_cues_s[1], abs=2 / SR)
     # speech and noise alone score far below the threshold
-    assert cue_scores(speech + 0.05 * rng.standard_normal(speech.size), SR)[0].max() < 0.3
+    assert cue_scores(speech + 0.05 * rng.standard_normal(speech.size), SR)[0].max() < 0.4
     assert find_audio_cues(speech, SR)[0].size == 0
 
 
 def test_real_speech_does_not_look_like_the_cue():
     x, sr = _real_speech(30.0)
-    assert cue_scores(x, sr)[0].max() < 0.35
+    assert cue_scores(x, sr)[0].max() < 0.45
 
 
 # ---------------------------------------------------------------------------- alignment

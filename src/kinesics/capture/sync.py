@@ -32,7 +32,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from scipy import ndimage, signal
 
-from kinesics.capture.countdown import _check_rate, cue_waveform
+from kinesics.capture.countdown import CUE_F0_HZ, CUE_F1_HZ, _check_rate, cue_waveform
 from kinesics.errors import CaptureError
 from kinesics.motion import Motion
 
@@ -134,8 +134,12 @@ def n_samples_for_frames(n_frames: int, fps: float, sample_rate: float) -> int:
 # ---------------------------------------------------------------------------- audio cues
 
 
-def cue_scores(audio: Any, sample_rate: float | None = None) -> tuple[np.ndarray, float]:
+def cue_scores(audio: Any, sample_rate: float | None = None, *,
+               band: bool = True) -> tuple[np.ndarray, float]:
     """Normalised matched-filter score of the sync cue at every lag.
+
+    With ``band`` (default) the recording and the cue are first band-passed (zero phase) to
+    the cue's band, 0.8 x ``CUE_F0_HZ`` to 1.1 x ``CUE_F1_HZ``.
 
     Returns
     -------
@@ -150,6 +154,13 @@ def cue_scores(audio: Any, sample_rate: float | None = None) -> tuple[np.ndarray
     L = cue.size
     if x.size < L:
         return np.zeros(0), sr
+    if band:
+        # zero-phase band-pass to the cue's band: rumble, hum and hiss outside it no longer
+        # dilute the score, and nothing is shifted in time
+        sos = signal.butter(4, [0.8 * CUE_F0_HZ, min(1.1 * CUE_F1_HZ, 0.45 * sr)], "bandpass",
+                            fs=sr, output="sos")
+        x = signal.sosfiltfilt(sos, x)
+        cue = signal.sosfiltfilt(sos, cue)
     corr = signal.oaconvolve(x, cue[::-1], mode="valid")
     c2 = np.concatenate(([0.0], np.cumsum(x * x)))
     energy = np.maximum(c2[L:] - c2[:-L], 0.0)
@@ -169,8 +180,9 @@ def find_audio_cues(audio: Any, sample_rate: float | None = None, *, threshold: 
     sample_rate : float, optional
         With an array.
     threshold : float
-        Minimum matched-filter score (0-1). Speech and noise score well below 0.3; a cue
-        recorded at 0 dB SNR in its band scores about 0.7.
+        Minimum matched-filter score (0-1). On the shared speech corpora (68 files) speech
+        scores at most 0.39; a cue in white noise of its own RMS (0 dB) scores about 0.84,
+        at -5 dB about 0.67, at -10 dB about 0.43 (missed).
     min_separation_s : float
         Peaks closer than this are one cue (the highest wins).
 
