@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from kinesics.audio import Audio, read_audio
-from kinesics.capture.take import load_capture
+from kinesics.capture import load_capture
 from kinesics.errors import CaptureError, KinesicsError
 from kinesics.motion.bvh import read_bvh
 from kinesics.motion.procedural import realise
