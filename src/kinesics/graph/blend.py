@@ -106,3 +106,70 @@ def blend_clip(translations: np.ndarray, rotations: np.ndarray, src: int, dst: i
     t = t0 + w[:, None, None] * (t1 - t0)
     r = quat.slerp(r0, r1, w[:, None])
     return t, r
+
+
+def blend_steps(translations: np.ndarray, rotations: np.ndarray, src: np.ndarray,
+                dst: np.ndarray, k: int, yaw: np.ndarray, shift: np.ndarray,
+                take_start: np.ndarray, chunk: int = 1024) -> tuple[np.ndarray, np.ndarray]:
+    """Largest per-frame changes a walk through each transition shows, for many at once.
+
+    The steps checked run from the source frame before the blend (``src - 1``, or ``src`` at
+    a take start), through the ``k`` blend frames, to the destination frame ``dst`` (aligned).
+
+    Parameters
+    ----------
+    translations, rotations : ndarray, shapes (F, J, 3), (F, J, 4)
+        The frame store.
+    src, dst : ndarray of int, shape (n,)
+        Transition node frames.
+    k : int
+        Blend frames.
+    yaw, shift : ndarray, shapes (n,), (n, 2)
+        Alignment of each transition's destination.
+    take_start : ndarray of int, shape (n,)
+        First frame of each source frame's take.
+
+    Returns
+    -------
+    rot_change : ndarray, shape (n,)
+        Largest per-frame rotation change of any joint, radians.
+    root_step : ndarray, shape (n,)
+        Largest per-frame root displacement, file units.
+    """
+    n = src.shape[0]
+    rot_out = np.zeros(n)
+    root_out = np.zeros(n)
+    w = smoothstep(k)[None, :, None]
+    ts = np.arange(k)
+    for s0 in range(0, n, chunk):
+        sl = slice(s0, min(s0 + chunk, n))
+        i, j = src[sl], dst[sl]
+        m = i.shape[0]
+        c, s = np.cos(yaw[sl]), np.sin(yaw[sl])
+        yq = yaw_quat(yaw[sl])
+
+        sh = shift[sl]
+
+        def aligned(idx: np.ndarray, c=c, s=s, yq=yq, sh=sh) -> tuple[np.ndarray, np.ndarray]:
+            t = translations[idx].copy()  # (m, L, J, 3)
+            r = rotations[idx].copy()
+            x, z = t[:, :, 0, 0].copy(), t[:, :, 0, 2].copy()
+            t[:, :, 0, 0] = c[:, None] * x + s[:, None] * z + sh[:, 0][:, None]
+            t[:, :, 0, 2] = -s[:, None] * x + c[:, None] * z + sh[:, 1][:, None]
+            r[:, :, 0] = quat.mul(yq[:, None], r[:, :, 0])
+            return t, r
+
+        t0 = translations[i[:, None] + ts]
+        r0 = rotations[i[:, None] + ts]
+        t1, r1 = aligned(j[:, None] - k + ts)
+        tb = t0 + w[..., None] * (t1 - t0)
+        rb = quat.slerp(r0, r1, w)
+        before = np.maximum(i - 1, take_start[sl])
+        te, re = aligned(j[:, None])
+        tseq = np.concatenate((translations[before][:, None], tb, te), axis=1)
+        rseq = np.concatenate((rotations[before][:, None], rb, re), axis=1)
+        ang = quat.angle_between(rseq[:, :-1], rseq[:, 1:])  # (m, k+1, J)
+        rot_out[sl] = ang.reshape(m, -1).max(axis=1)
+        step = np.linalg.norm(np.diff(tseq[:, :, 0], axis=1), axis=-1)
+        root_out[sl] = step.max(axis=1)
+    return rot_out, root_out

@@ -10,11 +10,12 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from kinesics.errors import GraphError
-from kinesics.graph.blend import alignment
+from kinesics.graph.blend import alignment, blend_steps
 from kinesics.graph.config import GraphConfig
 from kinesics.graph.distance import all_minima, nearest_neighbours_by_kind
 from kinesics.graph.features import FrameFeatures, compute_features, exact_distance
 from kinesics.graph.graph import CONTINUATION, TRANSITION, MotionGraph
+from kinesics.motion import quat
 from kinesics.motion.motion import Motion, concatenate
 from kinesics.motion.skeleton import Skeleton
 
@@ -84,7 +85,11 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
     4. Nodes: transitions are accepted by increasing distance; each end becomes a node unless a
        different node of the same take lies closer than ``min_clip_s`` (then the transition is
        dropped), and a node takes at most ``max_transitions_per_node`` outgoing transitions.
-    5. Edges: a continuation edge from each node to the next node of its take, and the
+    5. Pop filter (``pop_quantile``): a transition is dropped when, anywhere from the source
+       frame before its blend to the destination frame after it, a joint turns by more per
+       frame than the ``pop_quantile`` of all per-frame rotation changes in the takes, or the
+       root moves further per frame than it ever does in them.
+    6. Edges: a continuation edge from each node to the next node of its take, and the
        transition edges. Pruned to the largest strongly connected component; continuation
        edges are then re-linked to the next kept node.
     """
@@ -161,19 +166,35 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
     # Greedy node placement (by increasing distance), snapping ends onto nearby nodes.
     src, dst, ma, mb, dd = _place_nodes(feats, src, dst, dd, k, h, min_clip, threshold,
                                         threshold_same, config.max_transitions_per_node)
-    is_node = np.zeros(F, dtype=bool)
-    is_node[src] = True
-    is_node[dst] = True
-    node_frame = np.flatnonzero(is_node)
-    if src.shape[0] == 0:
-        raise GraphError(
-            f"no transitions found among {F} frames (threshold {threshold:.4g}); raise "
-            "threshold_quantile or threshold_factor, or lower min_clip_s / exclude_s")
+    n_placed = int(src.shape[0])
 
     # Alignment of every transition at its matched pair.
     root_pos = frames.translations[:, 0]
     root_rot = frames.rotations[:, 0]
     yaw, shift = alignment(root_pos, root_rot, ma, mb)
+
+    # Pop filter: no blend may turn a joint or move the root faster than the data does.
+    pop_limit = root_limit = float("nan")
+    if config.pop_quantile is not None and src.shape[0]:
+        change, steps = _source_steps(frames, offsets)
+        pop_limit = float(np.quantile(change, config.pop_quantile))
+        root_limit = float(steps.max())
+        rc, rs = blend_steps(frames.translations, frames.rotations, src, dst, k, yaw, shift,
+                             offsets[take[src]])
+        smooth = (rc <= pop_limit) & (rs <= root_limit)
+        src, dst, dd, yaw, shift = src[smooth], dst[smooth], dd[smooth], yaw[smooth], \
+            shift[smooth]
+        say(f"{n_placed} transitions placed, {int(smooth.sum())} pass the pop filter "
+            f"(per-frame rotation <= {np.degrees(pop_limit):.2f} deg, root step <= "
+            f"{root_limit:.4g})")
+    if src.shape[0] == 0:
+        raise GraphError(
+            f"no transitions found among {F} frames (threshold {threshold:.4g}); raise "
+            "threshold_quantile or threshold_factor, or lower min_clip_s / exclude_s")
+    is_node = np.zeros(F, dtype=bool)
+    is_node[src] = True
+    is_node[dst] = True
+    node_frame = np.flatnonzero(is_node)
 
     node_of = np.full(F, -1, dtype=np.int64)
     node_of[node_frame] = np.arange(node_frame.shape[0])
@@ -219,6 +240,9 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
             + (" (in other takes for pairs across takes, in the own take for pairs within one)"
                if per_kind else "")),
         "nearest_neighbour_median": float(np.median(nn)) if nn.size else float("nan"),
+        "transitions_placed": n_placed,
+        "pop_limit_deg": float(np.degrees(pop_limit)),
+        "root_step_limit": root_limit,
         "blend_frames": int(k),
         "min_clip_frames": int(min_clip),
         "exclude_frames": int(feats.exclude_frames),
@@ -236,6 +260,21 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
         edge_shift=np.concatenate((np.zeros((n_c, 2)), shift)),
         blend_frames=k, stats=stats, config=config.to_dict(),
     )
+
+
+def _source_steps(frames: Motion, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame rotation changes (all joints, radians) and root steps within the takes."""
+    ch, st = [], []
+    for t in range(len(offsets) - 1):
+        a, b = int(offsets[t]), int(offsets[t + 1])
+        if b - a < 2:
+            continue
+        r = frames.rotations[a:b]
+        ch.append(quat.angle_between(r[:-1], r[1:]).ravel())
+        st.append(np.linalg.norm(np.diff(frames.translations[a:b, 0], axis=0), axis=1))
+    if not ch:
+        return np.zeros(1), np.zeros(1)
+    return np.concatenate(ch), np.concatenate(st)
 
 
 def _thin(src: np.ndarray, dst: np.ndarray, ma: np.ndarray, mb: np.ndarray, dd: np.ndarray,

@@ -51,6 +51,10 @@ class GraphConfig:
         length that hangs below it, see :func:`kinesics.graph.features.default_joint_weights`).
     max_transitions_per_node : int
         At most this many outgoing transition edges per node (the lowest-distance ones).
+    pop_quantile : float or None
+        A transition is dropped when its blend (with the steps into and out of it) turns a
+        joint faster per frame than this quantile of the takes' own per-frame rotation changes,
+        or moves the root faster than the takes ever do. ``None`` switches the check off.
     block_size : int
         Frames per block side in the distance pass (memory ~ ``4 * block_size**2`` bytes).
     dtype : str
@@ -64,7 +68,7 @@ class GraphConfig:
     blend_s: float = 0.33
     min_clip_s: float = 0.5
     exclude_s: float = 2.0
-    threshold_quantile: float = 0.5
+    threshold_quantile: float = 0.75
     threshold_factor: float = 1.0
     threshold_neighbours: str = "per_kind"
     threshold_sample: int = 1024
@@ -72,6 +76,7 @@ class GraphConfig:
     position_weight: float = 1.0
     joint_weights: dict[str, float] | None = field(default=None, hash=False)
     max_transitions_per_node: int = 8
+    pop_quantile: float | None = 0.999
     block_size: int = 4096
     dtype: str = "float32"
     screen_rank_tol: float = 1e-9
@@ -90,6 +95,9 @@ class GraphConfig:
         if not 0.0 < float(self.threshold_quantile) <= 1.0:
             raise GraphError("GraphConfig.threshold_quantile must be in (0, 1], got "
                              f"{self.threshold_quantile!r}")
+        if self.pop_quantile is not None and not 0.0 < float(self.pop_quantile) <= 1.0:
+            raise GraphError(f"GraphConfig.pop_quantile must be in (0, 1] or None, got "
+                             f"{self.pop_quantile!r}")
         if self.velocity_time_s is not None:
             positive("velocity_time_s", allow_zero=True)
         for name in ("threshold_sample", "max_transitions_per_node", "block_size"):

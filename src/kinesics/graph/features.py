@@ -67,11 +67,12 @@ def rotate_y(v: np.ndarray, psi: np.ndarray | float) -> np.ndarray:
 
 # ---------------------------------------------------------------------- weights
 def default_joint_weights(skeleton: Skeleton) -> np.ndarray:
-    """Default joint weights ``(J,)``: bone length hanging below each joint, over the total.
+    """Default joint weights ``(J,)``: square root of the share of bone length below a joint.
 
-    Turning joint ``k`` by ``theta`` moves everything below it by about ``theta`` times its
-    distance, so a joint's weight is the summed length of the bones (and End Site segments) of
-    its subtree, normalised so that the root weighs 1. Joints that move nothing weigh 0.
+    Turning joint ``k`` by ``theta`` moves everything below it, so a joint weighs more the more
+    bone length (bones and End Site segments of its subtree) hangs below it; the root weighs 1.
+    The square root keeps joints that carry a short chain, like the neck carrying the head, from
+    counting for almost nothing (a head turn is very visible). Joints that move nothing weigh 0.
     """
     J = skeleton.n_joints
     own = np.zeros(J)  # length of the bones starting at each joint (to children / End Sites)
@@ -88,7 +89,7 @@ def default_joint_weights(skeleton: Skeleton) -> np.ndarray:
     total = sub[0]
     if total <= 0:
         return np.ones(J)
-    return sub / total
+    return np.sqrt(sub / total)
 
 
 def joint_weights(skeleton: Skeleton, config: GraphConfig) -> np.ndarray:
