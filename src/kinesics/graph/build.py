@@ -188,9 +188,11 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
             f"(per-frame rotation <= {np.degrees(pop_limit):.2f} deg, root step <= "
             f"{root_limit:.4g})")
     if src.shape[0] == 0:
+        why = (f"all {n_placed} candidate transitions fail the pop filter (pop_quantile "
+               f"{config.pop_quantile})" if n_placed else f"threshold {threshold:.4g}")
         raise GraphError(
-            f"no transitions found among {F} frames (threshold {threshold:.4g}); raise "
-            "threshold_quantile or threshold_factor, or lower min_clip_s / exclude_s")
+            f"no transitions found among {F} frames ({why}); raise threshold_quantile or "
+            "threshold_factor, lower min_clip_s / exclude_s, or give more motion")
     is_node = np.zeros(F, dtype=bool)
     is_node[src] = True
     is_node[dst] = True
@@ -205,10 +207,7 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
     c_src, c_dst = _continuations(node_frame, take, np.ones(n_before, dtype=bool))
     es = np.concatenate((c_src, t_src))
     ed = np.concatenate((c_dst, t_dst))
-    adj = coo_matrix((np.ones(es.shape[0]), (es, ed)), shape=(n_before, n_before)).tocsr()
-    _, labels = connected_components(adj, directed=True, connection="strong")
-    counts = np.bincount(labels)
-    keep = labels == int(np.argmax(counts))
+    keep = largest_strong_component(n_before, es, ed)
     n_kept = int(keep.sum())
     if n_kept < 2:
         raise GraphError(f"the graph has no cycle (largest strongly connected component: "
@@ -260,6 +259,17 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
         edge_shift=np.concatenate((np.zeros((n_c, 2)), shift)),
         blend_frames=k, stats=stats, config=config.to_dict(),
     )
+
+
+def largest_strong_component(n_nodes: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """Bool mask ``(n_nodes,)`` of the largest strongly connected component of a digraph.
+
+    Ties between equally large components go to the one holding the lowest node id.
+    """
+    adj = coo_matrix((np.ones(src.shape[0]), (src, dst)), shape=(n_nodes, n_nodes)).tocsr()
+    _, labels = connected_components(adj, directed=True, connection="strong")
+    counts = np.bincount(labels)
+    return labels == int(np.argmax(counts))
 
 
 def _source_steps(frames: Motion, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
