@@ -118,7 +118,7 @@ class ProsodyConfig:
     window_s: float = 1.0
     semitones: bool = False
     pitch_reference_hz: float | None = None
-    hop_s: float = 0.5
+    hop_s: float = 0.25
     context_s: float = 0.1
     analysis_rate_hz: float | None = 16000.0
 

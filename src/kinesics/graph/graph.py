@@ -164,6 +164,12 @@ class MotionGraph:
     # ------------------------------------------------------------------ file format
     def save(self, path: str | os.PathLike) -> None:
         """Write the graph to one versioned file (npz + JSON header, no pickle), atomically."""
+        meta, arrays = self.to_arrays()
+        save_archive(path, FILE_KIND, FILE_VERSION, meta, arrays)
+
+    def to_arrays(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """The graph as JSON metadata and plain arrays (what :meth:`save` writes; a model file
+        embeds the same)."""
         sk = self.skeleton
         arrays = {
             "sk_names": np.array(sk.names, dtype=str),
@@ -187,7 +193,7 @@ class MotionGraph:
         }
         meta = {"fps": self.fps, "blend_frames": self.blend_frames, "stats": self.stats,
                 "config": self.config}
-        save_archive(path, FILE_KIND, FILE_VERSION, meta, arrays)
+        return meta, arrays
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> MotionGraph:
@@ -199,6 +205,18 @@ class MotionGraph:
             Missing, truncated, damaged, foreign or unknown-version file.
         """
         meta, z, _ = load_archive(path, FILE_KIND, (FILE_VERSION,))
+        return cls.from_arrays(meta, z, path)
+
+    @classmethod
+    def from_arrays(cls, meta: dict, z: dict[str, np.ndarray],
+                    path: str | os.PathLike = "<arrays>") -> MotionGraph:
+        """Rebuild a graph from :meth:`to_arrays` output, checking its consistency.
+
+        Raises
+        ------
+        ModelFileError
+            Missing or inconsistent arrays (``path`` names the file in the message).
+        """
         names = ["sk_names", "sk_parents", "sk_offsets", "sk_channels", "sk_end_parents",
                  "sk_end_offsets", "sk_position_absolute", "take_names", "take_offsets",
                  "frames_translations", "frames_rotations", "node_frame", "edge_src",

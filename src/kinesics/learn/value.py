@@ -224,14 +224,24 @@ def match_values(levels: np.ndarray, combinations: np.ndarray, start: np.ndarray
     return V0 / max(S, 1)
 
 
-def choice_probability(best: np.ndarray, cont: np.ndarray) -> np.ndarray:
+def choice_probability(best: np.ndarray, cont: np.ndarray, power: float = 1.0) -> np.ndarray:
     """Probability ``P_max`` of taking the best edge (score ``best = p_t V[max]``) over the
     continuation (score ``cont = V[cont]``). Defined for any sign; always in [0, 1].
+
+    ``power`` (beyond the paper, whose rule is ``power = 1``) sharpens the choice:
+    ``P_max = s_max^power / (s_max^power + s_cont^power)``; large powers approach always taking
+    the better of the two.
     """
     best = np.asarray(best, dtype=float)
     cont = np.asarray(cont, dtype=float)
     sb = np.maximum(best, 0.0)
     sc = np.maximum(cont, 0.0)
+    if power != 1.0:
+        # scale by the larger score first so that high powers cannot overflow or underflow
+        m = np.maximum(sb, sc)
+        safe = np.where(m > 0, m, 1.0)
+        sb = (sb / safe) ** power
+        sc = (sc / safe) ** power
     tot = sb + sc
     p = np.divide(sb, tot, out=np.zeros_like(tot), where=tot > 0)
     fallback = np.where(best > cont, 1.0, np.where(best < cont, 0.0, 0.5))
@@ -253,18 +263,23 @@ class ValueFunction:
         the paper's one-step ``P``.
     expectation : {"exact", "paper"}
         Form of ``<V*>`` (see the module docstring).
+    choice_power : float
+        Sharpness of the stochastic choice (see :func:`choice_probability`); 1 is the paper's.
+        The expectation ``<V*>`` uses the same rule as the controller.
     tol : float
         Stop when the largest change of a sweep is below ``tol``.
     max_sweeps : int
     """
 
     def __init__(self, gamma: float = 0.2, sigma: float | None = None,
-                 transition: str = "edge", expectation: str = "exact", tol: float = 1e-9,
-                 max_sweeps: int = 1000, prior: float = 0.5):
+                 transition: str = "edge", expectation: str = "exact",
+                 choice_power: float = 1.0, tol: float = 1e-9, max_sweeps: int = 1000,
+                 prior: float = 0.5):
         self.gamma = gamma
         self.sigma = sigma
         self.transition = transition
         self.expectation = expectation
+        self.choice_power = choice_power
         self.tol = tol
         self.max_sweeps = max_sweeps
         self.prior = prior
@@ -279,6 +294,8 @@ class ValueFunction:
         if self.expectation not in ("exact", "paper"):
             raise KinesicsError(f"expectation must be 'exact' or 'paper', got "
                                 f"{self.expectation!r}")
+        if not self.choice_power > 0:
+            raise KinesicsError(f"choice_power must be positive, got {self.choice_power}")
         if self.sigma is not None and not self.sigma > 0:
             raise KinesicsError(f"sigma must be positive, got {self.sigma}")
 
@@ -368,7 +385,7 @@ class ValueFunction:
         v_cont[has_c] = V[cont[has_c]]
         finite = np.isfinite(best_score)
         bs = np.where(finite, best_score, 0.0)
-        p = np.where(has_c[:, None], choice_probability(bs, v_cont), 1.0)
+        p = np.where(has_c[:, None], choice_probability(bs, v_cont, self.choice_power), 1.0)
         take_best = bs if self.expectation == "paper" else best_val
         out = p * take_best + (1.0 - p) * v_cont
         return np.where(finite, out, 0.0)

@@ -625,10 +625,13 @@ def _partial_euler(q: np.ndarray, axes: str, ref: np.ndarray | None) -> np.ndarr
     return np.unwrap(e, axis=0)
 
 
-def _euler_columns(motion: Motion) -> dict[int, np.ndarray]:
-    """Per joint with rotation channels, its rotation channel values in degrees ``(F, k)``."""
+def _euler_columns(motion: Motion, ref: np.ndarray | None = None) -> dict[int, np.ndarray]:
+    """Per joint with rotation channels, its rotation channel values in degrees ``(F, k)``.
+
+    ``ref (J, 3)`` radians steers frame 0 (default: the skeleton's ``euler_reference``).
+    """
     sk = motion.skeleton
-    ref = sk.euler_reference
+    ref = sk.euler_reference if ref is None else ref
     groups: dict[str, list[int]] = {}
     out: dict[int, np.ndarray] = {}
     for j in range(sk.n_joints):
@@ -651,11 +654,12 @@ def _fmt_vec(v: np.ndarray, precision: int) -> str:
     return " ".join(f"{float(x):.{precision}f}" for x in v)
 
 
-def _channel_values(motion: Motion, order: list[int]) -> np.ndarray:
+def _channel_values(motion: Motion, order: list[int],
+                    ref: np.ndarray | None = None) -> np.ndarray:
     """The frame rows ``(F, C)`` in file column order (joints in ``order``)."""
     sk = motion.skeleton
     F = motion.n_frames
-    euler = _euler_columns(motion)
+    euler = _euler_columns(motion, ref)
     cols: list[np.ndarray] = []
     for j in order:
         ch = sk.channels[j]
@@ -711,10 +715,16 @@ def format_bvh(motion: Motion, precision: int = 6) -> str:
         has that property). Joints are written depth first, which
         is the skeleton's own order for any skeleton read from BVH.
     """
+    header, order = _format_header(motion.skeleton, motion.n_frames, motion.fps, precision)
+    data = _channel_values(motion, order)
+    return header + _format_rows(data, precision)
+
+
+def _format_header(sk, n_frames: int, fps: float, precision: int) -> tuple[str, list[int]]:
+    """HIERARCHY and MOTION header text (ending in a newline) and the joints' file order."""
     precision = int(precision)
     if not 0 <= precision <= 17:
         raise BVHError(f"precision must be 0..17 decimals, got {precision}")
-    sk = motion.skeleton
     children: list[list[int]] = [[] for _ in range(sk.n_joints)]
     for j in range(1, sk.n_joints):
         children[int(sk.parents[j])].append(j)
@@ -743,9 +753,9 @@ def format_bvh(motion: Motion, precision: int = 6) -> str:
             stack.append(("}", 0, depth))
             stack.extend(("e", e, depth + 1) for e in reversed(ends[k]))
             stack.extend(("j", c, depth + 1) for c in reversed(children[k]))
-    out += ["MOTION", f"Frames: {motion.n_frames}", f"Frame Time: {_frame_time_text(motion.fps)}"]
-    data = _channel_values(motion, order)
-    return "\n".join(out) + "\n" + _format_rows(data, precision)
+    out += ["MOTION", f"Frames: {n_frames}", f"Frame Time: {_frame_time_text(fps)}"]
+    return "\n".join(out) + "\n", order
+
 
 
 def write_bvh(motion: Motion, path: str | os.PathLike, *, precision: int = 6) -> None:
@@ -757,3 +767,76 @@ def write_bvh(motion: Motion, path: str | os.PathLike, *, precision: int = 6) ->
     text = format_bvh(motion, precision)
     with atomic_write(path, "w", encoding="utf-8", newline="\n") as fh:
         fh.write(text)
+
+
+class BVHWriter:
+    """Write a BVH file chunk by chunk, for motion too long to hold at once.
+
+    The header (with the final frame count, known in advance) is written first, then each
+    :meth:`write` appends frame rows; Euler angles stay continuous across chunks. The file is
+    written to a temporary name and renamed only by a successful :meth:`close` with exactly
+    ``n_frames`` frames written; on an error (or a wrong count) nothing is left behind.
+
+    Use as a context manager::
+
+        with BVHWriter(path, skeleton, n_frames, fps) as w:
+            for chunk in chunks:
+                w.write(chunk)
+    """
+
+    def __init__(self, path: str | os.PathLike, skeleton, n_frames: int, fps: float, *,
+                 precision: int = 6):
+        precision = int(precision)
+        if not 0 <= precision <= 17:
+            raise BVHError(f"precision must be 0..17 decimals, got {precision}")
+        self.path = path
+        self.skeleton = skeleton
+        self.n_frames = int(n_frames)
+        self.fps = float(fps)
+        self.precision = precision
+        self.written = 0
+        self._header, self._order = _format_header(skeleton, self.n_frames, self.fps,
+                                                   precision)
+        self._ref: np.ndarray | None = None
+        self._cm = None
+        self._fh = None
+
+    def __enter__(self) -> BVHWriter:
+        self._cm = atomic_write(self.path, "w", encoding="utf-8", newline="\n")
+        self._fh = self._cm.__enter__()
+        self._fh.write(self._header)
+        return self
+
+    def write(self, motion: Motion) -> None:
+        """Append the frames of ``motion`` (same skeleton topology and channels)."""
+        if self._fh is None:
+            raise BVHError("BVHWriter.write called outside its 'with' block", str(self.path))
+        if motion.skeleton is not self.skeleton:
+            self.skeleton.check_same_topology(motion.skeleton, "BVH writer and chunk")
+        if self.written + motion.n_frames > self.n_frames:
+            raise BVHError(f"writing {self.written + motion.n_frames} frames, but the header "
+                           f"declares {self.n_frames}", str(self.path))
+        if motion.n_frames == 0:
+            return
+        data = _channel_values(motion, self._order, self._ref)
+        self._fh.write(_format_rows(data, self.precision))
+        self.written += motion.n_frames
+        # Euler angles of the last frame steer the next chunk's first frame
+        ref = np.zeros((self.skeleton.n_joints, 3))
+        col = 0
+        for j in self._order:
+            ch = self.skeleton.channels[j]
+            rot = [i for i, c in enumerate(ch) if c.endswith("rotation")]
+            if rot:
+                ref[j, :len(rot)] = np.deg2rad(data[-1, [col + i for i in rot]])
+            col += len(ch)
+        self._ref = ref
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        cm, self._cm, self._fh = self._cm, None, None
+        if exc_type is None and self.written != self.n_frames:
+            exc = BVHError(f"wrote {self.written} frames, but the header declares "
+                           f"{self.n_frames}", str(self.path))
+            cm.__exit__(BVHError, exc, None)
+            raise exc
+        return bool(cm.__exit__(exc_type, exc, tb))

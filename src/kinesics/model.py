@@ -1,0 +1,528 @@
+"""ListenerModel: fit the whole method on a capture, save it as one file, drive it with a voice.
+
+The model holds the motion graph (with its frame store), the motion codes, the voice quantizer
+and the value function. It is saved as one versioned archive (:mod:`kinesics.fileio`: npz of
+plain arrays + a JSON header, no pickle) that also records the training settings, the capture's
+take names, the software version and the append-only history of refinement feedback.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kinesics import __version__
+from kinesics.audio import FeatureTrack, ProsodyConfig
+from kinesics.errors import KinesicsError, ModelFileError, NotFittedError
+from kinesics.fileio import load_archive, require, save_archive
+from kinesics.graph import GraphConfig, MotionGraph, build_graph
+from kinesics.learn import MIQuantizer, MotionCodes
+from kinesics.learn.value import LABELS, ValueFunction, edge_table_from_graph
+from kinesics.runtime.controller import Controller
+
+MODEL_KIND = "model"
+MODEL_VERSION = 1
+
+
+@dataclass
+class TrainSettings:
+    """Every setting of a training run (recorded in the model file).
+
+    Two defaults go beyond the paper, because they measurably improve how well the character
+    follows the voice (see the README's figures): ``chance_corrected=True`` selects voice
+    dimensions by their mutual information minus its chance level (the plug-in MI of a pair of
+    dimensions is biased upwards, so the paper's raw rule takes a noise dimension along), and
+    ``choice_power=3`` sharpens the choice between the best edge and the continuation.
+    :meth:`paper` gives the method exactly as printed.
+    """
+
+    n_codes: int = 100
+    n_levels: int = 2
+    n_dims: int | None = None
+    margin: float = 0.1
+    n_shifts: int = 50
+    chance_corrected: bool = True
+    gamma: float = 0.2
+    sigma: float | None = None
+    transition: str = "edge"
+    expectation: str = "exact"
+    choice_power: float = 3.0
+    seed: int = 0
+    graph: dict[str, Any] = field(default_factory=dict)
+    prosody: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> TrainSettings:
+        """The settings of Gillies et al. (2008) as printed: raw-MI feature selection, the
+        one-step feature transition, the printed ``<V*>`` and the plain ratio choice rule."""
+        base = {"chance_corrected": False, "choice_power": 1.0, "transition": "one_step",
+                "expectation": "paper", "gamma": 0.2}
+        base.update(overrides)
+        return cls(**base)
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """One refinement label: the edge and feature combination it applies to."""
+
+    edge: int
+    combination: int
+    label: str  # "good" | "bad" | "very_bad"
+
+    def __post_init__(self) -> None:
+        if self.label not in LABELS:
+            raise KinesicsError(f"feedback label {self.label!r} is not one of "
+                                f"{', '.join(LABELS)}")
+
+
+class ListenerModel:
+    """A trained responsive listener.
+
+    Parameters
+    ----------
+    settings : TrainSettings, optional
+        Training settings; keyword arguments override single fields.
+    """
+
+    def __init__(self, settings: TrainSettings | None = None, **overrides: Any):
+        s = settings or TrainSettings()
+        for k, v in overrides.items():
+            if not hasattr(s, k):
+                raise KinesicsError(f"unknown training setting {k!r}")
+            setattr(s, k, v)
+        self.settings = s
+
+    # ------------------------------------------------------------------ fitting
+    def fit(self, capture, progress: Callable[[str], None] | None = None) -> ListenerModel:
+        """Fit graph, motion codes, quantizer and value function on a capture.
+
+        Parameters
+        ----------
+        capture : kinesics.capture.Capture
+            Takes with motion and voice features on one time axis.
+        progress : callable, optional
+            Called with one line per stage.
+        """
+        say = progress or (lambda msg: None)
+        s = self.settings
+        takes = list(capture.takes)
+        if not takes:
+            raise KinesicsError("the capture has no takes")
+        motions = [t.motion for t in takes]
+        names = [t.name for t in takes]
+        fps = motions[0].fps
+        for t in takes:
+            if abs(t.motion.fps - fps) > 1e-6 * fps:
+                raise KinesicsError(f"take {t.name!r} is at {t.motion.fps:g} fps, the first take "
+                                    f"at {fps:g} fps: resample the takes to one frame rate")
+        timings: dict[str, float] = {}
+
+        t0 = time.perf_counter()
+        say(f"graph: building from {len(motions)} takes, "
+            f"{sum(m.n_frames for m in motions)} frames")
+        gconf = GraphConfig(**s.graph) if s.graph else GraphConfig()
+        graph = build_graph(motions, names=names, config=gconf,
+                            progress=lambda m: say(f"graph: {m}"))
+        timings["graph_s"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        say(f"codes: k-means with {s.n_codes} codes")
+        codes = MotionCodes(n_codes=s.n_codes, seed=s.seed).fit(motions)
+        labels = np.asarray(codes.labels_)
+        timings["codes_s"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        feats = np.concatenate([t.features.values for t in takes])
+        feat_names = tuple(takes[0].features.names)
+        groups = np.concatenate([np.full(t.motion.n_frames, i) for i, t in enumerate(takes)])
+        say("quantizer: mutual-information thresholds and chance baselines")
+        quant = MIQuantizer(n_levels=s.n_levels, margin=s.margin, n_dims=s.n_dims,
+                            n_shifts=s.n_shifts, seed=s.seed,
+                            chance_corrected=s.chance_corrected)
+        quant.fit(feats, labels, feat_names, groups=groups)
+        levels = quant.transform(feats)
+        index = quant.encode(levels)
+        timings["quantize_s"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        table = edge_table_from_graph(graph)
+        if int(graph.take_offsets[-1]) != len(feats):
+            raise KinesicsError(f"internal: graph frame store has {graph.take_offsets[-1]} "
+                                f"frames, features {len(feats)}")
+        vf = ValueFunction(gamma=s.gamma, sigma=s.sigma, transition=s.transition,
+                           expectation=s.expectation, choice_power=s.choice_power)
+        vf.fit(table, levels, quant.combinations_, index, groups)
+        timings["value_s"] = time.perf_counter() - t0
+        say(f"value: {vf.sweeps_} sweeps over {table.n_edges} edges x "
+            f"{quant.n_combinations_} feature combinations")
+
+        self.graph_ = graph
+        self.codes_ = codes
+        self.quantizer_ = quant
+        self.table_ = table
+        self.value_ = vf
+        self.take_names_ = names
+        self.feature_names_ = feat_names
+        self.fps_ = float(fps)
+        self.prosody_ = ProsodyConfig(**s.prosody) if s.prosody else ProsodyConfig()
+        self.feedback_: list[Feedback] = []
+        self.active_: list[bool] = []
+        self.timings_ = timings
+        self.train_index_ = index
+        return self
+
+    def _require(self) -> None:
+        if not hasattr(self, "value_"):
+            raise NotFittedError("this ListenerModel is not fitted: call fit() or load()")
+
+    # ------------------------------------------------------------------ summary
+    def summary(self) -> dict[str, Any]:
+        """Figures a user wants after training (JSON-serialisable)."""
+        self._require()
+        g = self.graph_
+        kind = np.asarray(g.edge_kind)
+        q = self.quantizer_
+        return {
+            "version": __version__,
+            "takes": list(self.take_names_),
+            "fps": self.fps_,
+            "frames": int(g.take_offsets[-1]),
+            "nodes": int(len(g.node_frame)),
+            "edges": int(len(kind)),
+            "continuation_edges": int(np.sum(kind == 0)),
+            "transition_edges": int(np.sum(kind == 1)),
+            "features": [
+                {"name": q.selected_names_[i],
+                 "thresholds": [float(x) for x in q.thresholds_[i]]}
+                for i in range(len(q.selected_))
+            ],
+            "feature_combinations": int(q.n_combinations_),
+            "mi_table": _jsonable(q.mi_table_),
+            "sweeps": int(self.value_.sweeps_),
+            "sigma": float(self.value_.sigma_),
+            "feedback": len(self.feedback_),
+            "feedback_active": int(sum(self.active_)),
+            "seconds": {k: round(v, 3) for k, v in getattr(self, "timings_", {}).items()},
+            "settings": asdict(self.settings),
+        }
+
+    # ------------------------------------------------------------------ driving
+    def controller(self, policy: str = "value", seed: int = 0,
+                   start_node: int | None = None) -> Controller:
+        """A fresh :class:`Controller` on this model (``value``, ``greedy`` or ``random``)."""
+        self._require()
+        values = self.value_.V0_ if policy == "greedy" else self.value_.V_
+        return Controller(self.graph_, self.table_, values, self.value_.p_t_, policy=policy,
+                          seed=seed, start_node=start_node, quantizer=self.quantizer_,
+                          choice_power=self.settings.choice_power)
+
+    def feature_combinations(self, features: FeatureTrack) -> np.ndarray:
+        """Discrete feature combination per frame of a feature track, shape ``(T,)``."""
+        self._require()
+        if tuple(features.names) != tuple(self.feature_names_):
+            raise KinesicsError(f"feature names {features.names} differ from the model's "
+                                f"{self.feature_names_}")
+        return self.quantizer_.encode(self.quantizer_.transform(features.values))
+
+    # ------------------------------------------------------------------ refinement
+    def refine(self, feedback: Sequence[Feedback | tuple[int, int, str]]) -> int:
+        """Apply refinement labels (method step 7) and re-solve ``V*`` warm-started.
+
+        Each item sets ``V0`` of its edge and feature combination to 1 (good), 0 (bad) or
+        -1 (very bad); later items win. Items are appended to the model's history (never
+        removed: :meth:`undo` only deactivates them). Returns the sweeps used.
+        """
+        self._require()
+        items = [f if isinstance(f, Feedback) else Feedback(int(f[0]), int(f[1]), str(f[2]))
+                 for f in feedback]
+        E, n_f = self.value_.V0_.shape
+        for f in items:
+            if not 0 <= f.edge < E:
+                raise KinesicsError(f"feedback edge {f.edge} outside 0..{E - 1}")
+            if not 0 <= f.combination < n_f:
+                raise KinesicsError(f"feedback feature combination {f.combination} outside "
+                                    f"0..{n_f - 1}")
+        self.feedback_ = self.feedback_ + items
+        self.active_ = self.active_ + [True] * len(items)
+        if not items:
+            return 0
+        return self.value_.refine(np.array([f.edge for f in items]),
+                                  np.array([f.combination for f in items]),
+                                  np.array([LABELS[f.label] for f in items]))
+
+    def undo(self, n: int = 1) -> int:
+        """Deactivate the last ``n`` active feedback items and re-solve ``V*``.
+
+        ``V0`` is rebuilt from the training values with the remaining active items applied in
+        order; the undone items stay in the history (inactive). Returns the sweeps used.
+        """
+        self._require()
+        active = [i for i, a in enumerate(self.active_) if a]
+        if not 0 <= n <= len(active):
+            raise KinesicsError(f"cannot undo {n} feedback items: {len(active)} are active")
+        for i in active[len(active) - n:]:
+            self.active_[i] = False
+        return self._rebuild()
+
+    def _rebuild(self) -> int:
+        vf = self.value_
+        V0 = vf.V0_base_.copy()
+        for f, a in zip(self.feedback_, self.active_, strict=True):
+            if a:
+                V0[f.edge, f.combination] = LABELS[f.label]
+        vf.V0_ = V0
+        vf.V_, vf.sweeps_ = vf.solve(V0, warm=vf.V_)
+        return vf.sweeps_
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the model as one versioned file (atomic; no pickle)."""
+        self._require()
+        arrays: dict[str, np.ndarray] = {}
+        gmeta, garr = self.graph_.to_arrays()
+        arrays.update({f"graph.{k}": v for k, v in garr.items()})
+        arrays.update({f"codes.{k}": v for k, v in self.codes_.to_arrays().items()})
+        qmeta, qarr = _split_meta(self.quantizer_.to_arrays())
+        arrays.update({f"quant.{k}": v for k, v in qarr.items()})
+        vf = self.value_
+        arrays.update({
+            "value.V0_base": vf.V0_base_, "value.V0": vf.V0_, "value.V": vf.V_, "value.P": vf.P_,
+            "value.train_index": np.asarray(self.train_index_, dtype=np.int32),
+        })
+        fb = self.feedback_
+        arrays["feedback.edge"] = np.array([f.edge for f in fb], dtype=np.int64)
+        arrays["feedback.combination"] = np.array([f.combination for f in fb], dtype=np.int64)
+        arrays["feedback.label"] = np.array([list(LABELS).index(f.label) for f in fb],
+                                            dtype=np.int8)
+        arrays["feedback.active"] = np.array(self.active_, dtype=bool)
+        meta = {
+            "software_version": __version__,
+            "settings": asdict(self.settings),
+            "takes": list(self.take_names_),
+            "feature_names": list(self.feature_names_),
+            "fps": self.fps_,
+            "prosody": asdict(self.prosody_),
+            "graph": gmeta,
+            "quantizer": qmeta,
+            "value": {"sweeps": int(vf.sweeps_), "sigma": float(vf.sigma_)},
+            "timings": getattr(self, "timings_", {}),
+        }
+        save_archive(path, MODEL_KIND, MODEL_VERSION, meta, arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> ListenerModel:
+        """Read a model file; refuses damaged, truncated, foreign or unknown-version files."""
+        meta, arrays, _ = load_archive(path, MODEL_KIND, (MODEL_VERSION,))
+        require(arrays, path, ["value.V0_base", "value.V0", "value.V", "value.P",
+                               "value.train_index", "feedback.edge", "feedback.combination",
+                               "feedback.label", "feedback.active"])
+        try:
+            settings = TrainSettings(**meta["settings"])
+            model = cls(settings)
+            graph = MotionGraph.from_arrays(meta["graph"], _prefixed(arrays, "graph."))
+            codes = MotionCodes.from_arrays(_prefixed(arrays, "codes."))
+            quant = MIQuantizer.from_arrays(_join_meta(meta["quantizer"],
+                                                       _prefixed(arrays, "quant.")))
+            table = edge_table_from_graph(graph)
+            s = settings
+            vf = ValueFunction(gamma=s.gamma, sigma=meta["value"]["sigma"],
+                               transition=s.transition, expectation=s.expectation,
+                               choice_power=s.choice_power)
+            vf.table_ = table
+            vf.P_ = arrays["value.P"]
+            vf.n_combinations_ = vf.P_.shape[0]
+            vf._prepare(table)
+            vf.V0_base_ = arrays["value.V0_base"]
+            vf.V0_ = arrays["value.V0"].copy()
+            vf.V_ = arrays["value.V"].copy()
+            vf.sweeps_ = int(meta["value"]["sweeps"])
+            E, n_f = vf.V_.shape
+            if E != table.n_edges or vf.V0_.shape != (E, n_f) or n_f != quant.n_combinations_:
+                raise ModelFileError(f"{path}: damaged model: value table {vf.V_.shape} does "
+                                     f"not match {table.n_edges} edges x "
+                                     f"{quant.n_combinations_} combinations")
+            labels = list(LABELS)
+            fb = [Feedback(int(e), int(c), labels[int(lab)]) for e, c, lab in
+                  zip(arrays["feedback.edge"], arrays["feedback.combination"],
+                      arrays["feedback.label"], strict=True)]
+        except ModelFileError:
+            raise
+        except (KeyError, TypeError, ValueError, IndexError, KinesicsError) as exc:
+            raise ModelFileError(f"{path}: damaged or incompatible model file ({exc})") from None
+        model.graph_ = graph
+        model.codes_ = codes
+        model.quantizer_ = quant
+        model.table_ = table
+        model.value_ = vf
+        model.take_names_ = list(meta["takes"])
+        model.feature_names_ = tuple(meta["feature_names"])
+        model.fps_ = float(meta["fps"])
+        model.prosody_ = ProsodyConfig(**meta["prosody"])
+        model.feedback_ = fb
+        model.active_ = [bool(a) for a in arrays["feedback.active"]]
+        if len(model.active_) != len(fb):
+            raise ModelFileError(f"{path}: damaged model: feedback history is inconsistent")
+        model.timings_ = dict(meta.get("timings", {}))
+        model.train_index_ = arrays["value.train_index"]
+        model.path_ = Path(path)
+        return model
+
+
+def _prefixed(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
+    return {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
+
+
+def _split_meta(d: dict[str, Any]) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Separate JSON-able scalars/strings from arrays in a ``to_arrays`` dict."""
+    meta, arr = {}, {}
+    for k, v in d.items():
+        if isinstance(v, np.ndarray) and v.dtype != object:
+            arr[k] = v
+        else:
+            meta[k] = _jsonable(v)
+    return meta, arr
+
+
+def _join_meta(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> dict[str, Any]:
+    out: dict[str, Any] = dict(meta)
+    out.update(arrays)
+    return out
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x
+
+
+@dataclass(frozen=True, eq=False)
+class Generated:
+    """A generated response: the motion and, per frame, the voice features and chosen edge."""
+
+    motion: Any  # kinesics.motion.Motion
+    combinations: np.ndarray  # (T,) feature combination current at each frame
+    edges: np.ndarray  # (T,) decision edge each frame belongs to
+    features: FeatureTrack  # the raw windowed voice features
+
+
+def generate(model: ListenerModel, audio, policy: str = "value", seed: int = 0,
+             start_node: int | None = None) -> Generated:
+    """Respond to a whole :class:`kinesics.audio.Audio` in memory (frame i = time i/fps)."""
+    from kinesics.audio import extract_features
+    from kinesics.motion import Motion
+
+    model._require()
+    feats = extract_features(audio, model.fps_, model.prosody_)
+    combos = model.feature_combinations(feats)
+    ctl = model.controller(policy, seed, start_node)
+    t, r, e = ctl.run(combos)
+    motion = Motion(model.graph_.skeleton, t, r, model.fps_)
+    return Generated(motion, combos, e, feats)
+
+
+def generate_file(model: ListenerModel, audio_path: str | os.PathLike,
+                  out_path: str | os.PathLike, policy: str = "value", seed: int = 0,
+                  channel: int | None = None, features_out: str | os.PathLike | None = None,
+                  block_s: float = 5.0) -> dict[str, Any]:
+    """Stream an audio file through the model into a BVH file (and optionally a features CSV).
+
+    The audio is read in blocks of ``block_s`` seconds and fed to the streaming extractor (same
+    values as the batch one); frames are written as they are generated, so memory does not grow
+    with the file's length. The BVH has exactly ``n_frames_for(samples, rate, fps)`` frames.
+    Both outputs are written atomically: an error leaves neither file behind.
+    """
+    import contextlib
+
+    import soundfile as sf
+
+    from kinesics.audio import StreamingExtractor, n_frames_for
+    from kinesics.errors import AudioError
+    from kinesics.fileio import atomic_write
+    from kinesics.motion import Motion
+    from kinesics.motion.bvh import BVHWriter
+
+    model._require()
+    name = str(audio_path)
+    if not Path(name).is_file():
+        raise AudioError(f"{name}: no such file")
+    try:
+        info = sf.info(name)
+    except (sf.LibsndfileError, RuntimeError, TypeError, ValueError, OSError) as exc:
+        raise AudioError(f"{name}: cannot read it as audio ({exc}); expected a WAV, FLAC or OGG "
+                         "file that libsndfile can open") from None
+    sr = float(info.samplerate)
+    n_samples = int(info.frames)
+    if n_samples == 0:
+        raise AudioError(f"{name}: the file holds no audio samples (0 s)")
+    if channel is not None and not 0 <= channel < info.channels:
+        raise AudioError(f"{name}: channel {channel} does not exist; the file has "
+                         f"{info.channels} channel(s) (0..{info.channels - 1})")
+    window = model.prosody_.window_s
+    if n_samples / sr < window:
+        raise AudioError(f"{name}: the audio lasts {n_samples / sr:.3f} s, shorter than the "
+                         f"{window:g} s feature window")
+    fps = model.fps_
+    T = n_frames_for(n_samples, sr, fps)
+    skeleton = model.graph_.skeleton
+    extractor = StreamingExtractor(sr, fps, model.prosody_, channel=channel)
+    ctl = model.controller(policy, seed)
+    ctl.keep_decisions = False
+    blocksize = max(1, int(round(block_s * sr)))
+    with contextlib.ExitStack() as stack:
+        writer = stack.enter_context(BVHWriter(out_path, skeleton, T, fps))
+        csv_fh = None
+        if features_out is not None:
+            csv_fh = stack.enter_context(atomic_write(features_out, "w", encoding="utf-8",
+                                                      newline=""))
+            names = model.quantizer_.selected_names_
+            csv_fh.write(",".join(["frame", "time_s", "combination", *names, "edge", "node",
+                                   "edge_kind"]) + "\n")
+        done = 0
+        try:
+            blocks = sf.blocks(name, blocksize=blocksize, dtype="float64", always_2d=True)
+            for block in blocks:
+                track = extractor.push(block)
+                if track.n_frames == 0:
+                    continue
+                combos = model.feature_combinations(track)
+                t, r, e = ctl.run(combos)
+                writer.write(Motion(skeleton, t, r, fps))
+                if csv_fh is not None:
+                    _write_feature_rows(csv_fh, model, done, fps, combos, e)
+                done += len(combos)
+        except sf.LibsndfileError as exc:
+            raise AudioError(f"{name}: cannot read it as audio ({exc})") from None
+        if done != T:
+            raise AudioError(f"{name}: expected {T} feature frames from {n_samples} samples, "
+                             f"got {done} (file changed while reading?)")
+    return {"frames": T, "fps": fps, "audio_s": n_samples / sr, "sample_rate": sr,
+            "decisions": ctl.n_decisions, "policy": policy, "seed": seed, "out": str(out_path)}
+
+
+def _write_feature_rows(fh, model: ListenerModel, start: int, fps: float, combos: np.ndarray,
+                        edges: np.ndarray) -> None:
+    levels = model.quantizer_.combinations_[combos]
+    table = model.table_
+    kinds = np.where(table.kind[edges] == 1, "transition", "continuation")
+    nodes = table.src[edges]
+    rows = []
+    for i in range(len(combos)):
+        f = start + i
+        lv = ",".join(str(int(x)) for x in levels[i])
+        rows.append(f"{f},{f / fps:.6f},{int(combos[i])},{lv},{int(edges[i])},{int(nodes[i])},"
+                    f"{kinds[i]}\n")
+    fh.write("".join(rows))
