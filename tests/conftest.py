@@ -48,3 +48,26 @@ def speech_dir() -> Path:
     if not SPEECH.is_dir():
         pytest.skip(DATA_SKIP)
     return SPEECH
+
+
+@pytest.fixture(scope="session")
+def interest_capture(tmp_path_factory) -> Path:
+    """A small built-in 'interest' scenario capture (procedural motion, synthetic speech) with a
+    known answer: 3 takes of 30 s. Built once per test session."""
+    from kinesics.synth.scripted import builtin_scenario
+
+    out = tmp_path_factory.mktemp("scenario") / "interest"
+    return builtin_scenario("interest", out, seed=3, n_takes=3, seconds=30.0)
+
+
+@pytest.fixture(scope="session")
+def interest_model(interest_capture, tmp_path_factory):
+    """A ListenerModel trained on :func:`interest_capture` (40 codes to keep it quick), and the
+    path of its saved file."""
+    from kinesics.capture import load_capture
+    from kinesics.model import ListenerModel
+
+    model = ListenerModel(n_codes=40, n_shifts=20).fit(load_capture(interest_capture))
+    path = tmp_path_factory.mktemp("model") / "interest.kin"
+    model.save(path)
+    return model, path

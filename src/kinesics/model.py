@@ -170,7 +170,12 @@ class ListenerModel:
         self.take_names_ = names
         self.feature_names_ = feat_names
         self.fps_ = float(fps)
-        self.prosody_ = ProsodyConfig(**s.prosody) if s.prosody else ProsodyConfig()
+        # the feature settings the capture's features were computed with: generation must use
+        # the same ones
+        config = capture.meta.get("config") if isinstance(capture.meta, dict) else None
+        self.prosody_ = config if isinstance(config, ProsodyConfig) else (
+            ProsodyConfig(**s.prosody) if s.prosody else ProsodyConfig())
+        s.prosody = asdict(self.prosody_)
         self.feedback_: list[Feedback] = []
         self.active_: list[bool] = []
         self.timings_ = timings

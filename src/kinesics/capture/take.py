@@ -603,7 +603,7 @@ def load_capture(path: str | os.PathLike, config: ProsodyConfig | None = None,
                                f"in the folder (takes: {', '.join(available)})")
     if config is None:
         config = (_prosody_config(settings["prosody"], str(toml_path))
-                  if settings["prosody"] else None)
+                  if settings["prosody"] else ProsodyConfig())
     cap = settings["capture"]
     motions = {name: read_bvh(bvhs[name]) for name in selected}
     first = selected[0]
@@ -648,5 +648,5 @@ def load_capture(path: str | os.PathLike, config: ProsodyConfig | None = None,
                         channel, ts.get("notes", ""), on_clock))
     meta = {"settings": {k: v for k, v in cap.items()}, "prosody": settings["prosody"],
             "meta": settings["meta"], "toml": str(toml_path) if toml_path.is_file() else None,
-            "takes": per_take}
+            "takes": per_take, "config": config}
     return Capture(folder, tuple(out), meta)

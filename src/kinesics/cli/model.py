@@ -23,13 +23,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--levels", type=int, default=2, help="levels per voice dimension")
     p.add_argument("--dims", type=int, default=None,
                    help="select this many voice dimensions greedily (default: the paper's rule)")
-    p.add_argument("--gamma", type=float, default=0.2, help="discount of the value function")
+    p.add_argument("--gamma", type=float, default=None,
+                   help="discount of the value function (default 0.2, as in the paper)")
     p.add_argument("--sigma", type=float, default=None,
                    help="p_t = exp(-D/sigma); default: median transition distance")
-    p.add_argument("--transition", choices=("edge", "one_step"), default="edge",
-                   help="feature transitions over each edge's duration (P^k) or one step (paper)")
-    p.add_argument("--expectation", choices=("exact", "paper"), default="exact",
-                   help="<V*> as the exact expectation or the paper's printed form")
+    p.add_argument("--transition", choices=("edge", "one_step"), default=None,
+                   help="feature transitions over each edge's duration (P^k, default) or one "
+                        "step (paper)")
+    p.add_argument("--expectation", choices=("exact", "paper"), default=None,
+                   help="<V*> as the exact expectation (default) or the paper's printed form")
+    p.add_argument("--choice-power", type=float, default=None,
+                   help="sharpness of the best-vs-continuation choice (default 3; paper 1)")
+    p.add_argument("--paper", action="store_true",
+                   help="the method exactly as printed (raw-MI selection, one-step P, printed "
+                        "<V*>, plain ratio choice); other options override single settings")
     p.add_argument("--semitones", action="store_true",
                    help="pitch in semitones relative to each take's speaker median")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -69,19 +76,24 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from kinesics.audio import ProsodyConfig
+    from dataclasses import replace
+
     from kinesics.capture import load_capture
     from kinesics.model import ListenerModel, TrainSettings
 
     t0 = time.perf_counter()
-    prosody = ProsodyConfig(semitones=True) if args.semitones else ProsodyConfig()
     progress(f"capture: loading {args.capture}")
-    capture = load_capture(args.capture, config=prosody)
+    capture = load_capture(args.capture)  # feature settings: the capture's [prosody] table
+    if args.semitones and not capture.meta["config"].semitones:
+        capture = load_capture(args.capture,
+                               config=replace(capture.meta["config"], semitones=True))
     load_s = time.perf_counter() - t0
-    settings = TrainSettings(n_codes=args.codes, n_levels=args.levels, n_dims=args.dims,
-                             gamma=args.gamma, sigma=args.sigma, transition=args.transition,
-                             expectation=args.expectation, seed=args.seed,
-                             prosody={"semitones": True} if args.semitones else {})
+    make = TrainSettings.paper if args.paper else TrainSettings
+    chosen = {k: v for k, v in (("gamma", args.gamma), ("transition", args.transition),
+                                ("expectation", args.expectation),
+                                ("choice_power", args.choice_power)) if v is not None}
+    settings = make(n_codes=args.codes, n_levels=args.levels, n_dims=args.dims,
+                    sigma=args.sigma, seed=args.seed, **chosen)
     model = ListenerModel(settings).fit(capture, progress=progress)
     t1 = time.perf_counter()
     model.save(args.out)

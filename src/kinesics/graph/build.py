@@ -248,7 +248,7 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
         "max_offset_difference": float(max_off),
         "seconds": float(seconds),
     }
-    say(f"graph: {n_kept} nodes, {n_c} continuation + {n_t} transition edges "
+    say(f"{n_kept} nodes, {n_c} continuation + {n_t} transition edges "
         f"({seconds:.1f} s)")
     return MotionGraph(
         frames=frames, take_names=tuple(names), take_offsets=offsets, node_frame=node_frame,

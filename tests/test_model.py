@@ -1,0 +1,263 @@
+"""ListenerModel: fit, file round trip, damaged files, generate (lengths, streaming = batch),
+refinement history, the train/generate/info/refine commands, and a known-answer check."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+import soundfile as sf
+
+from kinesics.audio import Audio, n_frames_for
+from kinesics.cli import main
+from kinesics.errors import KinesicsError, ModelFileError, NotFittedError
+from kinesics.fileio import load_archive, save_archive
+from kinesics.model import Feedback, ListenerModel, TrainSettings, generate, generate_file
+from kinesics.motion.bvh import read_bvh
+from kinesics.synth.speech import synthesize_script
+
+
+@pytest.fixture(scope="module")
+def speech():
+    return synthesize_script([("varied", 6.0), ("monotonous", 6.0)], seed=11)
+
+
+def test_summary_and_not_fitted(interest_model):
+    model, _ = interest_model
+    s = model.summary()
+    assert s["frames"] == model.graph_.take_offsets[-1]
+    assert s["nodes"] == len(model.graph_.node_frame)
+    assert s["continuation_edges"] + s["transition_edges"] == s["edges"]
+    assert s["feature_combinations"] == model.quantizer_.n_combinations_
+    assert len(s["takes"]) == 3 and s["sweeps"] >= 1
+    json.dumps(s)  # JSON-serialisable
+    with pytest.raises(NotFittedError):
+        ListenerModel().summary()
+    with pytest.raises(KinesicsError, match="unknown training setting"):
+        ListenerModel(no_such_thing=1)
+
+
+def test_save_load_round_trip_gives_identical_output(interest_model, speech):
+    model, path = interest_model
+    loaded = ListenerModel.load(path)
+    np.testing.assert_array_equal(loaded.value_.V_, model.value_.V_)
+    np.testing.assert_array_equal(loaded.value_.V0_, model.value_.V0_)
+    audio = speech.to_audio()
+    for policy in ("value", "greedy", "random"):
+        a = generate(model, audio, policy, seed=3)
+        b = generate(loaded, audio, policy, seed=3)
+        np.testing.assert_array_equal(a.motion.rotations, b.motion.rotations)
+        np.testing.assert_array_equal(a.edges, b.edges)
+    assert loaded.take_names_ == model.take_names_
+    assert loaded.settings == model.settings
+    assert loaded.prosody_ == model.prosody_
+
+
+def test_damaged_and_foreign_files_are_refused(interest_model, tmp_path):
+    _, path = interest_model
+    data = path.read_bytes()
+    cut = tmp_path / "cut.kin"
+    cut.write_bytes(data[: len(data) // 2])
+    junk = tmp_path / "junk.kin"
+    junk.write_bytes(np.random.default_rng(0).bytes(5000))
+    empty = tmp_path / "empty.kin"
+    empty.write_bytes(b"")
+    for bad in (cut, junk, empty, tmp_path / "missing.kin"):
+        with pytest.raises(ModelFileError):
+            ListenerModel.load(bad)
+    # a graph file is not a model file
+    other = tmp_path / "graph.kin"
+    meta, arrays, _ = load_archive(path, "model", (1,))
+    save_archive(other, "graph", 1, {}, {"x": np.zeros(3)})
+    with pytest.raises(ModelFileError, match="graph"):
+        ListenerModel.load(other)
+    # unknown version
+    future = tmp_path / "future.kin"
+    save_archive(future, "model", 99, meta, arrays)
+    with pytest.raises(ModelFileError, match="version 99"):
+        ListenerModel.load(future)
+    # missing array
+    gone = tmp_path / "gone.kin"
+    save_archive(gone, "model", 1, meta, {k: v for k, v in arrays.items() if k != "value.V"})
+    with pytest.raises(ModelFileError, match="value.V"):
+        ListenerModel.load(gone)
+    # inconsistent value table
+    wrong = tmp_path / "wrong.kin"
+    arrays2 = dict(arrays)
+    arrays2["value.V"] = arrays["value.V"][:-1]
+    save_archive(wrong, "model", 1, meta, arrays2)
+    with pytest.raises(ModelFileError, match="damaged"):
+        ListenerModel.load(wrong)
+    # a zip with a corrupted member
+    flipped = tmp_path / "flipped.kin"
+    raw = bytearray(data)
+    raw[len(raw) // 3: len(raw) // 3 + 64] = bytes(64)
+    flipped.write_bytes(bytes(raw))
+    with pytest.raises(ModelFileError):
+        ListenerModel.load(flipped)
+    assert zipfile.is_zipfile(path)  # the model file itself is untouched
+
+
+@pytest.mark.parametrize("sr,seconds,channels", [(8000, 3.3337, 1), (22050, 2.71, 2),
+                                                  (44100, 4.0001, 1), (16000, 5.55, 2)])
+def test_generate_length_equals_audio_length(interest_model, tmp_path, sr, seconds, channels):
+    model, _ = interest_model
+    n = int(round(sr * seconds))
+    t = np.arange(n) / sr
+    x = 0.3 * np.sin(2 * np.pi * 150 * t) * (0.5 + 0.5 * np.sin(2 * np.pi * 0.7 * t))
+    data = np.stack([x] * channels, axis=1) if channels > 1 else x
+    wav = tmp_path / "in.wav"
+    sf.write(wav, data, sr, subtype="PCM_16")
+    out = tmp_path / "out.bvh"
+    csv_out = tmp_path / "f.csv"
+    info = generate_file(model, wav, out, seed=1, features_out=csv_out)
+    expected = n_frames_for(n, sr, model.fps_)
+    assert info["frames"] == expected
+    assert read_bvh(out).n_frames == expected
+    rows = csv_out.read_text().strip().splitlines()
+    assert len(rows) == expected + 1
+    g = generate(model, Audio.from_array(data, sr), seed=1)
+    assert g.motion.n_frames == expected
+
+
+def test_streamed_file_equals_in_memory_generate(interest_model, speech, tmp_path):
+    model, _ = interest_model
+    wav = tmp_path / "speech.wav"
+    speech.write_wav(wav)
+    audio = Audio.from_array(sf.read(wav)[0], speech.sample_rate)
+    whole = generate(model, audio, "value", seed=5)
+    out = tmp_path / "streamed.bvh"
+    generate_file(model, wav, out, policy="value", seed=5, block_s=0.37,
+                  features_out=tmp_path / "f.csv")
+    streamed = read_bvh(out)
+    assert streamed.n_frames == whole.motion.n_frames
+    pos_a = streamed.global_positions()
+    pos_b = whole.motion.global_positions()
+    np.testing.assert_allclose(pos_a, pos_b, atol=1e-4 * model.graph_.skeleton.size())
+    rows = (tmp_path / "f.csv").read_text().strip().splitlines()[1:]
+    edges = np.array([int(r.split(",")[-3]) for r in rows])
+    np.testing.assert_array_equal(edges, whole.edges)
+
+
+def test_generate_file_errors_leave_no_output(interest_model, tmp_path):
+    model, _ = interest_model
+    short = tmp_path / "short.wav"
+    sf.write(short, np.zeros(800), 16000)
+    out = tmp_path / "o.bvh"
+    with pytest.raises(KinesicsError, match="shorter than"):
+        generate_file(model, short, out)
+    bad = tmp_path / "bad.wav"
+    bad.write_bytes(b"RIFF nonsense")
+    with pytest.raises(KinesicsError, match="cannot read"):
+        generate_file(model, bad, out)
+    stereo = tmp_path / "st.wav"
+    sf.write(stereo, np.zeros((32000, 2)), 16000)
+    with pytest.raises(KinesicsError, match="channel 5"):
+        generate_file(model, stereo, out, channel=5)
+    assert not out.exists()
+    assert list(tmp_path.glob(".*tmp")) == []
+
+
+def test_refine_history_undo_and_file(interest_model, tmp_path):
+    model, path = interest_model
+    m = ListenerModel.load(path)
+    V_before = m.value_.V_.copy()
+    V0_before = m.value_.V0_.copy()
+    items = [Feedback(0, 0, "good"), Feedback(1, 1, "very_bad"), (2, 0, "bad")]
+    sweeps = m.refine(items)
+    assert sweeps >= 1
+    assert m.value_.V0_[0, 0] == 1.0 and m.value_.V0_[1, 1] == -1.0
+    assert m.value_.V0_[2, 0] == 0.0
+    assert not np.allclose(m.value_.V_, V_before)
+    saved = tmp_path / "refined.kin"
+    m.save(saved)
+    back = ListenerModel.load(saved)
+    assert back.feedback_ == m.feedback_ and back.active_ == [True, True, True]
+    np.testing.assert_allclose(back.value_.V_, m.value_.V_)
+    back.undo(2)
+    assert back.active_ == [True, False, False]
+    assert back.value_.V0_[1, 1] == V0_before[1, 1]
+    back.undo(1)
+    np.testing.assert_allclose(back.value_.V0_, V0_before)
+    np.testing.assert_allclose(back.value_.V_, V_before, atol=1e-7)
+    assert len(back.feedback_) == 3  # history is append-only
+    with pytest.raises(KinesicsError, match="undo"):
+        back.undo(1)
+    with pytest.raises(KinesicsError, match="label"):
+        m.refine([(0, 0, "great")])
+    with pytest.raises(KinesicsError, match="edge"):
+        m.refine([(10**7, 0, "good")])
+
+
+def test_cli_train_info_generate_refine(interest_capture, tmp_path, capsys):
+    model = tmp_path / "m.kin"
+    assert main(["train", str(interest_capture), "--out", str(model), "--codes", "30",
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["frames"] > 0 and summary["features"]
+    assert main(["info", str(model)]) == 0
+    assert "transition edges" in capsys.readouterr().out
+    wav = next(interest_capture.glob("*.wav"))
+    out = tmp_path / "gen.bvh"
+    feats = tmp_path / "f.csv"
+    assert main(["generate", str(model), str(wav), "--out", str(out), "--policy", "greedy",
+                 "--features-out", str(feats), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert read_bvh(out).n_frames == info["frames"]
+    header = feats.read_text().splitlines()[0].split(",")
+    assert {"edge", "combination", "time_s"} <= set(header)
+    row = feats.read_text().splitlines()[10].split(",")
+    fb = tmp_path / "fb.csv"
+    fb.write_text(f"edge,combination,label\n{row[header.index('edge')]},"
+                  f"{row[header.index('combination')]},very_bad\n")
+    new = tmp_path / "m2.kin"
+    assert main(["refine", str(model), str(fb), "--out", str(new), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["applied"] == 1 and res["feedback_active"] == 1
+    assert main(["refine", str(new), "--undo", "1", "--out", str(tmp_path / "m3.kin")]) == 0
+    capsys.readouterr()
+    assert ListenerModel.load(tmp_path / "m3.kin").active_ == [False]
+    bad = tmp_path / "bad.csv"
+    bad.write_text("edge,combination,label\n1,x,good\n")
+    assert main(["refine", str(model), str(bad), "--out", str(tmp_path / "m4.kin")]) == 2
+    err = capsys.readouterr().err
+    assert "bad.csv:2" in err and err.count("\n") == 1
+    assert main(["generate", str(tmp_path / "nope.kin"), str(wav), "--out",
+                 str(tmp_path / "x.bvh")]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_paper_settings():
+    s = TrainSettings.paper()
+    assert (s.choice_power, s.transition, s.expectation, s.chance_corrected, s.gamma) == \
+        (1.0, "one_step", "paper", False, 0.2)
+    assert TrainSettings.paper(gamma=0.5).gamma == 0.5
+
+
+def test_known_answer_value_beats_random(interest_model, interest_capture):
+    """A scripted listener whose posture follows the speaker's pitch variance, driven by new
+    speech: the value policy spends clearly more time in the right posture than random."""
+    from kinesics.capture import load_capture
+    from kinesics.motion import procedural as P
+    from kinesics.synth.scripted import load_answer, scenario_rule, scenario_script
+
+    model, _ = interest_model
+    cap = load_capture(interest_capture)
+    sig = np.concatenate([P.posture_signal(t.motion) for t in cap.takes])
+    post = np.concatenate([load_answer(cap.path, t.name)[0].posture for t in cap.takes])
+    th = P.fit_posture_thresholds(sig, post, fps=model.fps_)
+    rule = scenario_rule("interest").resolve([t.features for t in cap.takes])
+    shares = {"value": [], "random": []}
+    for k in range(2):
+        script = scenario_script("interest", 40.0, np.random.default_rng(50 + k), start=k)
+        audio = synthesize_script(script, seed=50 + k).to_audio()
+        truth = rule.apply(audio, model.fps_, model.prosody_)[0]
+        for policy in shares:
+            g = generate(model, audio, policy, seed=k)
+            state = P.classify_posture(P.posture_signal(g.motion), th)
+            shares[policy].append(P.posture_agreement(state, truth.posture, model.fps_))
+    value, rand = np.mean(shares["value"]), np.mean(shares["random"])
+    assert value >= rand + 0.2, shares
+    assert value >= 0.7, shares
