@@ -1,0 +1,48 @@
+"""Command ``kinesics demo``: the whole method on built-in synthetic scenarios."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from kinesics.cli import progress
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``demo`` command."""
+    p = subparsers.add_parser(
+        "demo", help="build the built-in scenarios, train, respond to new speech, evaluate",
+        description="For each built-in scenario (interest, exercise, anger): build a capture "
+                    "of synthetic speech answered by a scripted listener (procedural motion), "
+                    "train a model, generate responses to new synthetic speech (BVH) with the "
+                    "value, greedy and random policies, evaluate them against the known "
+                    "answer and print one table. Needs no data.")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="folder for every file the demo writes (created; replaced per run)")
+    p.add_argument("--seconds", type=float, default=60.0,
+                   help="length of each synthetic take in seconds (default 60)")
+    p.add_argument("--seed", type=int, default=0, help="seed of everything (default 0)")
+    p.add_argument("--scenarios", default=None,
+                   help="comma-separated subset of interest,exercise,anger (default all)")
+    p.add_argument("--train-takes", type=int, default=3, help="training takes (default 3)")
+    p.add_argument("--test-takes", type=int, default=2, help="new-speech takes (default 2)")
+    p.add_argument("--seeds", type=int, default=3, help="controller seeds per policy")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.set_defaults(func=demo_command)
+
+
+def demo_command(args: argparse.Namespace) -> int:
+    """``kinesics demo``."""
+    from kinesics.evaluation.demo import format_demo_table, run_demo
+    from kinesics.evaluation.report import clean_json
+
+    scen = None if args.scenarios is None else [s.strip() for s in args.scenarios.split(",")
+                                                if s.strip()]
+    res = run_demo(args.out, seconds=args.seconds, seed=args.seed, scenarios=scen,
+                   n_train=args.train_takes, n_test=args.test_takes, n_seeds=args.seeds,
+                   progress=progress)
+    if args.json:
+        print(json.dumps(clean_json(res), allow_nan=False))
+    else:
+        print(format_demo_table(res))
+    return 0

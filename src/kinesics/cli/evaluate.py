@@ -1,0 +1,54 @@
+"""Command ``kinesics evaluate``: cross-validate a listener on a capture and write a report."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from kinesics.cli import progress
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``evaluate`` command."""
+    p = subparsers.add_parser(
+        "evaluate", help="leave takes out, train, generate, compare with the real motion",
+        description="Cross-validate a listener model on a capture: for each fold, train on "
+                    "the other takes, generate for the held-out takes' voice with the value, "
+                    "greedy and random policies, and compare with the held-out real motion "
+                    "and, when the capture has known answers (NAME.answer.json), with them: "
+                    "mutual information, per-feature code distributions, share of time in "
+                    "the right posture, nod timing, lags, angular-speed distributions, "
+                    "transition pops, jerk. Writes REPORT_DIR/report.json and report.html.")
+    p.add_argument("capture", metavar="CAPTURE_DIR", help="capture folder")
+    p.add_argument("--out", required=True, metavar="REPORT_DIR",
+                   help="folder for report.json and report.html (created if missing)")
+    p.add_argument("--folds", type=int, default=None,
+                   help="folds over takes (default: leave one take out, at most 5)")
+    p.add_argument("--seed", type=int, default=0, help="seed of folds, model and controllers")
+    p.add_argument("--seeds", type=int, default=3,
+                   help="controller seeds per policy and held-out take (default 3)")
+    p.add_argument("--policies", default="value,greedy,random",
+                   help="comma-separated policies (default value,greedy,random)")
+    p.add_argument("--json", action="store_true",
+                   help="print the figures and bars as one JSON object")
+    p.set_defaults(func=evaluate_command)
+
+
+def evaluate_command(args: argparse.Namespace) -> int:
+    """``kinesics evaluate``."""
+    from kinesics.evaluation import evaluate_capture
+    from kinesics.evaluation.report import clean_json, format_table, write_report
+
+    pols = [x.strip() for x in args.policies.split(",") if x.strip()]
+    rep = evaluate_capture(args.capture, folds=args.folds, seed=args.seed, policies=pols,
+                           progress=progress, n_seeds=args.seeds)
+    paths = write_report(rep, args.out)
+    progress(f"wrote {paths['json']} and {paths['html']}")
+    if args.json:
+        out = {k: rep[k] for k in ("capture", "takes", "has_answer", "policies", "n_folds",
+                                   "n_seeds", "seed", "figures", "bars")}
+        out["report"] = {k: str(v) for k, v in paths.items()}
+        print(json.dumps(clean_json(out), allow_nan=False))
+    else:
+        print(format_table(rep))
+    return 0
