@@ -141,3 +141,14 @@ def test_errors(model):
     with pytest.raises(KinesicsError, match="quantizer"):
         Controller(model.graph_, table, model.value_.V_, model.value_.p_t_).push_raw(
             np.zeros(5))
+
+
+def test_scalar_choice_rule_equals_vectorised(rng):
+    from kinesics.learn.value import choice_probability
+    from kinesics.runtime.controller import _choice_scalar
+
+    vals = np.concatenate([rng.normal(size=(500, 2)), rng.integers(-1, 2, (100, 2)) * 1.0])
+    for power in (1.0, 3.0, 20.0):
+        vec = choice_probability(vals[:, 0], vals[:, 1], power)
+        sca = [_choice_scalar(a, b, power) for a, b in vals]
+        np.testing.assert_allclose(sca, vec, atol=1e-12)

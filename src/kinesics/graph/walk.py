@@ -6,9 +6,7 @@ import numpy as np
 
 from kinesics.errors import GraphError
 from kinesics.graph.blend import compose
-from kinesics.graph.features import yaw_quat
 from kinesics.graph.graph import TRANSITION, MotionGraph
-from kinesics.motion import quat
 from kinesics.motion.motion import Motion
 
 
@@ -61,7 +59,13 @@ class Player:
             z = t[:, 0, 2]
             t[:, 0, 0] = c * x + s * z + self.shift[0]
             t[:, 0, 2] = -s * x + c * z + self.shift[1]
-            r[:, 0] = quat.mul(yaw_quat(yaw), r[:, 0])
+            # yaw_quat(yaw) * q in closed form (the yaw quaternion is (ch, 0, sh, 0))
+            ch, sh = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
+            w, qx, qy, qz = (r[:, 0, i].copy() for i in range(4))
+            r[:, 0, 0] = ch * w - sh * qy
+            r[:, 0, 1] = ch * qx + sh * qz
+            r[:, 0, 2] = ch * qy + sh * w
+            r[:, 0, 3] = ch * qz - sh * qx
         if g.edge_kind[edge] == TRANSITION:
             self.yaw, self.shift = compose(self.yaw, self.shift, float(g.edge_yaw[edge]),
                                            g.edge_shift[edge])

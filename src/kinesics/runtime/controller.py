@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinesics.errors import KinesicsError
-from kinesics.learn.value import TRANSITION, EdgeTable, choice_probability
+from kinesics.learn.value import TRANSITION, EdgeTable
 
 POLICIES = ("value", "greedy", "random")
 
@@ -28,6 +28,19 @@ class Decision:
     edge: int  #: chosen edge id
     features: int  #: feature combination that was current
     probability: float  #: P_max of that choice (1 when there was no alternative)
+
+
+def _choice_scalar(best: float, cont: float, power: float) -> float:
+    """:func:`kinesics.learn.value.choice_probability` for two Python floats (hot path)."""
+    sb, sc = max(best, 0.0), max(cont, 0.0)
+    if power != 1.0:
+        m = max(sb, sc)
+        if m > 0:
+            sb, sc = (sb / m) ** power, (sc / m) ** power
+    tot = sb + sc
+    if tot > 0:
+        return sb / tot
+    return 1.0 if best > cont else 0.0 if best < cont else 0.5
 
 
 class Controller:
@@ -125,7 +138,7 @@ class Controller:
         cont = int(self.table.continuation[node])
         if cont < 0 or best == cont:
             return best, 1.0
-        p = float(choice_probability(scores.max(), self.values[cont, f], self.choice_power))
+        p = _choice_scalar(float(scores.max()), float(self.values[cont, f]), self.choice_power)
         return (best, p) if self.rng.random() < p else (cont, 1.0 - p)
 
     def _decide(self) -> None:

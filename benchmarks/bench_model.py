@@ -1,0 +1,146 @@
+"""Listener model speed: train, value iteration, controller cost, generate x real time.
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_model.py [--full] [--out DIR]
+
+* paper scale: 3 takes of 60 s at 30 fps (built-in 'interest' scenario, procedural motion);
+* ``--full`` (needs ../shared/data): a scripted capture layered on all 20 ReActIdle clips
+  (60,533 frames, 42 min, 24 fps; synthetic speech as long as each clip).
+
+Prints seconds per training stage, value-iteration time (fresh and a refinement warm start),
+the controller's cost per frame and per decision, and generation speed in x real time
+(feature extraction + controller + BVH writing, through ``generate_file``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+REACTIDLE = ROOT.parent / "shared" / "data" / "motion" / "reactidle"
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def build_paper_scale(out: Path) -> Path:
+    from kinesics.synth.scripted import builtin_scenario
+
+    return builtin_scenario("interest", out / "paper", seed=1, n_takes=3, seconds=60.0,
+                            overwrite=True)
+
+
+def build_full(out: Path) -> Path:
+    from kinesics.motion.bvh import read_bvh
+    from kinesics.synth.scripted import build_capture, scenario_script
+    from kinesics.synth.speech import synthesize_script
+
+    files = sorted(REACTIDLE.glob("*/*.bvh"))
+    rng = np.random.default_rng(0)
+    speech, bases = [], []
+    for i, f in enumerate(files):
+        m = read_bvh(f)
+        bases.append(m)
+        script = scenario_script("interest", m.duration_s, rng, start=i % 2)
+        speech.append((f.stem, synthesize_script(script, seed=i)))
+    return build_capture(out / "full", speech, rule="interest", base_motion=bases,
+                         fps=bases[0].fps, seed=0, overwrite=True)
+
+
+def bench(capture_dir: Path, label: str, out: Path) -> None:
+    from kinesics.capture import load_capture
+    from kinesics.model import ListenerModel, generate_file
+    from kinesics.synth.speech import synthesize_script
+
+    t0 = time.perf_counter()
+    cap = load_capture(capture_dir)
+    load_s = time.perf_counter() - t0
+    frames = sum(t.n_frames for t in cap.takes)
+    t0 = time.perf_counter()
+    model = ListenerModel().fit(cap)
+    train_s = time.perf_counter() - t0
+    print(f"\n== {label}: {len(cap.takes)} takes, {frames} frames at {cap.takes[0].fps:g} fps "
+          f"({frames / cap.takes[0].fps / 60:.1f} min)")
+    print(f"load capture (BVH + features)   {load_s:7.2f} s")
+    print(f"train (fit)                     {train_s:7.2f} s   "
+          + ", ".join(f"{k[:-2]} {v:.2f}" for k, v in model.timings_.items()))
+    print(f"train total incl. loading       {load_s + train_s:7.2f} s")
+    print(f"graph                           {model.table_.n_nodes} nodes, "
+          f"{model.table_.n_edges} edges, {model.quantizer_.n_combinations_} combinations")
+
+    vf = model.value_
+    t0 = time.perf_counter()
+    V, sweeps = vf.solve(vf.V0_)
+    solve_s = time.perf_counter() - t0
+    print(f"value iteration (cold)          {solve_s * 1000:7.1f} ms  ({sweeps} sweeps)")
+    rng = np.random.default_rng(0)
+    E, n_f = vf.V0_.shape
+    items = [(int(rng.integers(E)), int(rng.integers(n_f)), "good") for _ in range(5)]
+    t0 = time.perf_counter()
+    sweeps = model.refine(items)
+    print(f"refine 5 labels (warm start)    {(time.perf_counter() - t0) * 1000:7.1f} ms  "
+          f"({sweeps} sweeps)")
+
+    # controller: per frame (next_frame) and per decision
+    ctl = model.controller("value", seed=0)
+    n = 30_000
+    combos = rng.integers(0, n_f, n // 30).repeat(30)
+    t0 = time.perf_counter()
+    for f in combos:
+        ctl.set_features(int(f))
+        ctl.next_frame()
+    per_frame = (time.perf_counter() - t0) / n
+    print(f"controller next_frame           {per_frame * 1e6:7.1f} us per frame "
+          f"({n / max(ctl.n_decisions, 1):.1f} frames per decision)")
+    for what in ("first pass", "blends cached"):
+        ctl = model.controller("value", seed=1)
+        ctl.keep_decisions = False
+        t0 = time.perf_counter()
+        ctl.run(combos)
+        run_s = time.perf_counter() - t0
+        print(f"controller run, {what:<14s}  {run_s / n * 1e6:7.1f} us per frame, "
+              f"{run_s / max(ctl.n_decisions, 1) * 1e6:.1f} us per decision")
+
+    wav = out / f"{label}-speech.wav"
+    synthesize_script([("varied", 60.0), ("monotonous", 60.0)], seed=99).write_wav(wav)
+    t0 = time.perf_counter()
+    info = generate_file(model, wav, out / f"{label}-gen.bvh", seed=0)
+    gen_s = time.perf_counter() - t0
+    print(f"generate 120 s of speech        {gen_s:7.2f} s = {info['audio_s'] / gen_s:6.0f}x "
+          "real time (features + controller + BVH)")
+    print(f"peak RSS so far                 {peak_rss_mb():7.0f} MB")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--full", action="store_true", help="also the 20-clip ReActIdle capture")
+    ap.add_argument("--out", default=None, help="folder for the captures (default: temp)")
+    args = ap.parse_args()
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="kinesics-bench-"))
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    cap = build_paper_scale(out)
+    print(f"built paper-scale capture in {time.perf_counter() - t0:.1f} s")
+    bench(cap, "paper-scale", out)
+    if args.full:
+        if not REACTIDLE.is_dir():
+            print(f"\nskipping --full: shared data not found at {REACTIDLE}")
+            return 0
+        t0 = time.perf_counter()
+        cap = build_full(out)
+        print(f"\nbuilt 20-clip ReActIdle capture in {time.perf_counter() - t0:.1f} s")
+        bench(cap, "reactidle-20", out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
