@@ -383,7 +383,7 @@ def test_quantize_command_on_a_tiny_capture(tmp_path, capsys):
     assert sel["joint_mi_bits"] > sel["joint_chance_p95_bits"]
     # the text form names every dimension and the selection
     assert main(["quantize", str(tmp_path), "--codes", "6", "--shifts", "5",
-                 "--chance-corrected"]) == 0
+                 "--raw-mi"]) == 0
     text = capsys.readouterr().out
     assert "selected:" in text and all(n in text for n in dims)
     assert main(["quantize", str(tmp_path / "nowhere")]) == 2

@@ -27,9 +27,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--margin", type=float, default=0.1,
                    help="paper's rule: keep the best single dimension if its MI is at least "
                         "(1 - margin) x the best pitch + intensity pair's (default 0.1)")
-    p.add_argument("--chance-corrected", action="store_true",
-                   help="apply the paper's rule to MI minus its chance mean (removes the "
-                        "plug-in bias that favours the pair)")
+    p.add_argument("--raw-mi", dest="chance_corrected", action="store_false",
+                   help="apply the paper's rule to the raw MI, as printed (default: to MI minus "
+                        "its chance mean, as 'kinesics train' does; that removes the plug-in "
+                        "bias that favours the pair)")
     p.add_argument("--dims", type=int, default=None,
                    help="instead select this many dimensions greedily by joint MI")
     p.add_argument("--shifts", type=int, default=100,
