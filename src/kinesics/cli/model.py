@@ -102,12 +102,17 @@ def cmd_train(args: argparse.Namespace) -> int:
     summary["seconds"]["save_s"] = round(time.perf_counter() - t1, 3)
     summary["seconds"]["total_s"] = round(time.perf_counter() - t0, 3)
     summary["model"] = str(args.out)
-    if args.json:
-        json.dump(summary, sys.stdout)
+    _print(summary, args.json, format_summary)
+    return 0
+
+
+def _print(result: dict, as_json: bool, fmt) -> None:
+    """One JSON object, or the human-readable form ``fmt(result)``, on stdout."""
+    if as_json:
+        json.dump(result, sys.stdout)
         print()
     else:
-        print(format_summary(summary))
-    return 0
+        print(fmt(result))
 
 
 def format_summary(s: dict) -> str:
@@ -154,14 +159,10 @@ def cmd_generate(args: argparse.Namespace) -> int:
     result = generate_file(model, args.audio, args.out, policy=args.policy, seed=args.seed,
                            channel=args.channel, features_out=args.features_out)
     result["seconds"] = round(time.perf_counter() - t0, 3)
-    if args.json:
-        json.dump(result, sys.stdout)
-        print()
-    else:
-        print(f"wrote {args.out}: {result['frames']} frames at {result['fps']:g} fps "
-              f"({result['audio_s']:.2f} s of audio), {result['decisions']} decisions, "
-              f"{result['seconds']:.2f} s ({result['audio_s'] / max(result['seconds'], 1e-9):.0f}x "
-              f"real time)")
+    _print(result, args.json, lambda r: (
+        f"wrote {args.out}: {r['frames']} frames at {r['fps']:g} fps ({r['audio_s']:.2f} s of "
+        f"audio), {r['decisions']} decisions, {r['seconds']:.2f} s "
+        f"({r['audio_s'] / max(r['seconds'], 1e-9):.0f}x real time)"))
     return 0
 
 
@@ -171,11 +172,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     model = ListenerModel.load(args.model)
     summary = model.summary()
     summary["model"] = str(args.model)
-    if args.json:
-        json.dump(summary, sys.stdout)
-        print()
-    else:
-        print(format_summary(summary))
+    _print(summary, args.json, format_summary)
     return 0
 
 
@@ -223,11 +220,7 @@ def cmd_refine(args: argparse.Namespace) -> int:
     out = {"model": str(args.out), "applied": n, "undone": args.undo, "sweeps": sweeps,
            "solve_s": round(solve_s, 4), "feedback": len(model.feedback_),
            "feedback_active": int(sum(model.active_))}
-    if args.json:
-        json.dump(out, sys.stdout)
-        print()
-    else:
-        print(f"wrote {args.out}: applied {n}, undid {args.undo}, {sweeps} sweeps in "
-              f"{solve_s * 1000:.1f} ms; history {out['feedback_active']} active of "
-              f"{out['feedback']}")
+    _print(out, args.json, lambda r: (
+        f"wrote {args.out}: applied {n}, undid {args.undo}, {sweeps} sweeps in "
+        f"{solve_s * 1000:.1f} ms; history {r['feedback_active']} active of {r['feedback']}"))
     return 0
