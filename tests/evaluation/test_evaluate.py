@@ -108,3 +108,24 @@ def test_cli_errors(capture, tmp_path, capsys):
     assert main(["evaluate", str(capture), "--out", str(tmp_path / "r"),
                  "--policies", "best"]) == 2
     assert "policy" in capsys.readouterr().err
+
+
+def test_diagnosis_ceilings_and_cli(capture, tmp_path, capsys):
+    from kinesics.evaluation.diagnose import diagnose_capture
+
+    d = diagnose_capture(capture, n_seeds=1, settings=SETTINGS)
+    f = d["figures"]
+    for name in ("combo_oracle", "rule_dim_oracle", "state_value_share", "state_argmax_share",
+                 "state_lead_argmax_share", "value_share", "value_argmax_share",
+                 "nod_oracle_f1", "graph_reach_median_s"):
+        assert f[name]["n"] == 3, name
+    for name in ("combo_oracle", "state_argmax_share", "value_share", "nod_oracle_f1"):
+        assert 0.0 <= f[name]["min"] <= f[name]["max"] <= 1.0
+    assert d["rule_dim"] == "pitch_var"
+    # synthetic styles: the current feature combination tells the posture well
+    assert f["combo_oracle"]["mean"] > 0.7
+    rc = main(["evaluate", str(capture), "--out", str(tmp_path / "r"), "--folds", "2",
+               "--seeds", "1", "--policies", "value", "--diagnose"])
+    assert rc == 0
+    assert "combo_oracle" in capsys.readouterr().out
+    assert "Ceilings per step" in (tmp_path / "r" / "report.html").read_text()

@@ -175,3 +175,30 @@ def test_fold_takes_partitions_the_takes():
         fold_takes(1)
     with pytest.raises(KinesicsError):
         fold_takes(3, 4)
+
+
+# ----------------------------------------------------------------------------- diagnosis helpers
+def test_state_reach_on_a_hand_made_graph():
+    from kinesics.evaluation.diagnose import state_reach_s
+    from kinesics.learn.value import EdgeTable
+
+    # chain 0 -> 1 (1 s), 1 -> 2 (1 s), 2 -> 0 (2 s) at 30 fps; states -1, -1, +1
+    tab = EdgeTable(n_nodes=3, src=np.array([0, 1, 2]), next_node=np.array([1, 2, 0]),
+                    kind=np.zeros(3, dtype=np.int8), distance=np.zeros(3),
+                    duration=np.array([30, 30, 60]), motion_start=np.array([0, 30, 60]),
+                    motion_stop=np.array([30, 60, 120]))
+    r = state_reach_s(tab, np.array([-1, -1, 1]), fps=30.0)
+    # to +1: from node 0 2 s, node 1 1 s; to -1: from node 2 2 s
+    assert r["median_s"] == pytest.approx(2.0)
+    assert r["mean_s"] == pytest.approx(5 / 3)
+    assert r["unreachable_share"] == 0.0
+
+
+def test_majority_map_and_ahead():
+    from kinesics.evaluation.diagnose import _ahead, _majority_map
+
+    keys = np.array([0, 0, 0, 1, 1, 1])
+    states = np.array([1, 1, -1, -1, -1, 0])
+    assert _majority_map(keys, states, 3).tolist() == [1, -1, -1]  # key 2 unseen: overall
+    assert _ahead(np.array([0, 0, 1, 1, -1]), 2).tolist() == [1, 1, -1, -1, -1]
+    assert _ahead(np.array([3, 4]), 0).tolist() == [3, 4]

@@ -29,6 +29,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="controller seeds per policy and held-out take (default 3)")
     p.add_argument("--policies", default="value,greedy,random",
                    help="comma-separated policies (default value,greedy,random)")
+    p.add_argument("--diagnose", action="store_true",
+                   help="also measure each step's ceiling (features, graph, choice rule) with "
+                        "oracles; needs known answers (about doubles the time)")
     p.add_argument("--json", action="store_true",
                    help="print the figures and bars as one JSON object")
     p.set_defaults(func=evaluate_command)
@@ -42,13 +45,25 @@ def evaluate_command(args: argparse.Namespace) -> int:
     pols = [x.strip() for x in args.policies.split(",") if x.strip()]
     rep = evaluate_capture(args.capture, folds=args.folds, seed=args.seed, policies=pols,
                            progress=progress, n_seeds=args.seeds)
+    if args.diagnose:
+        from kinesics.evaluation.diagnose import diagnose_capture
+
+        rep["diagnosis"] = diagnose_capture(args.capture, folds=args.folds, seed=args.seed,
+                                            n_seeds=args.seeds, progress=progress)
     paths = write_report(rep, args.out)
     progress(f"wrote {paths['json']} and {paths['html']}")
     if args.json:
         out = {k: rep[k] for k in ("capture", "takes", "has_answer", "policies", "n_folds",
                                    "n_seeds", "seed", "figures", "bars")}
+        if "diagnosis" in rep:
+            out["diagnosis"] = rep["diagnosis"]["figures"]
         out["report"] = {k: str(v) for k, v in paths.items()}
         print(json.dumps(clean_json(out), allow_nan=False))
     else:
         print(format_table(rep))
+        if "diagnosis" in rep:
+            from kinesics.evaluation.diagnose import format_diagnosis
+
+            print("ceilings per step (kinesics.evaluation.diagnose):")
+            print(format_diagnosis(rep["diagnosis"]))
     return 0

@@ -305,6 +305,17 @@ def render_html(report: dict[str, Any]) -> str:
                      f"src='data:image/png;base64,{png}'>")
         if name.startswith("Mutual"):
             parts.append(_mi_table(report))
+    diag = report.get("diagnosis")
+    if diag:
+        parts.append("<h2>Ceilings per step (diagnosis)</h2><p>posture share (or bits) each "
+                     "step allows when the steps before it are replaced by oracles; see "
+                     "kinesics.evaluation.diagnose.</p><table><tr><th>ceiling</th><th>mean "
+                     "&plusmn; std [min, max]</th></tr>")
+        for name, s in diag.get("figures", {}).items():
+            if s.get("mean") is not None:
+                parts.append(f"<tr><td>{html.escape(name)}</td><td>{s['mean']:.3f} &plusmn; "
+                             f"{s['std']:.3f} [{s['min']:.3f}, {s['max']:.3f}]</td></tr>")
+        parts.append("</table>")
     parts += ["<h2>Folds</h2>", _folds_table(report),
               "<h2>Settings and versions</h2><pre>" + html.escape(json.dumps(
                   clean_json({"settings": report.get("settings"),
