@@ -222,21 +222,21 @@ def _print_scenario(rep, diag) -> None:
 
 def _print_summary(results) -> None:
     print("\n== summary (mean over folds)")
-    print(f"{'scenario':<10}{'policy':<8}{'posture':>9}{'chance':>8}{'nod F1':>8}"
+    print(f"{'scenario':<15}{'policy':<8}{'posture':>9}{'chance':>8}{'nod F1':>8}"
           f"{'speedW1':>9}{'speed x':>9}{'jerk x':>8}{'pop x':>7}")
     for sc, r in results.items():
         rep = r["report"]
         for p in rep["rows"]:
-            print(f"{sc:<10}{p:<8}{_f(_row(rep, p, 'posture_share')):>9}"
+            print(f"{sc:<15}{p:<8}{_f(_row(rep, p, 'posture_share')):>9}"
                   f"{_f(_row(rep, p, 'posture_chance')):>8}{_f(_row(rep, p, 'nod_f1')):>8}"
                   f"{_f(_row(rep, p, 'speed_w1_rel')):>9}{_f(_row(rep, p, 'speed_ratio')):>9}"
                   f"{_f(_row(rep, p, 'jerk_ratio')):>8}"
                   f"{_f(_row(rep, p, 'transition_ratio')):>7}")
-    print("bars (value): posture >= 0.8, nod F1 >= 0.5, speed W1 <= 0.2, jerk within 20%, "
-          "pop x <= 1.2; random near its chance")
+    print("bars: value posture >= 0.8, nod F1 >= 0.5, mean speed and jerk within 20% of real, "
+          "speed W1 <= 1.2 x real floor, pop x <= 1.2; random near its chance")
     for sc, r in results.items():
         b = r["report"]["bars"]
-        print(f"  {sc:<10} " + ", ".join(f"{k.split(' ', 1)[1]}: "
+        print(f"  {sc:<15} " + ", ".join(f"{k.split(' ', 1)[1]}: "
                                         f"{'pass' if v['pass'] else 'FAIL'}"
                                         for k, v in b.items()))
 

@@ -322,17 +322,29 @@ def _aggregate(units: list[dict[str, dict[str, float]]], rows: Sequence[str]) ->
 
 
 def _bars(figures: dict) -> dict[str, Any]:
-    """The issue's bars, checked on the mean over folds."""
+    """The issue's bars, checked on the mean over folds.
+
+    Naturalness "within 20% of the real motion's": the mean angular speed and the jerk within
+    20% of the held-out real motion's, the speed-distribution distance at most 1.2 times the
+    distance between two real takes (the ``real`` row's floor; 0.2-0.3 on ReActIdle, so an
+    absolute 0.2 would fail the real motion itself), and transition pops at most 1.2 times the
+    source's 99.9th percentile per-frame rotation change.
+    """
     def m(p, k):
         return (figures.get(p, {}).get(k) or {}).get("mean")
 
     out: dict[str, Any] = {}
+    floor = m("real", "speed_w1_rel")
+    w1 = m("value", "speed_w1_rel")
     checks = [
         ("value posture_share >= 0.8", m("value", "posture_share"), lambda x: x >= 0.8),
         ("value nod_f1 >= 0.5", m("value", "nod_f1"), lambda x: x >= 0.5),
-        ("value speed_w1_rel <= 0.2", m("value", "speed_w1_rel"), lambda x: x <= 0.2),
+        ("value speed_ratio within 20% of 1", m("value", "speed_ratio"),
+         lambda x: abs(x - 1) <= 0.2),
         ("value jerk_ratio within 20% of 1", m("value", "jerk_ratio"),
          lambda x: abs(x - 1) <= 0.2),
+        ("value speed_w1_rel <= 1.2 x real floor",
+         None if w1 is None or not floor else w1 / floor, lambda x: x <= 1.2),
         ("value transition_ratio <= 1.2", m("value", "transition_ratio"), lambda x: x <= 1.2),
     ]
     rs, rc = m("random", "posture_share"), m("random", "posture_chance")
