@@ -113,19 +113,32 @@ def base_motions(person: str):
 
 
 def _rule(name: str):
-    """A built-in scenario's rule; ``NAME:slow`` on a 3 s time scale."""
+    """A built-in scenario's rule and its feature settings.
+
+    ``NAME:slow``: posture feature smoothed over 3 s, each posture held >= 3 s.
+    ``NAME:long``: the posture follows the feature over a 3 s window (``ProsodyConfig``
+    ``long_window_s=3``, column ``..._long``), unsmoothed, each posture held >= 2 s; the capture
+    carries the 3 s-window features too, so the model can see what the listener follows.
+    """
     import dataclasses
 
+    from kinesics.audio import ProsodyConfig
     from kinesics.synth import scenario_rule
 
     base, _, variant = name.partition(":")
     rule = scenario_rule(base)
+    config = None
     if variant == "slow":
         rule = dataclasses.replace(rule, name=f"{base}_slow", posture=dataclasses.replace(
             rule.posture, smooth_s=3.0, min_dwell_s=3.0))
+    elif variant == "long":
+        config = ProsodyConfig(long_window_s=3.0)
+        rule = dataclasses.replace(rule, name=f"{base}_long", posture=dataclasses.replace(
+            rule.posture, feature=rule.posture.feature + "_long", smooth_s=0.0,
+            min_dwell_s=2.0))
     elif variant:
-        raise SystemExit(f"unknown rule variant {variant!r} (known: slow)")
-    return rule
+        raise SystemExit(f"unknown rule variant {variant!r} (known: slow, long)")
+    return rule, config
 
 
 def _row(rep, row, key):
@@ -163,8 +176,9 @@ def main(argv=None) -> int:
     results = {}
     for sc in args.scenarios:
         t0 = time.perf_counter()
-        cap = build_capture(out / sc.replace(":", "_"), speech, rule=_rule(sc), base_motion=base,
-                            fps=30.0, seed=args.seed, overwrite=True)
+        rule, config = _rule(sc)
+        cap = build_capture(out / sc.replace(":", "_"), speech, rule=rule, base_motion=base,
+                            fps=30.0, seed=args.seed, config=config, overwrite=True)
         t_build = time.perf_counter() - t0
         t0 = time.perf_counter()
         rep = evaluate_capture(cap, folds=folds, seed=args.seed, n_seeds=args.seeds,

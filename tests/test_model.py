@@ -261,3 +261,18 @@ def test_known_answer_value_beats_random(interest_model, interest_capture):
     value, rand = np.mean(shares["value"]), np.mean(shares["random"])
     assert value >= rand + 0.2, shares
     assert value >= 0.7, shares
+
+
+def test_written_files_get_ordinary_permissions(tmp_path):
+    import os
+    import stat
+
+    from kinesics.fileio import atomic_write
+
+    target = tmp_path / "x.txt"
+    with atomic_write(target) as fh:
+        fh.write("hello")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(target.stat().st_mode) == 0o666 & ~umask
+    assert target.read_text() == "hello"

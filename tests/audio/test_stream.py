@@ -124,3 +124,28 @@ def test_stream_rejects_bad_blocks():
         StreamingExtractor(16000.0, -1.0)
     with pytest.raises(AudioError, match="sample rate"):
         StreamingExtractor("fast", 30.0)
+
+
+def test_long_window_columns_equal_a_long_main_window_and_stream_equally():
+    """``long_window_s`` adds the five statistics over the longer window: the same values as a
+    config whose main window is that long, and the stream still equals the batch."""
+    from kinesics.audio import Audio, ProsodyConfig, StreamingExtractor, extract_features
+
+    rng = np.random.default_rng(7)
+    sr = 16000
+    t = np.arange(int(6.3 * sr)) / sr
+    f0 = 140 + 40 * np.sin(2 * np.pi * 0.3 * t)
+    x = 0.3 * np.sin(2 * np.pi * np.cumsum(f0) / sr) * (np.sin(2 * np.pi * 0.5 * t) > -0.3)
+    x = x + 0.001 * rng.normal(size=len(t))
+    audio = Audio.from_array(x, sr)
+    both = extract_features(audio, 30.0, ProsodyConfig(long_window_s=3.0))
+    assert both.names[5:] == tuple(n + "_long" for n in both.names[:5])
+    short = extract_features(audio, 30.0, ProsodyConfig())
+    long = extract_features(audio, 30.0, ProsodyConfig(window_s=3.0))
+    np.testing.assert_array_equal(both.values[:, :5], short.values)
+    np.testing.assert_allclose(both.values[:, 5:], long.values, rtol=1e-12, atol=1e-9)
+    assert not np.allclose(both.values[:, 1], both.values[:, 6])
+    ex = StreamingExtractor(sr, 30.0, ProsodyConfig(long_window_s=3.0))
+    parts = [ex.push(x[a:a + 1601]) for a in range(0, len(x), 1601)]
+    streamed = np.concatenate([p.values for p in parts])
+    np.testing.assert_array_equal(streamed, both.values)

@@ -68,6 +68,15 @@ from kinesics.errors import AudioError
 
 FEATURE_NAMES: tuple[str, ...] = ("pitch_mean", "pitch_var", "intensity_mean", "intensity_var",
                                   "voiced_share")
+LONG_SUFFIX = "_long"
+
+
+def feature_names(config: ProsodyConfig | None = None) -> tuple[str, ...]:
+    """Names of the feature columns a config produces: :data:`FEATURE_NAMES`, then the same
+    statistics over ``long_window_s`` (suffix ``_long``) when that is set."""
+    if config is not None and config.long_window_s is not None:
+        return FEATURE_NAMES + tuple(n + LONG_SUFFIX for n in FEATURE_NAMES)
+    return FEATURE_NAMES
 
 #: Praat is not thread-safe: every call into it holds this lock.
 PRAAT_LOCK = threading.Lock()
@@ -109,6 +118,11 @@ class ProsodyConfig:
         Audio before each segment's core given to Praat's path finder (at least half a window).
     analysis_rate_hz : float or None
         Audio above twice this rate is decimated by an integer factor before analysis.
+    long_window_s : float or None
+        Beyond the paper: also give the five statistics over this longer causal window (e.g.
+        3 s), as columns named ``..._long``. A listener's posture tends to follow the voice
+        over several seconds, which a 1 s window cannot see; the quantizer's MI selection picks
+        whichever window tells more about the motion.
     """
 
     pitch_floor_hz: float = 75.0
@@ -121,6 +135,7 @@ class ProsodyConfig:
     hop_s: float = 0.25
     context_s: float = 0.1
     analysis_rate_hz: float | None = 16000.0
+    long_window_s: float | None = None
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:
@@ -143,6 +158,8 @@ class ProsodyConfig:
                              f"hop_s ({self.hop_s})")
         if self.pitch_reference_hz is not None:
             positive("pitch_reference_hz")
+        if self.long_window_s is not None:
+            positive("long_window_s")
         if self.analysis_rate_hz is not None:
             positive("analysis_rate_hz")
             if self.analysis_rate_hz < 2.5 * self.pitch_ceiling_hz:
@@ -195,6 +212,9 @@ class _Plan:
         half = 0.5 * max(_PERIODS_PER_WINDOW, _INTENSITY_WINDOW) / config.pitch_floor_hz
         self.context = int(math.ceil(max(config.context_s, half + self.dt) * self.rate))
         self.window_frames = max(1, int(round(config.window_s / self.dt)))
+        self.windows = (self.window_frames,) if config.long_window_s is None else (
+            self.window_frames, max(1, int(round(config.long_window_s / self.dt))))
+        self.max_window_frames = max(self.windows)
         self.centre_hz = math.sqrt(config.pitch_floor_hz * config.pitch_ceiling_hz)
         self.log_centre = math.log2(self.centre_hz)
         # Find a lookahead for which both Praat grids put exactly m frames in every core.
@@ -344,7 +364,7 @@ class _Segments:
 
         Keeps the memory of a long-running stream bounded; does not change any value.
         """
-        first = max(0, k_min * self.plan.m - self.plan.window_frames)  # lowest frame index used
+        first = max(0, k_min * self.plan.m - self.plan.max_window_frames)  # lowest frame used
         extra = first - self.base
         if extra > max(256, self.sums.shape[1] // 2):
             self.sums = self.sums[:, extra:]
@@ -355,11 +375,16 @@ class _Segments:
             self.median_base += drop
 
     def stats(self, k_frames: np.ndarray) -> np.ndarray:
-        """Feature rows ``(T, 5)`` for windows ending after ``k_frames[i]`` segments."""
-        plan, cfg = self.plan, self.plan.config
+        """Feature rows ``(T, 5)`` (``(T, 10)`` with a long window) for windows ending after
+        ``k_frames[i]`` segments."""
         k = np.asarray(k_frames, dtype=np.int64)
+        return np.concatenate([self._window_stats(k, w) for w in self.plan.windows], axis=1)
+
+    def _window_stats(self, k: np.ndarray, window_frames: int) -> np.ndarray:
+        """The five statistics over ``window_frames`` analysis frames."""
+        plan, cfg = self.plan, self.plan.config
         j1 = k * plan.m
-        n = np.minimum(j1, plan.window_frames)
+        n = np.minimum(j1, window_frames)
         j0 = j1 - n
         s1 = self.sums[:, j1 - self.base]
         s0 = self.sums[:, j0 - self.base]
@@ -522,7 +547,7 @@ def _run(audio: Audio, fps: float, config: ProsodyConfig, raw: bool, check_lengt
         seg.analyse(_segment_input(audio.samples, *plan.input_range(k)))
     t = n_frames_for(n, audio.sample_rate, fps)
     kf = plan.complete_segments(_frame_sample_counts(0, t, fps, audio.sample_rate))
-    track = FeatureTrack(seg.stats(kf), FEATURE_NAMES, fps, 0.0)
+    track = FeatureTrack(seg.stats(kf), feature_names(config), fps, 0.0)
     if not raw:
         return track, None, None
     pitch = np.concatenate(seg.raw_pitch)

@@ -7,12 +7,12 @@ import numpy as np
 from kinesics.audio.features import FeatureTrack, n_frames_for
 from kinesics.audio.io import _check_rate, check_finite, mixdown
 from kinesics.audio.prosody import (
-    FEATURE_NAMES,
     ProsodyConfig,
     _check_fps,
     _frame_sample_counts,
     _plan_for,
     _Segments,
+    feature_names,
 )
 from kinesics.errors import AudioError
 
@@ -141,11 +141,11 @@ class StreamingExtractor:
         t = n_frames_for(self._received, self.sample_rate, self.fps)
         first = self._next_frame
         if t <= first:
-            return FeatureTrack(np.zeros((0, len(FEATURE_NAMES))), FEATURE_NAMES, self.fps,
-                                first / self.fps)
+            names = feature_names(self.config)
+            return FeatureTrack(np.zeros((0, len(names))), names, self.fps, first / self.fps)
         counts = _frame_sample_counts(first, t, self.fps, self.sample_rate)
         kf = self._plan.complete_segments(counts)
         values = self._seg.stats(kf)
         self._next_frame = t
         self._seg.trim(int(kf[-1]))
-        return FeatureTrack(values, FEATURE_NAMES, self.fps, first / self.fps)
+        return FeatureTrack(values, feature_names(self.config), self.fps, first / self.fps)
