@@ -28,6 +28,7 @@ from kinesics.errors import KinesicsError
 from kinesics.learn.mi import mutual_information
 from kinesics.motion import quat
 from kinesics.motion.motion import Motion
+from kinesics.motion.procedural_measure import settled_mask
 
 __all__ = [
     "change_points",
@@ -157,15 +158,6 @@ def mi_with_chance(x: np.ndarray, y: np.ndarray, n_shifts: int = 20, min_shift: 
 
 
 # ----------------------------------------------------------------------------- states
-def _settled(truth: np.ndarray, fps: float, settle_s: float) -> np.ndarray:
-    T = len(truth)
-    change = np.flatnonzero(np.diff(truth) != 0) + 1
-    last = np.full(T, -np.inf)
-    if len(change):
-        idx = np.searchsorted(change, np.arange(T), side="right") - 1
-        has = idx >= 0
-        last[has] = change[idx[has]]
-    return (np.arange(T) - last) >= settle_s * fps
 
 
 def _pair(measured: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -194,7 +186,7 @@ def state_share(measured: np.ndarray, truth: np.ndarray, fps: float,
         Seconds skipped after each change of ``truth``.
     """
     m, t = _pair(measured, truth)
-    ok = _settled(t, fps, settle_s)
+    ok = settled_mask(t, fps, settle_s)
     if not np.any(ok):
         raise KinesicsError("no settled frames to compare (the take is shorter than settle_s)")
     return float(np.mean(m[ok] == t[ok]))
@@ -212,7 +204,7 @@ def state_chance(measured: np.ndarray, truth: np.ndarray, fps: float,
         ``constant``: the best share any constant state reaches (``max_s P_truth(s)``).
     """
     m, t = _pair(measured, truth)
-    ok = _settled(t, fps, settle_s)
+    ok = settled_mask(t, fps, settle_s)
     if not np.any(ok):
         raise KinesicsError("no settled frames to compare (the take is shorter than settle_s)")
     m, t = m[ok], t[ok]

@@ -8,12 +8,12 @@ nearest k-means centre.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 
 import numpy as np
 
 from kinesics.errors import KinesicsError, NotFittedError, SkeletonMismatchError
+from kinesics.learn._state import params_array, read_params
 from kinesics.motion import quat
 from kinesics.motion.motion import Motion
 
@@ -302,8 +302,8 @@ class MotionCodes:
         """The learned state as plain arrays (no objects; for ``fileio.save_archive``)."""
         self._check_fitted()
         return {
-            "params": np.array(json.dumps({"format": _FORMAT, **self.get_params(),
-                                           "n_components": _jsonable(self.n_components)})),
+            "params": params_array(_FORMAT, {**self.get_params(),
+                                             "n_components": _jsonable(self.n_components)}),
             "joint_names": np.array(self.joint_names_, dtype=str),
             "feature_mean": self.feature_mean_.copy(),
             "feature_scale": self.feature_scale_.copy(),
@@ -318,17 +318,9 @@ class MotionCodes:
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> MotionCodes:
         """Rebuild fitted codes from :meth:`to_arrays` output (transforms identically)."""
-        need = ["params", "joint_names", "feature_mean", "feature_scale", "pca_mean",
-                "components", "cluster_centers"]
-        missing = [k for k in need if k not in arrays]
-        if missing:
-            raise KinesicsError(f"motion-code arrays are missing {', '.join(missing)}")
-        try:
-            params = json.loads(str(arrays["params"]))
-        except ValueError as exc:
-            raise KinesicsError(f"motion-code parameters are damaged ({exc})") from None
-        if params.pop("format", None) != _FORMAT:
-            raise KinesicsError("motion-code arrays are of an unknown format version")
+        params = read_params(arrays, ["joint_names", "feature_mean", "feature_scale",
+                                      "pca_mean", "components", "cluster_centers"],
+                             _FORMAT, "motion-code")
         self = cls(**params)
         self.joint_names_ = tuple(str(n) for n in np.asarray(arrays["joint_names"]).reshape(-1))
         self.feature_mean_ = np.asarray(arrays["feature_mean"], dtype=float)

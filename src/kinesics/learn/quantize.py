@@ -23,7 +23,6 @@ each inside its current segment).
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from functools import lru_cache
 from itertools import product
@@ -31,6 +30,7 @@ from itertools import product
 import numpy as np
 
 from kinesics.errors import KinesicsError, NotFittedError
+from kinesics.learn._state import params_array, read_params
 from kinesics.learn.mi import entropy, joint_labels, mutual_information
 
 _RULES = ("paper", "greedy")
@@ -607,7 +607,7 @@ class MIQuantizer:
         flat = (np.concatenate(self.all_thresholds_) if counts.sum()
                 else np.zeros(0))
         return {
-            "params": np.array(json.dumps({"format": _FORMAT, **self.get_params()})),
+            "params": params_array(_FORMAT, self.get_params()),
             "names": np.array(self.names_, dtype=str),
             "selected": self.selected_.copy(),
             "selection": np.array(self.selection_),
@@ -627,16 +627,8 @@ class MIQuantizer:
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> MIQuantizer:
         """Rebuild a fitted quantizer from :meth:`to_arrays` output."""
-        need = ["params", "names", "selected", "thresholds_flat", "thresholds_count", "mi"]
-        missing = [k for k in need if k not in arrays]
-        if missing:
-            raise KinesicsError(f"quantizer arrays are missing {', '.join(missing)}")
-        try:
-            params = json.loads(str(arrays["params"]))
-        except ValueError as exc:
-            raise KinesicsError(f"quantizer parameters are damaged ({exc})") from None
-        if params.pop("format", None) != _FORMAT:
-            raise KinesicsError("quantizer arrays are of an unknown format version")
+        params = read_params(arrays, ["names", "selected", "thresholds_flat",
+                                      "thresholds_count", "mi"], _FORMAT, "quantizer")
         self = cls(**params)
         names = tuple(str(n) for n in np.asarray(arrays["names"]).reshape(-1))
         D = len(names)

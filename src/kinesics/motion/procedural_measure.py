@@ -143,7 +143,7 @@ def classify_posture(signal: np.ndarray, thresholds: tuple[float, float]) -> np.
     return out
 
 
-def _settled(truth: np.ndarray, fps: float, settle_s: float) -> np.ndarray:
+def settled_mask(truth: np.ndarray, fps: float, settle_s: float) -> np.ndarray:
     """Mask of frames at least ``settle_s`` after the last change of ``truth``."""
     T = len(truth)
     change = np.flatnonzero(np.diff(truth) != 0) + 1
@@ -185,7 +185,7 @@ def fit_posture_thresholds(signal: np.ndarray, posture: np.ndarray | None = None
         raise KinesicsError(f"posture {p.shape} and signal {s.shape} must have the same shape")
     if fps is None:
         raise KinesicsError("fps is needed with posture, to skip the transition after changes")
-    ok = _settled(p, fps, settle_s)
+    ok = settled_mask(p, fps, settle_s)
     med = {c: float(np.median(s[ok & (p == c)])) for c in (-1, 0, 1) if np.any(ok & (p == c))}
     if 0 not in med:
         if -1 in med and 1 in med:
@@ -206,7 +206,7 @@ def posture_agreement(measured: np.ndarray, truth: np.ndarray, fps: float,
     t = np.asarray(truth)
     if m.shape != t.shape or m.ndim != 1:
         raise KinesicsError(f"measured {m.shape} and truth {t.shape} must be equal 1-D shapes")
-    ok = _settled(t, fps, settle_s)
+    ok = settled_mask(t, fps, settle_s)
     if not np.any(ok):
         raise KinesicsError("no settled frames to compare (the take is shorter than settle_s)")
     return float(np.mean(m[ok] == t[ok]))
