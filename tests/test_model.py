@@ -156,6 +156,10 @@ def test_generate_file_errors_leave_no_output(interest_model, tmp_path):
     sf.write(stereo, np.zeros((32000, 2)), 16000)
     with pytest.raises(KinesicsError, match="channel 5"):
         generate_file(model, stereo, out, channel=5)
+    nan = tmp_path / "nan.wav"
+    sf.write(nan, np.full(48000, np.nan, dtype=np.float32), 16000, subtype="FLOAT")
+    with pytest.raises(KinesicsError, match="nan.wav: .*non-finite"):
+        generate_file(model, nan, out)
     assert not out.exists()
     assert list(tmp_path.glob(".*tmp")) == []
 

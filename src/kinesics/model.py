@@ -511,6 +511,10 @@ def generate_file(model: ListenerModel, audio_path: str | os.PathLike,
                 done += len(combos)
         except sf.LibsndfileError as exc:
             raise AudioError(f"{name}: cannot read it as audio ({exc})") from None
+        except AudioError as exc:  # e.g. NaN samples found by the extractor: name the file
+            if str(exc).startswith(name):
+                raise
+            raise AudioError(f"{name}: {exc}") from None
         if done != T:
             raise AudioError(f"{name}: expected {T} feature frames from {n_samples} samples, "
                              f"got {done} (file changed while reading?)")
