@@ -296,10 +296,8 @@ class ListenerModel:
         qmeta, qarr = _split_meta(self.quantizer_.to_arrays())
         arrays.update({f"quant.{k}": v for k, v in qarr.items()})
         vf = self.value_
-        arrays.update({
-            "value.V0_base": vf.V0_base_, "value.V0": vf.V0_, "value.V": vf.V_, "value.P": vf.P_,
-            "value.train_index": np.asarray(self.train_index_, dtype=np.int32),
-        })
+        arrays.update({f"value.{k}": v for k, v in vf.to_arrays().items()})
+        arrays["value.train_index"] = np.asarray(self.train_index_, dtype=np.int32)
         fb = self.feedback_
         arrays["feedback.edge"] = np.array([f.edge for f in fb], dtype=np.int64)
         arrays["feedback.combination"] = np.array([f.combination for f in fb], dtype=np.int64)
@@ -315,7 +313,6 @@ class ListenerModel:
             "prosody": asdict(self.prosody_),
             "graph": gmeta,
             "quantizer": qmeta,
-            "value": {"sweeps": int(vf.sweeps_), "sigma": float(vf.sigma_)},
             "timings": getattr(self, "timings_", {}),
         }
         save_archive(path, MODEL_KIND, MODEL_VERSION, meta, arrays)
@@ -325,6 +322,7 @@ class ListenerModel:
         """Read a model file; refuses damaged, truncated, foreign or unknown-version files."""
         meta, arrays, _ = load_archive(path, MODEL_KIND, (MODEL_VERSION,))
         require(arrays, path, ["value.V0_base", "value.V0", "value.V", "value.P",
+                               "value.sigma", "value.sweeps",
                                "value.train_index", "feedback.edge", "feedback.combination",
                                "feedback.label", "feedback.active"])
         try:
@@ -336,22 +334,13 @@ class ListenerModel:
                                                        _prefixed(arrays, "quant.")))
             table = edge_table_from_graph(graph)
             s = settings
-            vf = ValueFunction(gamma=s.gamma, sigma=meta["value"]["sigma"],
-                               transition=s.transition, expectation=s.expectation,
-                               choice_power=s.choice_power)
-            vf.table_ = table
-            vf.P_ = arrays["value.P"]
-            vf.n_combinations_ = vf.P_.shape[0]
-            vf._prepare(table)
-            vf.V0_base_ = arrays["value.V0_base"]
-            vf.V0_ = arrays["value.V0"].copy()
-            vf.V_ = arrays["value.V"].copy()
-            vf.sweeps_ = int(meta["value"]["sweeps"])
-            E, n_f = vf.V_.shape
-            if E != table.n_edges or vf.V0_.shape != (E, n_f) or n_f != quant.n_combinations_:
-                raise ModelFileError(f"{path}: damaged model: value table {vf.V_.shape} does "
-                                     f"not match {table.n_edges} edges x "
-                                     f"{quant.n_combinations_} combinations")
+            vf = ValueFunction.from_arrays(
+                table, _prefixed(arrays, "value."), gamma=s.gamma, transition=s.transition,
+                expectation=s.expectation, choice_power=s.choice_power)
+            if vf.n_combinations_ != quant.n_combinations_:
+                raise ModelFileError(f"{path}: damaged model: the value table has "
+                                     f"{vf.n_combinations_} feature combinations, the "
+                                     f"quantizer {quant.n_combinations_}")
             labels = list(LABELS)
             fb = [Feedback(int(e), int(c), labels[int(lab)]) for e, c, lab in
                   zip(arrays["feedback.edge"], arrays["feedback.combination"],

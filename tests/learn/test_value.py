@@ -167,3 +167,21 @@ def test_errors():
     vf = ValueFunction().fit(toy_table(), LEVELS, COMBOS, LEVELS[:, 0])
     with pytest.raises(KinesicsError, match="edge"):
         vf.refine(np.array([9]), np.array([0]), np.array([1.0]))
+
+
+def test_arrays_round_trip_and_shape_check():
+    table = toy_table()
+    vf = ValueFunction(gamma=0.5, sigma=1.0, prior=0.0).fit(table, LEVELS, COMBOS, LEVELS[:, 0])
+    back = ValueFunction.from_arrays(table, vf.to_arrays(), gamma=0.5, prior=0.0)
+    np.testing.assert_array_equal(back.V_, vf.V_)
+    assert back.sigma_ == vf.sigma_ and back.sweeps_ == vf.sweeps_
+    items = (np.array([1]), np.array([0]), np.array([-1.0]))
+    vf.refine(*items)
+    back.refine(*items)
+    np.testing.assert_allclose(back.V_, vf.V_)
+    bad = vf.to_arrays()
+    bad["V"] = bad["V"][:2]
+    with pytest.raises(KinesicsError, match="do not fit"):
+        ValueFunction.from_arrays(table, bad)
+    with pytest.raises(KinesicsError, match="missing P"):
+        ValueFunction.from_arrays(table, {k: v for k, v in vf.to_arrays().items() if k != "P"})

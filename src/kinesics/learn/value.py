@@ -351,6 +351,50 @@ class ValueFunction:
         self._ptr = table.out_ptr
         self._has_out = np.diff(self._ptr) > 0
 
+    # ------------------------------------------------------------------ saving
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The solved state as plain arrays (``V0`` before and after refinement, ``V``, ``P``,
+        and ``sigma`` / ``sweeps``); the edge table is rebuilt from the graph on load."""
+        self._require()
+        return {"V0_base": self.V0_base_, "V0": self.V0_, "V": self.V_, "P": self.P_,
+                "sigma": np.array(self.sigma_), "sweeps": np.array(self.sweeps_)}
+
+    @classmethod
+    def from_arrays(cls, table: EdgeTable, arrays: dict[str, np.ndarray],
+                    **params) -> ValueFunction:
+        """Rebuild a solved value function on ``table`` from :meth:`to_arrays` output.
+
+        ``params`` are the constructor parameters (``sigma`` is taken from the arrays).
+
+        Raises
+        ------
+        KinesicsError
+            Missing arrays or shapes that do not fit the table.
+        """
+        missing = [k for k in ("V0_base", "V0", "V", "P", "sigma", "sweeps") if k not in arrays]
+        if missing:
+            raise KinesicsError(f"value-function arrays are missing {', '.join(missing)}")
+        params["sigma"] = float(arrays["sigma"])
+        self = cls(**params)
+        self._check_params()
+        P = np.asarray(arrays["P"], dtype=float)
+        V = np.asarray(arrays["V"], dtype=float)
+        n_f = P.shape[0] if P.ndim == 2 else -1
+        E = table.n_edges
+        if P.shape != (n_f, n_f) or any(np.shape(arrays[k]) != (E, n_f)
+                                         for k in ("V0_base", "V0", "V")):
+            raise KinesicsError(f"value table {V.shape} / P {P.shape} do not fit the graph's "
+                                f"{E} edges")
+        self.table_ = table
+        self.P_ = P
+        self.n_combinations_ = n_f
+        self._prepare(table)
+        self.V0_base_ = np.asarray(arrays["V0_base"], dtype=float)
+        self.V0_ = np.array(arrays["V0"], dtype=float)
+        self.V_ = V.copy()
+        self.sweeps_ = int(arrays["sweeps"])
+        return self
+
     def _require(self) -> None:
         if not hasattr(self, "V_"):
             raise NotFittedError("this ValueFunction is not fitted yet: call fit() first")
