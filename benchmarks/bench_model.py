@@ -9,8 +9,9 @@ Usage::
   (60,533 frames, 42 min, 24 fps; synthetic speech as long as each clip).
 
 Prints seconds per training stage, value-iteration time (fresh and a refinement warm start),
-the controller's cost per frame and per decision, and generation speed in x real time
-(feature extraction + controller + BVH writing, through ``generate_file``).
+the controller's cost per frame and per decision, generation speed in x real time (feature
+extraction + controller + BVH writing, through ``generate_file``), and the cost of the live
+path per 100 ms audio block (streaming features, quantization, controller frames).
 """
 
 from __future__ import annotations
@@ -90,8 +91,11 @@ def bench(capture_dir: Path, label: str, out: Path) -> None:
     print(f"refine 5 labels (warm start)    {(time.perf_counter() - t0) * 1000:7.1f} ms  "
           f"({sweeps} sweeps)")
 
-    # controller: per frame (next_frame) and per decision
+    # controller: per frame (next_frame) and per decision; the first controller on a graph
+    # makes every blend clip once (vectorised)
+    t0 = time.perf_counter()
     ctl = model.controller("value", seed=0)
+    print(f"first controller (makes blends) {(time.perf_counter() - t0) * 1000:7.1f} ms")
     n = 30_000
     combos = rng.integers(0, n_f, n // 30).repeat(30)
     t0 = time.perf_counter()
@@ -101,14 +105,13 @@ def bench(capture_dir: Path, label: str, out: Path) -> None:
     per_frame = (time.perf_counter() - t0) / n
     print(f"controller next_frame           {per_frame * 1e6:7.1f} us per frame "
           f"({n / max(ctl.n_decisions, 1):.1f} frames per decision)")
-    for what in ("first pass", "blends cached"):
-        ctl = model.controller("value", seed=1)
-        ctl.keep_decisions = False
-        t0 = time.perf_counter()
-        ctl.run(combos)
-        run_s = time.perf_counter() - t0
-        print(f"controller run, {what:<14s}  {run_s / n * 1e6:7.1f} us per frame, "
-              f"{run_s / max(ctl.n_decisions, 1) * 1e6:.1f} us per decision")
+    ctl = model.controller("value", seed=1)
+    ctl.keep_decisions = False
+    t0 = time.perf_counter()
+    ctl.run(combos)
+    run_s = time.perf_counter() - t0
+    print(f"controller run (batch)          {run_s / n * 1e6:7.1f} us per frame, "
+          f"{run_s / max(ctl.n_decisions, 1) * 1e6:.1f} us per decision")
 
     wav = out / f"{label}-speech.wav"
     synthesize_script([("varied", 60.0), ("monotonous", 60.0)], seed=99).write_wav(wav)
@@ -117,6 +120,26 @@ def bench(capture_dir: Path, label: str, out: Path) -> None:
     gen_s = time.perf_counter() - t0
     print(f"generate 120 s of speech        {gen_s:7.2f} s = {info['audio_s'] / gen_s:6.0f}x "
           "real time (features + controller + BVH)")
+    # live path: 100 ms audio blocks -> streaming features -> quantize -> controller frames
+    import soundfile as sf
+
+    from kinesics.audio import StreamingExtractor
+
+    x, sr = sf.read(wav)
+    ext = StreamingExtractor(sr, model.fps_, model.prosody_)
+    ctl = model.controller("value", seed=0)
+    ctl.keep_decisions = False
+    block = int(0.1 * sr)
+    costs = []
+    for a in range(0, len(x), block):
+        t0 = time.perf_counter()
+        track = ext.push(x[a:a + block])
+        if track.n_frames:
+            ctl.run(model.feature_combinations(track))
+        costs.append(time.perf_counter() - t0)
+    c = np.array(costs) * 1000
+    print(f"live, per 100 ms audio block    median {np.median(c):.2f} ms, p99 "
+          f"{np.percentile(c, 99):.2f} ms, max {c.max():.2f} ms (features + quantize + frames)")
     print(f"peak RSS so far                 {peak_rss_mb():7.0f} MB")
 
 

@@ -106,6 +106,9 @@ def load_archive(path: str | os.PathLike, kind: str,
     if not path.is_file():
         raise ModelFileError(f"{path}: no such file")
     what = f"{path}: not a kinesics {kind} file"
+    if not zipfile.is_zipfile(path):
+        # checked first: np.load would otherwise try other formats (and suggest unpickling)
+        raise ModelFileError(f"{what} (it is not a kinesics archive, or it is truncated)")
     try:
         with np.load(path, allow_pickle=False) as z:
             if _HEADER not in z.files:

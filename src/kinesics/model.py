@@ -218,14 +218,18 @@ class ListenerModel:
         }
 
     # ------------------------------------------------------------------ driving
-    def controller(self, policy: str = "value", seed: int = 0,
-                   start_node: int | None = None) -> Controller:
-        """A fresh :class:`Controller` on this model (``value``, ``greedy`` or ``random``)."""
+    def controller(self, policy: str = "value", seed: int = 0, start_node: int | None = None,
+                   precompute_blends: bool = True) -> Controller:
+        """A fresh :class:`Controller` on this model (``value``, ``greedy`` or ``random``).
+
+        ``precompute_blends=False`` makes blend clips on first use instead of all at once
+        (cheaper for one short offline run; see :class:`Controller`)."""
         self._require()
         values = self.value_.V0_ if policy == "greedy" else self.value_.V_
         return Controller(self.graph_, self.table_, values, self.value_.p_t_, policy=policy,
                           seed=seed, start_node=start_node, quantizer=self.quantizer_,
-                          choice_power=self.settings.choice_power)
+                          choice_power=self.settings.choice_power,
+                          precompute_blends=precompute_blends)
 
     def feature_combinations(self, features: FeatureTrack) -> np.ndarray:
         """Discrete feature combination per frame of a feature track, shape ``(T,)``."""
@@ -473,7 +477,7 @@ def generate_file(model: ListenerModel, audio_path: str | os.PathLike,
     T = n_frames_for(n_samples, sr, fps)
     skeleton = model.graph_.skeleton
     extractor = StreamingExtractor(sr, fps, model.prosody_, channel=channel)
-    ctl = model.controller(policy, seed)
+    ctl = model.controller(policy, seed, precompute_blends=False)
     ctl.keep_decisions = False
     blocksize = max(1, int(round(block_s * sr)))
     with contextlib.ExitStack() as stack:

@@ -80,3 +80,21 @@ def test_edge_motion_of_transition_is_its_blend(graph):
     if c >= 0:
         mc = graph.edge_motion(c)
         np.testing.assert_array_equal(mc.rotations, graph.frames.rotations[i:i + mc.n_frames])
+
+
+def test_precomputed_blends_equal_lazy_ones(takes):
+    """Blends computed in vectorised chunks equal those computed one by one on first use."""
+    from kinesics.graph import GraphConfig, build_graph
+    from kinesics.graph.graph import TRANSITION
+
+    lazy = build_graph(takes, config=GraphConfig(blend_s=0.3))
+    eager = build_graph(takes, config=GraphConfig(blend_s=0.3))
+    eager.precompute_blends(chunk=7)  # several chunks, one partial
+    trans = np.flatnonzero(lazy.edge_kind == TRANSITION)
+    assert len(trans) > 7
+    for e in trans:
+        t1, r1 = lazy.edge_clip(int(e))
+        t2, r2 = eager.edge_clip(int(e))
+        np.testing.assert_allclose(t1, t2, atol=1e-12)
+        np.testing.assert_allclose(r1, r2, atol=1e-12)
+        assert t2.shape[0] == lazy.blend_frames

@@ -100,11 +100,47 @@ def blend_clip(translations: np.ndarray, rotations: np.ndarray, src: int, dst: i
     translations : ndarray, shape (k, J, 3)
     rotations : ndarray, shape (k, J, 4)
     """
-    t0, r0 = translations[src:src + k], rotations[src:src + k]
-    t1, r1 = apply_transform(translations[dst - k:dst], rotations[dst - k:dst], yaw, shift)
+    t, r = blend_clips(translations, rotations, np.array([src]), np.array([dst]), k,
+                       np.array([yaw], dtype=float), np.asarray(shift, dtype=float)[None])
+    return t[0], r[0]
+
+
+def blend_clips(translations: np.ndarray, rotations: np.ndarray, src: np.ndarray,
+                dst: np.ndarray, k: int, yaw: np.ndarray,
+                shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`blend_clip` for ``n`` transitions at once.
+
+    Parameters
+    ----------
+    src, dst : ndarray of int, shape (n,)
+    yaw : ndarray, shape (n,)
+    shift : ndarray, shape (n, 2)
+
+    Returns
+    -------
+    translations : ndarray, shape (n, k, J, 3)
+    rotations : ndarray, shape (n, k, J, 4)
+    """
+    steps = np.arange(k)
+    i0 = np.asarray(src, dtype=np.int64)[:, None] + steps  # (n, k)
+    i1 = np.asarray(dst, dtype=np.int64)[:, None] - k + steps
+    t0, r0 = translations[i0], rotations[i0]
+    t1, r1 = translations[i1], rotations[i1]  # fancy indexing: copies, safe to modify
+    yaw = np.asarray(yaw, dtype=float)
+    shift = np.asarray(shift, dtype=float)
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    x, z = t1[:, :, 0, 0].copy(), t1[:, :, 0, 2].copy()
+    t1[:, :, 0, 0] = c * x + s * z + shift[:, None, 0]
+    t1[:, :, 0, 2] = -s * x + c * z + shift[:, None, 1]
+    ch, sh = np.cos(0.5 * yaw)[:, None], np.sin(0.5 * yaw)[:, None]
+    w_, qx, qy, qz = (r1[:, :, 0, i].copy() for i in range(4))
+    r1[:, :, 0, 0] = ch * w_ - sh * qy  # yaw_quat(yaw) * q, the yaw quaternion (ch, 0, sh, 0)
+    r1[:, :, 0, 1] = ch * qx + sh * qz
+    r1[:, :, 0, 2] = ch * qy + sh * w_
+    r1[:, :, 0, 3] = ch * qz - sh * qx
     w = smoothstep(k)
-    t = t0 + w[:, None, None] * (t1 - t0)
-    r = quat.slerp(r0, r1, w[:, None])
+    t = t0 + w[None, :, None, None] * (t1 - t0)
+    r = quat.slerp(r0, r1, w[None, :, None])
     return t, r
 
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from kinesics.errors import ModelFileError
 from kinesics.fileio import load_archive, require, save_archive
-from kinesics.graph.blend import blend_clip
+from kinesics.graph.blend import blend_clip, blend_clips
 from kinesics.motion.motion import Motion
 from kinesics.motion.skeleton import Skeleton
 
@@ -150,10 +150,21 @@ class MotionGraph:
         t, r = self.edge_clip(e)
         return Motion(self.skeleton, t, r, self.fps)
 
-    def precompute_blends(self) -> None:
-        """Compute and cache every transition's blend clip now (else done on first use)."""
-        for e in np.flatnonzero(self.edge_kind == TRANSITION):
-            self.edge_clip(int(e))
+    def precompute_blends(self, chunk: int = 512) -> None:
+        """Compute and cache every transition's blend clip now (else each is done on first use),
+        vectorised over transitions in chunks. Costs ``transitions x blend_frames`` frames of
+        memory (about 140 MB for the 60k-frame ReActIdle graph)."""
+        todo = np.array([e for e in np.flatnonzero(self.edge_kind == TRANSITION)
+                         if int(e) not in self._clip_cache], dtype=np.int64)
+        for a in range(0, len(todo), chunk):
+            es = todo[a:a + chunk]
+            t, r = blend_clips(self._trans, self._rots, self.node_frame[self.edge_src[es]],
+                               self.node_frame[self.edge_dst[es]], self.blend_frames,
+                               self.edge_yaw[es], self.edge_shift[es])
+            t.setflags(write=False)
+            r.setflags(write=False)
+            for i, e in enumerate(es):
+                self._clip_cache[int(e)] = (t[i], r[i])
 
     def __repr__(self) -> str:
         n_t = int(np.sum(self.edge_kind == TRANSITION))

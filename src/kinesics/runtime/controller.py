@@ -67,11 +67,15 @@ class Controller:
     choice_power : float
         Sharpness of the choice between the best edge and the continuation (1: the paper's
         rule; see :func:`kinesics.learn.value.choice_probability`).
+    precompute_blends : bool
+        Make every transition's blend clip now, vectorised (once per graph), so that every
+        decision costs the same from the first one on (live use). ``False`` makes each on first
+        use, which is cheaper for a short offline run.
     """
 
     def __init__(self, graph, table: EdgeTable, values: np.ndarray, p_t: np.ndarray,
                  policy: str = "value", seed: int = 0, start_node: int | None = None,
-                 quantizer=None, choice_power: float = 1.0):
+                 quantizer=None, choice_power: float = 1.0, precompute_blends: bool = True):
         from kinesics.graph import Player
 
         if policy not in POLICIES:
@@ -92,6 +96,8 @@ class Controller:
         if not 0 <= start_node < table.n_nodes:
             raise KinesicsError(f"start node {start_node} outside 0..{table.n_nodes - 1}")
         self.graph = graph
+        if precompute_blends:  # idempotent: a graph keeps its cache
+            graph.precompute_blends()
         self.player = Player(graph, start_node, seed=seed)
         self.node = int(start_node)
         self.features = 0
