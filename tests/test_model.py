@@ -64,9 +64,12 @@ def test_damaged_and_foreign_files_are_refused(interest_model, tmp_path):
     junk.write_bytes(np.random.default_rng(0).bytes(5000))
     empty = tmp_path / "empty.kin"
     empty.write_bytes(b"")
-    for bad in (cut, junk, empty, tmp_path / "missing.kin"):
-        with pytest.raises(ModelFileError):
+    text = tmp_path / "motion.bvh"
+    text.write_text("HIERARCHY\nROOT a\n")
+    for bad in (cut, junk, empty, text, tmp_path / "missing.kin"):
+        with pytest.raises(ModelFileError) as err:
             ListenerModel.load(bad)
+        assert "pickle" not in str(err.value) and str(bad) in str(err.value)
     # a graph file is not a model file
     other = tmp_path / "graph.kin"
     meta, arrays, _ = load_archive(path, "model", (1,))
