@@ -297,8 +297,7 @@ class ListenerModel:
         gmeta, garr = self.graph_.to_arrays()
         arrays.update({f"graph.{k}": v for k, v in garr.items()})
         arrays.update({f"codes.{k}": v for k, v in self.codes_.to_arrays().items()})
-        qmeta, qarr = _split_meta(self.quantizer_.to_arrays())
-        arrays.update({f"quant.{k}": v for k, v in qarr.items()})
+        arrays.update({f"quant.{k}": v for k, v in self.quantizer_.to_arrays().items()})
         vf = self.value_
         arrays.update({f"value.{k}": v for k, v in vf.to_arrays().items()})
         arrays["value.train_index"] = np.asarray(self.train_index_, dtype=np.int32)
@@ -316,7 +315,6 @@ class ListenerModel:
             "fps": self.fps_,
             "prosody": asdict(self.prosody_),
             "graph": gmeta,
-            "quantizer": qmeta,
             "timings": getattr(self, "timings_", {}),
         }
         save_archive(path, MODEL_KIND, MODEL_VERSION, meta, arrays)
@@ -334,8 +332,7 @@ class ListenerModel:
             model = cls(settings)
             graph = MotionGraph.from_arrays(meta["graph"], _prefixed(arrays, "graph."))
             codes = MotionCodes.from_arrays(_prefixed(arrays, "codes."))
-            quant = MIQuantizer.from_arrays(_join_meta(meta["quantizer"],
-                                                       _prefixed(arrays, "quant.")))
+            quant = MIQuantizer.from_arrays(_prefixed(arrays, "quant."))
             table = edge_table_from_graph(graph)
             s = settings
             vf = ValueFunction.from_arrays(
@@ -374,23 +371,6 @@ class ListenerModel:
 
 def _prefixed(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
     return {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
-
-
-def _split_meta(d: dict[str, Any]) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """Separate JSON-able scalars/strings from arrays in a ``to_arrays`` dict."""
-    meta, arr = {}, {}
-    for k, v in d.items():
-        if isinstance(v, np.ndarray) and v.dtype != object:
-            arr[k] = v
-        else:
-            meta[k] = _jsonable(v)
-    return meta, arr
-
-
-def _join_meta(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> dict[str, Any]:
-    out: dict[str, Any] = dict(meta)
-    out.update(arrays)
-    return out
 
 
 def _jsonable(x: Any) -> Any:
