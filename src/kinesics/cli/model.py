@@ -132,9 +132,10 @@ def format_summary(s: dict) -> str:
     dims = mi.get("dimensions", []) if isinstance(mi, dict) else []
     if dims:
         lines.append("MI (bits)    dimension          MI      chance  chance95  selected")
+        def f(x):
+            return "    -" if x is None else f"{x:7.4f}"
+
         for row in dims:
-            def f(x):
-                return "    -" if x is None else f"{x:7.4f}"
             lines.append(f"             {row['name']:<16} {f(row['mi_bits'])} "
                          f"{f(row['chance_mean_bits'])} {f(row['chance_p95_bits'])}  "
                          f"{'yes' if row['selected'] else ''}")
