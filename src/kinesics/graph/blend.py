@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from kinesics.graph.features import heading, rotate_y, yaw_quat
@@ -43,6 +45,33 @@ def alignment(root_pos: np.ndarray, root_rot: np.ndarray, a: np.ndarray,
     return yaw, shift
 
 
+def turn_root(translations: np.ndarray, rotations: np.ndarray, yaw, shift) -> None:
+    """Turn the root of frames by ``yaw`` about +Y and move it by ``shift (x, z)``, in place.
+
+    ``translations (..., F, J, 3)`` and ``rotations (..., F, J, 4)``; ``yaw`` (shape ``(...)``
+    or scalar) and ``shift`` (shape ``(..., 2)``) broadcast over the leading axes, so one call
+    places one clip or many. The yaw quaternion ``(cos y/2, 0, sin y/2, 0)`` is applied in
+    closed form.
+    """
+    if np.ndim(yaw) == 0:  # one clip (the controller's hot path): plain floats
+        y = float(yaw)
+        c, s, ch, sh = math.cos(y), math.sin(y), math.cos(0.5 * y), math.sin(0.5 * y)
+        sx, sz = float(shift[0]), float(shift[1])
+    else:
+        y = np.asarray(yaw, dtype=float)[..., None]
+        c, s, ch, sh = np.cos(y), np.sin(y), np.cos(0.5 * y), np.sin(0.5 * y)
+        shift = np.asarray(shift, dtype=float)
+        sx, sz = shift[..., 0, None], shift[..., 1, None]
+    x, z = translations[..., 0, 0].copy(), translations[..., 0, 2].copy()
+    translations[..., 0, 0] = c * x + s * z + sx
+    translations[..., 0, 2] = -s * x + c * z + sz
+    w, qx, qy, qz = (rotations[..., 0, i].copy() for i in range(4))
+    rotations[..., 0, 0] = ch * w - sh * qy
+    rotations[..., 0, 1] = ch * qx + sh * qz
+    rotations[..., 0, 2] = ch * qy + sh * w
+    rotations[..., 0, 3] = ch * qz - sh * qx
+
+
 def apply_transform(translations: np.ndarray, rotations: np.ndarray, yaw: float,
                     shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Frames with the root turned by ``yaw`` about +Y and moved by ``shift (x, z)``.
@@ -59,12 +88,7 @@ def apply_transform(translations: np.ndarray, rotations: np.ndarray, yaw: float,
     t = np.array(translations)
     r = np.array(rotations)
     if yaw != 0.0 or shift[0] != 0.0 or shift[1] != 0.0:
-        c, s = np.cos(yaw), np.sin(yaw)
-        x, z = translations[:, 0, 0], translations[:, 0, 2]
-        t[:, 0, 0] = c * x + s * z + shift[0]
-        t[:, 0, 2] = -s * x + c * z + shift[1]
-        if yaw != 0.0:
-            r[:, 0] = quat.mul(yaw_quat(yaw), rotations[:, 0])
+        turn_root(t, r, yaw, shift)
     return t, r
 
 
@@ -126,18 +150,7 @@ def blend_clips(translations: np.ndarray, rotations: np.ndarray, src: np.ndarray
     i1 = np.asarray(dst, dtype=np.int64)[:, None] - k + steps
     t0, r0 = translations[i0], rotations[i0]
     t1, r1 = translations[i1], rotations[i1]  # fancy indexing: copies, safe to modify
-    yaw = np.asarray(yaw, dtype=float)
-    shift = np.asarray(shift, dtype=float)
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    x, z = t1[:, :, 0, 0].copy(), t1[:, :, 0, 2].copy()
-    t1[:, :, 0, 0] = c * x + s * z + shift[:, None, 0]
-    t1[:, :, 0, 2] = -s * x + c * z + shift[:, None, 1]
-    ch, sh = np.cos(0.5 * yaw)[:, None], np.sin(0.5 * yaw)[:, None]
-    w_, qx, qy, qz = (r1[:, :, 0, i].copy() for i in range(4))
-    r1[:, :, 0, 0] = ch * w_ - sh * qy  # yaw_quat(yaw) * q, the yaw quaternion (ch, 0, sh, 0)
-    r1[:, :, 0, 1] = ch * qx + sh * qz
-    r1[:, :, 0, 2] = ch * qy + sh * w_
-    r1[:, :, 0, 3] = ch * qz - sh * qx
+    turn_root(t1, r1, yaw, shift)
     w = smoothstep(k)
     t = t0 + w[None, :, None, None] * (t1 - t0)
     r = quat.slerp(r0, r1, w[None, :, None])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from kinesics.errors import GraphError
-from kinesics.graph.blend import compose
+from kinesics.graph.blend import apply_transform, compose
 from kinesics.graph.graph import TRANSITION, MotionGraph
 from kinesics.motion.motion import Motion
 
@@ -49,23 +49,7 @@ class Player:
         edge = int(edge)
         if not 0 <= edge < g.n_edges or g.edge_src[edge] != self.node:
             raise GraphError(f"edge {edge} does not leave the current node {self.node}")
-        t, r = g.edge_clip(edge)
-        t = t.copy()
-        r = r.copy()
-        yaw = self.yaw
-        if yaw != 0.0 or self.shift[0] != 0.0 or self.shift[1] != 0.0:
-            c, s = np.cos(yaw), np.sin(yaw)
-            x = t[:, 0, 0].copy()
-            z = t[:, 0, 2]
-            t[:, 0, 0] = c * x + s * z + self.shift[0]
-            t[:, 0, 2] = -s * x + c * z + self.shift[1]
-            # yaw_quat(yaw) * q in closed form (the yaw quaternion is (ch, 0, sh, 0))
-            ch, sh = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
-            w, qx, qy, qz = (r[:, 0, i].copy() for i in range(4))
-            r[:, 0, 0] = ch * w - sh * qy
-            r[:, 0, 1] = ch * qx + sh * qz
-            r[:, 0, 2] = ch * qy + sh * w
-            r[:, 0, 3] = ch * qz - sh * qx
+        t, r = apply_transform(*g.edge_clip(edge), self.yaw, self.shift)
         if g.edge_kind[edge] == TRANSITION:
             self.yaw, self.shift = compose(self.yaw, self.shift, float(g.edge_yaw[edge]),
                                            g.edge_shift[edge])
