@@ -247,14 +247,14 @@ def test_known_answer_value_beats_random(interest_model, interest_capture):
     """A scripted listener whose posture follows the speaker's pitch variance, driven by new
     speech: the value policy spends clearly more time in the right posture than random."""
     from kinesics.capture import load_capture
-    from kinesics.motion import procedural as P
+    from kinesics.evaluation import measure as Q
     from kinesics.synth.scripted import load_answer, scenario_rule, scenario_script
 
     model, _ = interest_model
     cap = load_capture(interest_capture)
-    sig = np.concatenate([P.posture_signal(t.motion) for t in cap.takes])
+    sig = np.concatenate([Q.posture_signal(t.motion) for t in cap.takes])
     post = np.concatenate([load_answer(cap.path, t.name)[0].posture for t in cap.takes])
-    th = P.fit_posture_thresholds(sig, post, fps=model.fps_)
+    th = Q.fit_posture_thresholds(sig, post, fps=model.fps_)
     rule = scenario_rule("interest").resolve([t.features for t in cap.takes])
     shares = {"value": [], "random": []}
     for k in range(2):
@@ -263,8 +263,8 @@ def test_known_answer_value_beats_random(interest_model, interest_capture):
         truth = rule.apply(audio, model.fps_, model.prosody_)[0]
         for policy in shares:
             g = generate(model, audio, policy, seed=k)
-            state = P.classify_posture(P.posture_signal(g.motion), th)
-            shares[policy].append(P.posture_agreement(state, truth.posture, model.fps_))
+            state = Q.classify_posture(Q.posture_signal(g.motion), th)
+            shares[policy].append(Q.posture_agreement(state, truth.posture, model.fps_))
     value, rand = np.mean(shares["value"]), np.mean(shares["random"])
     assert value >= rand + 0.2, shares
     assert value >= 0.7, shares

@@ -259,7 +259,7 @@ def test_events_on_real_idle_motion(reactidle):
 
 
 def test_events_on_procedural_idle_motion():
-    procedural = pytest.importorskip("kinesics.motion.procedural")
+    procedural = pytest.importorskip("kinesics.synth.figure")
     from tests.capture.synthetic import insert_sync_moves
 
     m = procedural.idle_motion(40.0, fps=60.0, seed=3)

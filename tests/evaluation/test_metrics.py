@@ -11,7 +11,7 @@ from kinesics.errors import KinesicsError
 from kinesics.evaluation import metrics as M
 from kinesics.evaluation.run import fold_takes
 from kinesics.motion import Motion, quat
-from kinesics.motion.procedural import standing_skeleton
+from kinesics.synth.figure import standing_skeleton
 
 
 # ----------------------------------------------------------------------------- JSD

@@ -11,7 +11,7 @@ from kinesics.audio import Audio, read_audio
 from kinesics.capture import load_capture
 from kinesics.errors import CaptureError, KinesicsError
 from kinesics.motion.bvh import read_bvh
-from kinesics.motion.procedural import realise
+from kinesics.synth.figure import realise
 from kinesics.synth.rules import NodRule, PostureRule, ResponseRule, voice_frames
 from kinesics.synth.scripted import (
     SCENARIOS,

@@ -146,9 +146,9 @@ def diagnose_capture(capture_dir, folds: int | None = None, seed: int = 0, setti
         ``mean_decision_s`` (mean time between the controller's choices).
     """
     from kinesics.capture import Capture, load_capture
+    from kinesics.evaluation.measure import classify_posture, detect_nods, posture_signal
     from kinesics.learn.value import ValueFunction
     from kinesics.model import ListenerModel, TrainSettings
-    from kinesics.motion.procedural import classify_posture, detect_nods, posture_signal
 
     say = progress or (lambda m: None)
     cap = capture if capture is not None else load_capture(capture_dir)
@@ -267,7 +267,7 @@ def diagnose_capture(capture_dir, folds: int | None = None, seed: int = 0, setti
 
 
 def _f1(detected: np.ndarray, truth: np.ndarray) -> float:
-    from kinesics.motion.procedural import score_nods
+    from kinesics.evaluation.measure import score_nods
 
     return float(score_nods(detected, truth, 0.5)["f1"])
 

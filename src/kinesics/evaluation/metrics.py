@@ -2,7 +2,7 @@
 
 Every function here is pure (arrays in, numbers out) so that it can be checked on hand-made
 cases. Posture states and nod onsets are measured from motion by
-:mod:`kinesics.motion.procedural_measure`; these functions compare them with a known answer.
+:mod:`kinesics.evaluation.measure`; these functions compare them with a known answer.
 
 Responsiveness
     :func:`mi_with_chance` (mutual information of voice features and motion codes, with a
@@ -25,10 +25,10 @@ import numpy as np
 from scipy.stats import wasserstein_distance
 
 from kinesics.errors import KinesicsError
+from kinesics.evaluation.measure import settled_mask
 from kinesics.learn.mi import mutual_information
 from kinesics.motion import quat
 from kinesics.motion.motion import Motion
-from kinesics.motion.procedural_measure import settled_mask
 
 __all__ = [
     "change_points",
@@ -174,7 +174,7 @@ def state_share(measured: np.ndarray, truth: np.ndarray, fps: float,
 
     Frames within ``settle_s`` seconds after a change of ``truth`` are not counted (the
     transition itself is not held against the motion), as in
-    :func:`kinesics.motion.procedural.posture_agreement`.
+    :func:`kinesics.synth.figure.posture_agreement`.
 
     Parameters
     ----------

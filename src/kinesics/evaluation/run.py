@@ -124,7 +124,7 @@ def _answers(capture) -> dict[str, tuple[Any, dict]]:
 
 def _posture_thresholds(takes, answers) -> tuple[float, float] | None:
     """Posture thresholds fitted on the training takes' real motion against their answers."""
-    from kinesics.motion.procedural import fit_posture_thresholds, posture_signal
+    from kinesics.evaluation.measure import fit_posture_thresholds, posture_signal
 
     use = [t for t in takes if t.name in answers]
     if not use:
@@ -140,7 +140,7 @@ def _motion_figures(motion, combos, codes, real_codes, n_codes, answer, th, fps,
                     starts=None, blend_frames=1, src_p999=1.0, real=None, seed=0,
                     keep=None) -> dict[str, Any]:
     """Figures of one motion (generated or real) on one held-out take."""
-    from kinesics.motion.procedural import classify_posture, detect_nods, posture_signal
+    from kinesics.evaluation.measure import classify_posture, detect_nods, posture_signal
 
     f: dict[str, Any] = {}
     mi = M.mi_with_chance(combos, codes, seed=seed)
@@ -209,7 +209,7 @@ def _pool(items: list[dict[str, Any]]) -> dict[str, float]:
 
 
 def _score_nods(detected, truth):
-    from kinesics.motion.procedural import score_nods
+    from kinesics.evaluation.measure import score_nods
 
     return score_nods(detected, truth, 0.5)
 

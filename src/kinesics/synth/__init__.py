@@ -3,7 +3,7 @@
 - :mod:`kinesics.synth.speech` -- a source-filter speech synthesiser with commanded prosody and
   styles for the paper's scenarios (:func:`synthesize`, :func:`synthesize_script`).
 - :mod:`kinesics.synth.rules` -- causal response rules turning voice features into a
-  :class:`~kinesics.motion.procedural.BehaviourSchedule` (:class:`ResponseRule`).
+  :class:`~kinesics.synth.figure.BehaviourSchedule` (:class:`ResponseRule`).
 - :mod:`kinesics.synth.scripted` -- capture folders whose correct response is known
   (:func:`build_capture`, :func:`load_answer`, :func:`builtin_scenario`).
 """

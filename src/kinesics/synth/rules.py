@@ -2,7 +2,7 @@
 
 A rule turns the voice features that the listener model sees (``kinesics.audio``: the windowed
 :class:`~kinesics.audio.FeatureTrack` and the raw per-frame pitch of ``prosody_frames``) into a
-:class:`~kinesics.motion.procedural.BehaviourSchedule`: a posture state per frame, nod onset
+:class:`~kinesics.synth.figure.BehaviourSchedule`: a posture state per frame, nod onset
 times, and a fidget flag per frame. Every rule is **causal** (a frame's behaviour depends only on
 the voice up to that frame, minus a reaction delay) so a model fed the same features live can
 learn it. Thresholds that are not given are chosen from the speech itself (quantiles over all the
@@ -585,7 +585,7 @@ class ResponseRule:
         -------
         BehaviourSchedule
         """
-        from kinesics.motion.procedural import BehaviourSchedule
+        from kinesics.synth.figure import BehaviourSchedule
 
         rule = self if self.resolved else self.resolve([features])
         T = int(features.n_frames)

@@ -3,7 +3,7 @@
 :func:`build_capture` takes speech (synthetic :class:`~kinesics.synth.speech.SpeechSample`,
 real :class:`~kinesics.audio.Audio`, or a sound file), computes the voice features the listener
 model will see, applies a :class:`~kinesics.synth.rules.ResponseRule` to get the known answer (a
-:class:`~kinesics.motion.procedural.BehaviourSchedule`), realises it as motion (fully procedural,
+:class:`~kinesics.synth.figure.BehaviourSchedule`), realises it as motion (fully procedural,
 or layered on real idle motion) and writes a capture folder that
 :func:`kinesics.capture.load_capture` reads::
 
@@ -247,7 +247,7 @@ def build_capture(out_dir: str | os.PathLike,
         ``out_dir``.
     """
     from kinesics.motion.bvh import write_bvh
-    from kinesics.motion.procedural import realise
+    from kinesics.synth.figure import realise
 
     out = Path(out_dir)
     fps = float(fps)
@@ -391,7 +391,7 @@ def load_answer(path_or_dir: str | os.PathLike, name: str | None = None):
     CaptureError
         Missing, damaged, foreign or unknown-version file.
     """
-    from kinesics.motion.procedural import BehaviourSchedule
+    from kinesics.synth.figure import BehaviourSchedule
 
     p = Path(path_or_dir)
     if p.is_dir():

@@ -15,7 +15,7 @@ Used to score generated motion against a known answer (a scripted listener's sch
 - :func:`detect_nods`, :func:`score_nods`: nod onset times and precision / recall / F1 within a
   margin.
 
-Body roles and the facing direction come from :mod:`kinesics.motion.procedural_body`.
+Body roles and the facing direction come from :mod:`kinesics.motion.body`.
 """
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ from scipy.signal import find_peaks
 
 from kinesics.errors import KinesicsError
 from kinesics.motion import quat
+from kinesics.motion.body import find_body_map
 from kinesics.motion.motion import Motion
-from kinesics.motion.procedural_body import find_body_map
 
 _DEG = np.pi / 180.0
 

@@ -1,4 +1,4 @@
-"""Procedural listener motion: a built-in standing figure, idle motion, and scripted behaviours.
+"""The scripted listener's body: a built-in standing figure, idle motion, scripted behaviours.
 
 Three things live here:
 
@@ -10,9 +10,9 @@ Three things live here:
   (a capture whose correct response is known). A schedule says, per frame, the posture state and
   whether to fidget, and lists nod onset times; :func:`realise` turns it into motion, either on
   the procedural figure or layered on real idle motion of any skeleton. The measurement side
-  (:func:`posture_signal`, :func:`nod_signal`, :func:`classify_posture`, :func:`detect_nods`,
-  ...) reads posture and nods back from any motion without knowing how it was made; it lives in
-  :mod:`kinesics.motion.procedural_measure` and is re-exported here.
+  (:func:`~kinesics.evaluation.measure.posture_signal`, ``detect_nods``, ...) reads posture and
+  nods back from any motion without knowing how it was made; it lives in
+  :mod:`kinesics.evaluation.measure`.
 
 Every curve is built as an array over all frames (smooth noise from cubic B-splines over random
 knots at fixed spacing in *seconds*, smooth steps, sums of smooth bumps), then converted with one
@@ -30,36 +30,15 @@ import numpy as np
 
 from kinesics.errors import KinesicsError
 from kinesics.motion import quat
+from kinesics.motion.body import BodyMap, find_body_map
 from kinesics.motion.motion import Motion
-from kinesics.motion.procedural_body import BodyMap, facing_direction, find_body_map
-from kinesics.motion.procedural_measure import (
-    classify_posture,
-    detect_nods,
-    fit_posture_thresholds,
-    head_pitch,
-    nod_signal,
-    posture_agreement,
-    posture_signal,
-    score_nods,
-)
 from kinesics.motion.skeleton import Skeleton
 
 __all__ = [
     "STYLE_DEFAULTS",
     "BehaviourSchedule",
-    "BodyMap",
-    "classify_posture",
-    "detect_nods",
-    "facing_direction",
-    "find_body_map",
-    "fit_posture_thresholds",
-    "head_pitch",
     "idle_motion",
-    "nod_signal",
-    "posture_agreement",
-    "posture_signal",
     "realise",
-    "score_nods",
     "standing_skeleton",
 ]
 
@@ -751,7 +730,7 @@ def realise(schedule: BehaviourSchedule, base: Motion | None = None, seed: int =
     -----
     Posture changes start at the frame where the schedule changes and are complete
     ``transition_s`` later. A nod's head pitch starts rising at its onset time. "Forward" is
-    the rest pose's facing direction (see :mod:`kinesics.motion.procedural_body`); the extra
+    the rest pose's facing direction (see :mod:`kinesics.motion.body`); the extra
     rotations are applied in each joint's own frame, so they follow the body whatever its
     heading.
     """

@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 
 from kinesics.errors import KinesicsError
+from kinesics.evaluation import measure as Q
 from kinesics.motion import Motion, Skeleton, quat
-from kinesics.motion import procedural as P
+from kinesics.motion import body as B
+from kinesics.synth import figure as P
 from tests.conftest import DATA_SKIP, reactidle_files
 
 DEG = np.pi / 180.0
@@ -69,56 +71,13 @@ def test_standing_skeleton_is_a_plausible_figure():
     assert all(len(c) == 3 for c in sk.channels[1:])
     assert {sk.rotation_order(j) for j in range(sk.n_joints)} - {"XYZ"}  # some non-XYZ order
     assert len(sk.end_site_parents) == 5
-    np.testing.assert_allclose(P.facing_direction(sk), [0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(B.facing_direction(sk), [0, 0, 1], atol=1e-12)
     left = sk.index("left_hand")
     assert pos[left, 0] > 0.1 and pos[sk.index("right_hand"), 0] < -0.1  # left = +X
 
 
-def test_body_map_of_builtin_and_reactidle_like_names():
-    bm = P.find_body_map(P.standing_skeleton())
-    names = bm.names(P.standing_skeleton())
-    assert names["torso"] == ("spine", "chest") and names["neck"] == ("neck",)
-    assert names["head"] == "head"
-    assert names["forearm_l"] == "left_forearm" and names["hand_r"] == "right_hand"
-    # A hand-made skeleton named like the ReActIdle files (shoulders at the neck's midline).
-    rows = [("pelvis", -1, (0, 0.72, 0)), ("spine", 0, (0, 0, 0)),
-            ("spine.001", 1, (0, 0.23, 0.01)), ("neck", 2, (0, 0.23, -0.03)),
-            ("face", 3, (0, 0.18, 0)), ("shoulder.L", 2, (0, 0.23, -0.03)),
-            ("upper_arm.L", 5, (0.16, 0, 0)), ("forearm.L", 6, (0.25, 0, 0)),
-            ("shoulder.R", 2, (0, 0.23, -0.03)), ("upper_arm.R", 8, (-0.16, 0, 0)),
-            ("forearm.R", 9, (-0.25, 0, 0)), ("thigh.L", 0, (0.1, 0, 0)),
-            ("shin.L", 11, (0, -0.33, 0)), ("foot.L", 12, (0, -0.32, 0)),
-            ("thigh.R", 0, (-0.1, 0, 0)), ("shin.R", 14, (0, -0.33, 0)),
-            ("foot.R", 15, (0, -0.32, 0))]
-    sk = Skeleton([r[0] for r in rows], [r[1] for r in rows], [r[2] for r in rows],
-                  [("Xrotation", "Yrotation", "Zrotation")] * len(rows),
-                  [4, 7, 10, 13, 16], [(0, 0, 0.03), (0.22, 0, 0), (-0.22, 0, 0),
-                                       (0.01, -0.06, 0.15), (-0.01, -0.06, 0.15)])
-    np.testing.assert_allclose(P.facing_direction(sk), [0, 0, 1], atol=1e-12)
-    names = P.find_body_map(sk).names(sk)
-    assert names["torso"] == ("spine", "spine.001") and names["head"] == "face"
-    assert names["shoulder_l"] == "shoulder.L" and names["shoulder_r"] == "shoulder.R"
-    assert names["forearm_l"] == "forearm.L" and names["upper_arm_r"] == "upper_arm.R"
-    # joint_map overrides; unknown roles and joints are refused.
-    over = P.find_body_map(sk, {"torso": ["spine.001"], "head": "neck"}).names(sk)
-    assert over["torso"] == ("spine.001",) and over["head"] == "neck"
-    with pytest.raises(KinesicsError, match="unknown role"):
-        P.find_body_map(sk, {"chest": "spine"})
-    with pytest.raises(KinesicsError, match="no joint named"):
-        P.find_body_map(sk, {"head": "skull"})
 
 
-def test_body_map_errors_name_the_problem():
-    ch = [("Xrotation", "Yrotation", "Zrotation")] * 3
-    no_head = Skeleton(["root", "a", "b"], [-1, 0, 1], np.eye(3), ch)
-    with pytest.raises(KinesicsError, match="no head joint"):
-        P.find_body_map(no_head)
-    head_on_root = Skeleton(["root", "head", "x"], [-1, 0, 1], np.eye(3), ch)
-    with pytest.raises(KinesicsError, match="no spine joint"):
-        P.find_body_map(head_on_root)
-    m = Motion.from_root(no_head, np.zeros((3, 3)), quat.identity((3, 3)), 30.0)
-    with pytest.raises(KinesicsError, match="no head joint"):
-        P.realise(P.BehaviourSchedule.neutral(3, 30.0), m)
 
 
 # ---------------------------------------------------------------------- idle motion
@@ -244,12 +203,12 @@ def test_realise_neutral_schedule_alone_decides():
     fps = 30.0
     s = P.BehaviourSchedule.neutral(int(60 * fps), fps)
     m = P.realise(s, seed=3)
-    assert len(P.detect_nods(m)) == 0
-    sig = P.posture_signal(m)
+    assert len(Q.detect_nods(m)) == 0
+    sig = Q.posture_signal(m)
     assert np.ptp(sig) < 6 * DEG  # idle sway only; a lean is ~10 deg each way
     idle = P.idle_motion(60, fps, seed=3, posture_interval_s=6.0, nod_interval_s=4.0)
-    assert np.ptp(P.posture_signal(idle)) > 10 * DEG
-    assert len(P.detect_nods(idle)) >= 5
+    assert np.ptp(Q.posture_signal(idle)) > 10 * DEG
+    assert len(Q.detect_nods(idle)) >= 5
 
 
 def test_lean_sign_follows_the_facing_direction():
@@ -260,7 +219,7 @@ def test_lean_sign_follows_the_facing_direction():
     base = P.idle_motion(4, fps, seed=7, posture_interval_s=0, nod_interval_s=0)
     for yaw, fwd in ((0.0, [0, 0, 1]), (np.pi / 2, [1, 0, 0]), (np.pi, [0, 0, -1])):
         b = _turn(base, yaw)
-        np.testing.assert_allclose(P.facing_direction(b.skeleton), fwd, atol=1e-9)
+        np.testing.assert_allclose(B.facing_direction(b.skeleton), fwd, atol=1e-9)
         ahead = {}
         for state in (-1, 0, 1):
             s = P.BehaviourSchedule(fps, np.full(n, state, np.int8), [], np.zeros(n, bool))
@@ -272,7 +231,7 @@ def test_lean_sign_follows_the_facing_direction():
         sig = {}
         for state in (-1, 0, 1):
             s = P.BehaviourSchedule(fps, np.full(n, state, np.int8), [], np.zeros(n, bool))
-            sig[state] = np.mean(P.posture_signal(P.realise(s, b, seed=0))[-30:])
+            sig[state] = np.mean(Q.posture_signal(P.realise(s, b, seed=0))[-30:])
         assert sig[1] > sig[0] + 5 * DEG and sig[-1] < sig[0] - 5 * DEG
 
 
@@ -293,10 +252,10 @@ def test_realise_loops_a_short_base_without_a_seam_pop():
 
 
 def _recover(m: Motion, s: P.BehaviourSchedule, thresholds) -> tuple[float, dict, np.ndarray]:
-    states = P.classify_posture(P.posture_signal(m), thresholds)
-    agree = P.posture_agreement(states, s.posture, s.fps, settle_s=1.0)
-    det = P.detect_nods(m)
-    score = P.score_nods(det, s.nods, margin_s=0.3)
+    states = Q.classify_posture(Q.posture_signal(m), thresholds)
+    agree = Q.posture_agreement(states, s.posture, s.fps, settle_s=1.0)
+    det = Q.detect_nods(m)
+    score = Q.score_nods(det, s.nods, margin_s=0.3)
     err = np.array([np.min(np.abs(det - x)) for x in s.nods]) if len(det) else np.array([np.inf])
     return agree, score, err
 
@@ -305,7 +264,7 @@ def test_realise_then_measure_recovers_the_schedule_procedural():
     fps = 30.0
     calib_s = _schedule(60.0, fps, 1)
     calib = P.realise(calib_s, seed=3)
-    th = P.fit_posture_thresholds(P.posture_signal(calib), calib_s.posture, fps)
+    th = Q.fit_posture_thresholds(Q.posture_signal(calib), calib_s.posture, fps)
     s = _schedule(90.0, fps, 2)
     agree, score, err = _recover(P.realise(s, seed=4), s, th)
     assert agree > 0.9
@@ -313,7 +272,7 @@ def test_realise_then_measure_recovers_the_schedule_procedural():
     assert np.sort(err)[int(0.9 * len(err)) - 1] <= 0.3
     # Thresholds from neutral idle alone (no known answer needed) work as well.
     neutral = P.realise(P.BehaviourSchedule.neutral(s.n_frames, fps), seed=5)
-    th0 = P.fit_posture_thresholds(P.posture_signal(neutral))
+    th0 = Q.fit_posture_thresholds(Q.posture_signal(neutral))
     assert _recover(P.realise(s, seed=4), s, th0)[0] > 0.9
 
 
@@ -322,7 +281,7 @@ def test_realise_then_measure_recovers_the_schedule_on_real_idle():
     fps = 30.0
     calib_s = _schedule(60.0, fps, 1)
     calib = P.realise(calib_s, base, seed=3)
-    th = P.fit_posture_thresholds(P.posture_signal(calib), calib_s.posture, fps)
+    th = Q.fit_posture_thresholds(Q.posture_signal(calib), calib_s.posture, fps)
     s = _schedule(90.0, fps, 2)
     m = P.realise(s, base, seed=4, start_s=20.0)
     assert m.n_frames == s.n_frames and m.fps == fps
@@ -339,34 +298,8 @@ def test_realise_then_measure_recovers_the_schedule_on_real_idle():
 
 # ---------------------------------------------------------------------- measurement toys
 
-def test_classify_and_thresholds_by_hand():
-    sig = np.array([-0.2, -0.05, 0.0, 0.05, 0.2])
-    np.testing.assert_array_equal(P.classify_posture(sig, (-0.1, 0.1)), [-1, 0, 0, 0, 1])
-    with pytest.raises(KinesicsError):
-        P.classify_posture(sig, (0.1, -0.1))
-    truth = np.array([0] * 40 + [1] * 40 + [-1] * 40, dtype=np.int8)
-    s = np.where(truth == 1, 0.2, np.where(truth == -1, -0.1, 0.0))
-    lo, hi = P.fit_posture_thresholds(s, truth, fps=10.0, settle_s=1.0)
-    assert (lo, hi) == pytest.approx((-0.05, 0.1))
-    assert P.fit_posture_thresholds(np.array([1.0, 2.0, 3.0]), margin_rad=0.5) == (1.5, 2.5)
-    # Agreement skips the settle time after each change of the truth.
-    measured = truth.copy()
-    measured[40:45] = 0  # late by 0.5 s: inside the 1 s settle window, not counted
-    assert P.posture_agreement(measured, truth, 10.0, settle_s=1.0) == 1.0
-    measured[60] = 0
-    assert P.posture_agreement(measured, truth, 10.0, settle_s=1.0) == pytest.approx(
-        1 - 1 / (120 - 20))
 
 
-def test_score_nods_by_hand():
-    r = P.score_nods(np.array([1.0, 2.1, 5.0]), np.array([1.2, 2.0, 9.0, 10.0]), margin_s=0.3)
-    assert r["n_matched"] == 2
-    assert r["precision"] == pytest.approx(2 / 3) and r["recall"] == pytest.approx(0.5)
-    assert r["f1"] == pytest.approx(2 * (2 / 3) * 0.5 / (2 / 3 + 0.5))
-    assert r["mean_abs_error_s"] == pytest.approx(0.15)
-    # One-to-one: two detections near one true nod match once.
-    assert P.score_nods(np.array([1.0, 1.1]), np.array([1.05]))["n_matched"] == 1
-    assert P.score_nods(np.zeros(0), np.zeros(0))["f1"] == 1.0
 
 
 def test_idle_motion_survives_a_bvh_round_trip():
@@ -399,10 +332,10 @@ def test_nod_riding_on_a_posture_transition_is_found():
     posture[t >= 15.0] = -1
     with_nod = P.BehaviourSchedule(fps, posture, [10.05], np.zeros(n, bool))
     m = P.realise(with_nod, seed=0, double_nod_share=0.0)
-    det = P.detect_nods(m)
+    det = Q.detect_nods(m)
     assert len(det) == 1 and abs(det[0] - 10.05) < 0.2
-    sig = P.nod_signal(m)
+    sig = Q.nod_signal(m)
     assert sig[int(10 * fps):int(11 * fps)].max() > 7 * DEG  # most of the 12-degree nod
     without = P.realise(P.BehaviourSchedule(fps, posture, [], np.zeros(n, bool)), seed=0)
-    assert len(P.detect_nods(without)) == 0
-    assert P.nod_signal(without).max() < 3 * DEG
+    assert len(Q.detect_nods(without)) == 0
+    assert Q.nod_signal(without).max() < 3 * DEG
