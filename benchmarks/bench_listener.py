@@ -195,7 +195,7 @@ def main(argv=None) -> int:
         _print_scenario(rep, diag)
     _print_summary(results)
     if args.json:
-        from kinesics.evaluation.report import clean_json
+        from kinesics.fileio import clean_json
 
         Path(args.json).write_text(json.dumps(clean_json(
             {sc: {"figures": r["report"]["figures"], "bars": r["report"]["bars"],

@@ -1,4 +1,4 @@
-"""Listener model speed: train, value iteration, controller cost, generate x real time.
+"""Listener model speed: train, value iteration, session cost, generate x real time.
 
 Usage::
 
@@ -9,9 +9,10 @@ Usage::
   (60,533 frames, 42 min, 24 fps; synthetic speech as long as each clip).
 
 Prints seconds per training stage, value-iteration time (fresh and a refinement warm start),
-the controller's cost per frame and per decision, generation speed in x real time (feature
-extraction + controller + BVH writing, through ``generate_file``), and the cost of the live
-path per 100 ms audio block (streaming features, quantization, controller frames).
+the cost of compiling the runtime model (every blend made once), a listener session's cost per
+frame and per decision, generation speed in x real time (feature extraction + session + BVH
+writing, through ``generate_file``), and the cost of the live path per 100 ms audio block
+(``ListenerSession.push_audio``: streaming features, quantization, frames).
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ def bench(capture_dir: Path, label: str, out: Path) -> None:
     from kinesics.synth.speech import synthesize_script
 
     t0 = time.perf_counter()
-    cap = load_capture(capture_dir)
+    cap = load_capture(capture_dir).with_features()
     load_s = time.perf_counter() - t0
     frames = sum(t.n_frames for t in cap.takes)
     t0 = time.perf_counter()
@@ -91,51 +92,49 @@ def bench(capture_dir: Path, label: str, out: Path) -> None:
     print(f"refine 5 labels (warm start)    {(time.perf_counter() - t0) * 1000:7.1f} ms  "
           f"({sweeps} sweeps)")
 
-    # controller: per frame (next_frame) and per decision; the first controller on a graph
-    # makes every blend clip once (vectorised)
+    # runtime: compiled once (every blend clip made, vectorised); sessions are cheap
+    from kinesics.runtime import ListenerSession
+
     t0 = time.perf_counter()
-    ctl = model.controller("value", seed=0)
-    print(f"first controller (makes blends) {(time.perf_counter() - t0) * 1000:7.1f} ms")
+    runtime = model.compile()
+    print(f"compile runtime (makes blends)  {(time.perf_counter() - t0) * 1000:7.1f} ms")
+    t0 = time.perf_counter()
+    for k in range(100):
+        ListenerSession(runtime, "value", seed=k)
+    print(f"new session                     {(time.perf_counter() - t0) * 1e4:7.1f} us")
     n = 30_000
     combos = rng.integers(0, n_f, n // 30).repeat(30)
+    s1 = ListenerSession(runtime, "value", seed=0)
     t0 = time.perf_counter()
-    for f in combos:
-        ctl.set_features(int(f))
-        ctl.next_frame()
+    for i in range(n):  # one frame per call: the worst case of a live driver
+        s1.push_combinations(combos[i:i + 1])
     per_frame = (time.perf_counter() - t0) / n
-    print(f"controller next_frame           {per_frame * 1e6:7.1f} us per frame "
-          f"({n / max(ctl.n_decisions, 1):.1f} frames per decision)")
-    ctl = model.controller("value", seed=1)
-    ctl.keep_decisions = False
+    print(f"session, 1 frame per push       {per_frame * 1e6:7.1f} us per frame "
+          f"({n / max(s1.n_decisions, 1):.1f} frames per decision)")
+    s2 = ListenerSession(runtime, "value", seed=1)
     t0 = time.perf_counter()
-    ctl.run(combos)
+    s2.push_combinations(combos)
     run_s = time.perf_counter() - t0
-    print(f"controller run (batch)          {run_s / n * 1e6:7.1f} us per frame, "
-          f"{run_s / max(ctl.n_decisions, 1) * 1e6:.1f} us per decision")
+    print(f"session, all frames in one push {run_s / n * 1e6:7.1f} us per frame, "
+          f"{run_s / max(s2.n_decisions, 1) * 1e6:.1f} us per decision")
 
     wav = out / f"{label}-speech.wav"
     synthesize_script([("varied", 60.0), ("monotonous", 60.0)], seed=99).write_wav(wav)
     t0 = time.perf_counter()
-    info = generate_file(model, wav, out / f"{label}-gen.bvh", seed=0)
+    info = generate_file(runtime, wav, out / f"{label}-gen.bvh", seed=0)
     gen_s = time.perf_counter() - t0
     print(f"generate 120 s of speech        {gen_s:7.2f} s = {info['audio_s'] / gen_s:6.0f}x "
-          "real time (features + controller + BVH)")
-    # live path: 100 ms audio blocks -> streaming features -> quantize -> controller frames
+          "real time (features + session + BVH)")
+    # live path: 100 ms audio blocks -> ListenerSession.push_audio
     import soundfile as sf
 
-    from kinesics.audio import StreamingExtractor
-
     x, sr = sf.read(wav)
-    ext = StreamingExtractor(sr, model.fps_, model.prosody_)
-    ctl = model.controller("value", seed=0)
-    ctl.keep_decisions = False
+    live = ListenerSession(runtime, "value", seed=0, sample_rate=sr)
     block = int(0.1 * sr)
     costs = []
     for a in range(0, len(x), block):
         t0 = time.perf_counter()
-        track = ext.push(x[a:a + block])
-        if track.n_frames:
-            ctl.run(model.feature_combinations(track))
+        live.push_audio(x[a:a + block])
         costs.append(time.perf_counter() - t0)
     c = np.array(costs) * 1000
     print(f"live, per 100 ms audio block    median {np.median(c):.2f} ms, p99 "

@@ -101,7 +101,7 @@ def main() -> None:
               f"{(time.perf_counter() - t0) / reps * 1e3:.1f} ms")
     for levels in (2, 3):
         t0 = time.perf_counter()
-        q = MIQuantizer(n_levels=levels, n_shifts=args.shifts, min_shift=48, seed=0)
+        q = MIQuantizer(n_levels=levels, n_shifts=args.shifts, min_shift_frames=48, seed=0)
         q.fit(X, codes, names, n_codes=args.codes)
         print(f"MIQuantizer.fit, 5 dims, {levels} levels, {args.shifts} shifts: "
               f"{time.perf_counter() - t0:.2f} s (selected {', '.join(q.selected_names_)})")

@@ -251,7 +251,7 @@ def test_known_answer_value_beats_random(interest_model, interest_capture):
     from kinesics.synth.scripted import load_answer, scenario_rule, scenario_script
 
     model, _ = interest_model
-    cap = load_capture(interest_capture)
+    cap = load_capture(interest_capture).with_features()
     sig = np.concatenate([Q.posture_signal(t.motion) for t in cap.takes])
     post = np.concatenate([load_answer(cap.path, t.name)[0].posture for t in cap.takes])
     th = Q.fit_posture_thresholds(sig, post, fps=model.fps_)

@@ -57,3 +57,7 @@ class ModelFileError(KinesicsError):
 
 class NotFittedError(KinesicsError):
     """A learned component was used before ``fit``."""
+
+
+class KinesicsWarning(UserWarning):
+    """Something worked, but not as well as asked (e.g. an iteration stopped unconverged)."""

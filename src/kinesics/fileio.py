@@ -24,6 +24,25 @@ import numpy as np
 from kinesics.errors import KinesicsError, ModelFileError
 
 _HEADER = "__header__"
+
+
+def clean_json(x: Any) -> Any:
+    """``x`` made strictly JSON-serialisable: numpy arrays and scalars as Python values, tuples
+    as lists, paths as strings, NaN and infinities as None."""
+    if isinstance(x, dict):
+        return {str(k): clean_json(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [clean_json(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return clean_json(x.tolist())
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
 _MAGIC = "kinesics"
 
 
@@ -53,6 +72,27 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", **kwargs: Any) -> Ite
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def settings_from_dict(cls: type, d: Any, what: str, error: type[KinesicsError] = KinesicsError):
+    """A settings dataclass ``cls`` from a JSON object, as read back from a saved file.
+
+    Raises ``error`` naming ``what`` for a non-object, for unknown keys (a newer kinesics wrote
+    them) and for values the dataclass refuses.
+    """
+    import dataclasses
+
+    if not isinstance(d, dict):
+        raise error(f"{what} must be a JSON object, got {d!r}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise error(f"unknown {what} {unknown} (made by a newer kinesics?); known: "
+                    f"{', '.join(sorted(names))}")
+    try:
+        return cls(**d)
+    except (TypeError, ValueError) as exc:
+        raise error(f"bad {what} ({exc})") from None
 
 
 def save_archive(path: str | os.PathLike, kind: str, version: int, meta: dict[str, Any],

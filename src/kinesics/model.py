@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -20,19 +20,28 @@ import numpy as np
 from kinesics import __version__
 from kinesics.audio import FeatureTrack, ProsodyConfig
 from kinesics.errors import KinesicsError, ModelFileError, NotFittedError
-from kinesics.fileio import load_archive, require, save_archive
+from kinesics.fileio import (
+    clean_json,
+    load_archive,
+    require,
+    save_archive,
+    settings_from_dict,
+)
 from kinesics.graph import GraphConfig, MotionGraph, build_graph
+from kinesics.graph.graph import CONTINUATION, TRANSITION
 from kinesics.learn import MIQuantizer, MotionCodes
+from kinesics.learn.quantize import DEFAULT_N_SHIFTS
 from kinesics.learn.value import LABELS, ValueFunction, edge_table_from_graph
-from kinesics.runtime.controller import Controller
+from kinesics.runtime import ListenerSession, RatioRule, RuntimeModel
 
 MODEL_KIND = "model"
 MODEL_VERSION = 1
 
 
-@dataclass
+@dataclass(frozen=True)
 class TrainSettings:
-    """Every setting of a training run (recorded in the model file).
+    """Every setting of a training run (recorded in the model file). Frozen: derive variants
+    with :func:`dataclasses.replace` or ``ListenerModel(settings, **overrides)``.
 
     Two defaults go beyond the paper, because they measurably improve how well the character
     follows the voice (see the README's figures): ``chance_corrected=True`` selects voice
@@ -40,13 +49,19 @@ class TrainSettings:
     dimensions is biased upwards, so the paper's raw rule takes a noise dimension along), and
     ``choice_power=3`` sharpens the choice between the best edge and the continuation.
     :meth:`paper` gives the method exactly as printed.
+
+    ``min_shift_s`` is the smallest circular shift of the quantizer's chance baseline, in
+    seconds (turned into frames at the capture's rate). ``graph`` is the motion graph's
+    :class:`~kinesics.graph.GraphConfig`; ``prosody`` the voice-feature settings, or None for
+    the capture's own (its capture.toml ``[prosody]`` table).
     """
 
     n_codes: int = 100
     n_levels: int = 2
     n_dims: int | None = None
     margin: float = 0.1
-    n_shifts: int = 50
+    n_shifts: int = DEFAULT_N_SHIFTS
+    min_shift_s: float = 2.0
     chance_corrected: bool = True
     gamma: float = 0.2
     sigma: float | None = None
@@ -54,8 +69,20 @@ class TrainSettings:
     expectation: str = "exact"
     choice_power: float = 3.0
     seed: int = 0
-    graph: dict[str, Any] = field(default_factory=dict)
-    prosody: dict[str, Any] = field(default_factory=dict)
+    graph: GraphConfig = field(default_factory=GraphConfig)
+    prosody: ProsodyConfig | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.graph, dict):  # convenience: a plain dict of GraphConfig fields
+            object.__setattr__(self, "graph", GraphConfig.from_dict(self.graph))
+        if isinstance(self.prosody, dict):
+            object.__setattr__(self, "prosody", ProsodyConfig(**self.prosody))
+        if not isinstance(self.graph, GraphConfig):
+            raise KinesicsError(f"TrainSettings.graph must be a GraphConfig, got "
+                                f"{type(self.graph).__name__}")
+        if self.prosody is not None and not isinstance(self.prosody, ProsodyConfig):
+            raise KinesicsError(f"TrainSettings.prosody must be a ProsodyConfig or None, got "
+                                f"{type(self.prosody).__name__}")
 
     @classmethod
     def paper(cls, **overrides: Any) -> TrainSettings:
@@ -65,6 +92,47 @@ class TrainSettings:
                 "expectation": "paper", "gamma": 0.2}
         base.update(overrides)
         return cls(**base)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (what a model file records)."""
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["graph"] = self.graph.to_dict()
+        d["prosody"] = None if self.prosody is None else asdict(self.prosody)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainSettings:
+        """Inverse of :meth:`to_dict`.
+
+        Raises
+        ------
+        KinesicsError
+            Unknown settings (a newer kinesics wrote them) or values of the wrong kind.
+        """
+        return settings_from_dict(cls, d, "training settings")
+
+    # ------------------------------------------------------------------ parts
+    def motion_codes(self) -> MotionCodes:
+        """The motion-code quantiser these settings train."""
+        return MotionCodes(n_codes=self.n_codes, seed=self.seed)
+
+    def quantizer(self, fps: float) -> MIQuantizer:
+        """The voice quantizer these settings train, for a capture at ``fps`` (``kinesics
+        quantize`` measures with exactly this one)."""
+        return MIQuantizer(n_levels=self.n_levels, margin=self.margin, n_dims=self.n_dims,
+                           n_shifts=self.n_shifts,
+                           min_shift_frames=int(round(self.min_shift_s * float(fps))),
+                           seed=self.seed, chance_corrected=self.chance_corrected)
+
+    def choice_rule(self) -> RatioRule:
+        """The choice rule of the ``value`` and ``greedy`` policies."""
+        return RatioRule(power=self.choice_power)
+
+    def value_function(self) -> ValueFunction:
+        """The (unfitted) value function these settings solve."""
+        return ValueFunction(gamma=self.gamma, sigma=self.sigma, transition=self.transition,
+                             expectation=self.expectation, choice_power=self.choice_power,
+                             choice=self.choice_rule())
 
 
 @dataclass(frozen=True)
@@ -81,22 +149,30 @@ class Feedback:
                                 f"{', '.join(LABELS)}")
 
 
+def fit_features(capture, settings: TrainSettings):
+    """The capture with the voice features these settings train on: ``settings.prosody``, or
+    the capture's own feature settings when that is None."""
+    return capture.with_features(settings.prosody)
+
+
 class ListenerModel:
     """A trained responsive listener.
 
     Parameters
     ----------
     settings : TrainSettings, optional
-        Training settings; keyword arguments override single fields.
+        Training settings (never changed); keyword arguments override single fields of a copy.
     """
 
     def __init__(self, settings: TrainSettings | None = None, **overrides: Any):
-        s = settings or TrainSettings()
-        for k, v in overrides.items():
-            if not hasattr(s, k):
+        s = settings if settings is not None else TrainSettings()
+        if not isinstance(s, TrainSettings):
+            raise KinesicsError(f"settings must be a TrainSettings, got {type(s).__name__}")
+        names = {f.name for f in fields(TrainSettings)}
+        for k in overrides:
+            if k not in names:
                 raise KinesicsError(f"unknown training setting {k!r}")
-            setattr(s, k, v)
-        self.settings = s
+        self.settings = replace(s, **overrides) if overrides else s
 
     # ------------------------------------------------------------------ fitting
     def fit(self, capture, progress: Callable[[str], None] | None = None) -> ListenerModel:
@@ -105,15 +181,19 @@ class ListenerModel:
         Parameters
         ----------
         capture : kinesics.capture.Capture
-            Takes with motion and voice features on one time axis.
+            Takes of motion and the audio heard (features are computed here when the capture
+            does not carry those of ``settings.prosody`` yet).
         progress : callable, optional
             Called with one line per stage.
         """
         say = progress or (lambda msg: None)
         s = self.settings
-        takes = list(capture.takes)
-        if not takes:
+        if not capture.takes:
             raise KinesicsError("the capture has no takes")
+        t0 = time.perf_counter()
+        capture = fit_features(capture, s)
+        takes = list(capture.takes)
+        timings: dict[str, float] = {"features_s": time.perf_counter() - t0}
         motions = [t.motion for t in takes]
         names = [t.name for t in takes]
         fps = motions[0].fps
@@ -121,19 +201,17 @@ class ListenerModel:
             if abs(t.motion.fps - fps) > 1e-6 * fps:
                 raise KinesicsError(f"take {t.name!r} is at {t.motion.fps:g} fps, the first take "
                                     f"at {fps:g} fps: resample the takes to one frame rate")
-        timings: dict[str, float] = {}
 
         t0 = time.perf_counter()
         say(f"graph: building from {len(motions)} takes, "
             f"{sum(m.n_frames for m in motions)} frames")
-        gconf = GraphConfig(**s.graph) if s.graph else GraphConfig()
-        graph = build_graph(motions, names=names, config=gconf,
+        graph = build_graph(motions, names=names, config=s.graph,
                             progress=lambda m: say(f"graph: {m}"))
         timings["graph_s"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
         say(f"codes: k-means with {s.n_codes} codes")
-        codes = MotionCodes(n_codes=s.n_codes, seed=s.seed).fit(motions)
+        codes = s.motion_codes().fit(motions)
         labels = np.asarray(codes.labels_)
         timings["codes_s"] = time.perf_counter() - t0
 
@@ -142,9 +220,7 @@ class ListenerModel:
         feat_names = tuple(takes[0].features.names)
         groups = np.concatenate([np.full(t.motion.n_frames, i) for i, t in enumerate(takes)])
         say("quantizer: mutual-information thresholds and chance baselines")
-        quant = MIQuantizer(n_levels=s.n_levels, margin=s.margin, n_dims=s.n_dims,
-                            n_shifts=s.n_shifts, seed=s.seed,
-                            chance_corrected=s.chance_corrected)
+        quant = s.quantizer(fps)
         quant.fit(feats, labels, feat_names, groups=groups)
         levels = quant.transform(feats)
         index = quant.encode(levels)
@@ -155,8 +231,7 @@ class ListenerModel:
         if int(graph.take_offsets[-1]) != len(feats):
             raise KinesicsError(f"internal: graph frame store has {graph.take_offsets[-1]} "
                                 f"frames, features {len(feats)}")
-        vf = ValueFunction(gamma=s.gamma, sigma=s.sigma, transition=s.transition,
-                           expectation=s.expectation, choice_power=s.choice_power)
+        vf = s.value_function()
         vf.fit(table, levels, quant.combinations_, index, groups)
         timings["value_s"] = time.perf_counter() - t0
         say(f"value: {vf.sweeps_} sweeps over {table.n_edges} edges x "
@@ -170,12 +245,7 @@ class ListenerModel:
         self.take_names_ = names
         self.feature_names_ = feat_names
         self.fps_ = float(fps)
-        # the feature settings the capture's features were computed with: generation must use
-        # the same ones
-        config = capture.meta.get("config") if isinstance(capture.meta, dict) else None
-        self.prosody_ = config if isinstance(config, ProsodyConfig) else (
-            ProsodyConfig(**s.prosody) if s.prosody else ProsodyConfig())
-        s.prosody = asdict(self.prosody_)
+        self.prosody_ = capture.prosody  # generation must use the same feature settings
         self.feedback_: list[Feedback] = []
         self.active_: list[bool] = []
         self.timings_ = timings
@@ -200,36 +270,39 @@ class ListenerModel:
             "frames": int(g.take_offsets[-1]),
             "nodes": int(len(g.node_frame)),
             "edges": int(len(kind)),
-            "continuation_edges": int(np.sum(kind == 0)),
-            "transition_edges": int(np.sum(kind == 1)),
+            "continuation_edges": int(np.sum(kind == CONTINUATION)),
+            "transition_edges": int(np.sum(kind == TRANSITION)),
             "features": [
                 {"name": q.selected_names_[i],
                  "thresholds": [float(x) for x in q.thresholds_[i]]}
                 for i in range(len(q.selected_))
             ],
             "feature_combinations": int(q.n_combinations_),
-            "mi_table": _jsonable(q.mi_table_),
+            "mi_table": clean_json(q.mi_table_),
             "sweeps": int(self.value_.sweeps_),
             "sigma": float(self.value_.sigma_),
             "feedback": len(self.feedback_),
             "feedback_active": int(sum(self.active_)),
             "seconds": {k: round(v, 3) for k, v in getattr(self, "timings_", {}).items()},
-            "settings": asdict(self.settings),
+            "settings": self.settings.to_dict(),
         }
 
     # ------------------------------------------------------------------ driving
-    def controller(self, policy: str = "value", seed: int = 0, start_node: int | None = None,
-                   precompute_blends: bool = True) -> Controller:
-        """A fresh :class:`Controller` on this model (``value``, ``greedy`` or ``random``).
-
-        ``precompute_blends=False`` makes blend clips on first use instead of all at once
-        (cheaper for one short offline run; see :class:`Controller`)."""
+    def compile(self) -> RuntimeModel:
+        """The frozen runtime part of this model (graph, blends made now, edge table, value
+        tables of the ``value`` and ``greedy`` policies, ``p_t``, quantizer, feature settings,
+        choice rule), to drive :class:`kinesics.runtime.ListenerSession` objects with. It
+        shares no mutable state with this model: refining the model later does not change it
+        (compile again, or :meth:`~kinesics.runtime.ListenerSession.swap_values`)."""
         self._require()
-        values = self.value_.V0_ if policy == "greedy" else self.value_.V_
-        return Controller(self.graph_, self.table_, values, self.value_.p_t_, policy=policy,
-                          seed=seed, start_node=start_node, quantizer=self.quantizer_,
-                          choice_power=self.settings.choice_power,
-                          precompute_blends=precompute_blends)
+        vf = self.value_
+        return RuntimeModel.build(
+            self.graph_, self.table_, {"value": vf.V_.copy(), "greedy": vf.V0_.copy()},
+            vf.p_t_, self.quantizer_, self.feature_names_, self.prosody_,
+            rule=self.settings.choice_rule(),
+            meta={"software_version": __version__, "takes": list(self.take_names_),
+                  "settings": self.settings.to_dict(),
+                  "model": str(getattr(self, "path_", ""))})
 
     def feature_combinations(self, features: FeatureTrack) -> np.ndarray:
         """Discrete feature combination per frame of a feature track, shape ``(T,)``."""
@@ -309,7 +382,7 @@ class ListenerModel:
         arrays["feedback.active"] = np.array(self.active_, dtype=bool)
         meta = {
             "software_version": __version__,
-            "settings": asdict(self.settings),
+            "settings": self.settings.to_dict(),
             "takes": list(self.take_names_),
             "feature_names": list(self.feature_names_),
             "fps": self.fps_,
@@ -328,16 +401,17 @@ class ListenerModel:
                                "value.train_index", "feedback.edge", "feedback.combination",
                                "feedback.label", "feedback.active"])
         try:
-            settings = TrainSettings(**meta["settings"])
+            settings = TrainSettings.from_dict(meta["settings"])
             model = cls(settings)
-            graph = MotionGraph.from_arrays(meta["graph"], _prefixed(arrays, "graph."))
+            graph = MotionGraph.from_arrays(meta["graph"], _prefixed(arrays, "graph."), path)
             codes = MotionCodes.from_arrays(_prefixed(arrays, "codes."))
             quant = MIQuantizer.from_arrays(_prefixed(arrays, "quant."))
             table = edge_table_from_graph(graph)
-            s = settings
-            vf = ValueFunction.from_arrays(
-                table, _prefixed(arrays, "value."), gamma=s.gamma, transition=s.transition,
-                expectation=s.expectation, choice_power=s.choice_power)
+            vf = settings.value_function()
+            vf = ValueFunction.from_arrays(table, _prefixed(arrays, "value."),
+                                           **{k: getattr(vf, k) for k in
+                                              ("gamma", "transition", "expectation",
+                                               "choice_power", "choice")})
             if vf.n_combinations_ != quant.n_combinations_:
                 raise ModelFileError(f"{path}: damaged model: the value table has "
                                      f"{vf.n_combinations_} feature combinations, the "
@@ -346,6 +420,7 @@ class ListenerModel:
             fb = [Feedback(int(e), int(c), labels[int(lab)]) for e, c, lab in
                   zip(arrays["feedback.edge"], arrays["feedback.combination"],
                       arrays["feedback.label"], strict=True)]
+            prosody = ProsodyConfig(**meta["prosody"])
         except ModelFileError:
             raise
         except (KeyError, TypeError, ValueError, IndexError, KinesicsError) as exc:
@@ -358,7 +433,7 @@ class ListenerModel:
         model.take_names_ = list(meta["takes"])
         model.feature_names_ = tuple(meta["feature_names"])
         model.fps_ = float(meta["fps"])
-        model.prosody_ = ProsodyConfig(**meta["prosody"])
+        model.prosody_ = prosody
         model.feedback_ = fb
         model.active_ = [bool(a) for a in arrays["feedback.active"]]
         if len(model.active_) != len(fb):
@@ -369,22 +444,23 @@ class ListenerModel:
         return model
 
 
+def load_runtime(path: str | os.PathLike) -> RuntimeModel:
+    """A :class:`~kinesics.runtime.RuntimeModel` straight from a model file (what a server or
+    ``kinesics generate`` plays)."""
+    return ListenerModel.load(path).compile()
+
+
 def _prefixed(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
     return {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, float) and not np.isfinite(x):
-        return None
-    return x
+def _runtime(model: ListenerModel | RuntimeModel) -> RuntimeModel:
+    if isinstance(model, RuntimeModel):
+        return model
+    if isinstance(model, ListenerModel):
+        return model.compile()
+    raise KinesicsError(f"expected a ListenerModel or a RuntimeModel, got "
+                        f"{type(model).__name__}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -395,45 +471,51 @@ class Generated:
     combinations: np.ndarray  # (T,) feature combination current at each frame
     edges: np.ndarray  # (T,) decision edge each frame belongs to
     features: FeatureTrack  # the raw windowed voice features
+    decisions: np.ndarray  # (T,) bool: a newly chosen clip starts at this frame
+    kinds: np.ndarray  # (T,) kind of each frame's edge (0 continuation, 1 transition)
 
 
-def generate(model: ListenerModel, audio, policy: str = "value", seed: int = 0,
+def generate(model: ListenerModel | RuntimeModel, audio, policy="value", seed: int = 0,
              start_node: int | None = None) -> Generated:
-    """Respond to a whole :class:`kinesics.audio.Audio` in memory (frame i = time i/fps)."""
+    """Respond to a whole :class:`kinesics.audio.Audio` in memory (frame i = time i/fps).
+
+    One :class:`~kinesics.runtime.ListenerSession` plays the features of the whole audio (the
+    batch extractor's values, identical to the streaming ones)."""
     from kinesics.audio import extract_features
     from kinesics.motion import Motion
 
-    model._require()
-    feats = extract_features(audio, model.fps_, model.prosody_)
-    combos = model.feature_combinations(feats)
-    ctl = model.controller(policy, seed, start_node)
-    t, r, e = ctl.run(combos)
-    motion = Motion(model.graph_.skeleton, t, r, model.fps_)
-    return Generated(motion, combos, e, feats)
+    rt = _runtime(model)
+    feats = extract_features(audio, rt.fps, rt.prosody)
+    session = ListenerSession(rt, policy, seed, sample_rate=float(audio.sample_rate),
+                              start_node=start_node)
+    block = session.push_features(feats.values)
+    motion = Motion(rt.skeleton, block.translations, block.rotations, rt.fps)
+    return Generated(motion, block.combination, block.edge, feats, block.decision, block.kind)
 
 
-def generate_file(model: ListenerModel, audio_path: str | os.PathLike,
-                  out_path: str | os.PathLike, policy: str = "value", seed: int = 0,
+def generate_file(model: ListenerModel | RuntimeModel, audio_path: str | os.PathLike,
+                  out_path: str | os.PathLike, policy="value", seed: int = 0,
                   channel: int | None = None, features_out: str | os.PathLike | None = None,
                   block_s: float = 5.0) -> dict[str, Any]:
-    """Stream an audio file through the model into a BVH file (and optionally a features CSV).
+    """Stream an audio file through a :class:`~kinesics.runtime.ListenerSession` into a BVH
+    file (and optionally a features CSV).
 
-    The audio is read in blocks of ``block_s`` seconds and fed to the streaming extractor (same
-    values as the batch one); frames are written as they are generated, so memory does not grow
-    with the file's length. The BVH has exactly ``n_frames_for(samples, rate, fps)`` frames.
-    Both outputs are written atomically: an error leaves neither file behind.
+    The audio is read in blocks of ``block_s`` seconds and pushed into the session; frames are
+    written as they come, so memory does not grow with the file's length. The BVH has exactly
+    ``n_frames_for(samples, rate, fps)`` frames. Both outputs are written atomically: an error
+    leaves neither file behind.
     """
     import contextlib
 
     import soundfile as sf
 
-    from kinesics.audio import StreamingExtractor, n_frames_for
+    from kinesics.audio import n_frames_for
     from kinesics.errors import AudioError
     from kinesics.fileio import atomic_write
     from kinesics.motion import Motion
     from kinesics.motion.bvh import BVHWriter
 
-    model._require()
+    rt = _runtime(model)
     name = str(audio_path)
     if not Path(name).is_file():
         raise AudioError(f"{name}: no such file")
@@ -449,16 +531,14 @@ def generate_file(model: ListenerModel, audio_path: str | os.PathLike,
     if channel is not None and not 0 <= channel < info.channels:
         raise AudioError(f"{name}: channel {channel} does not exist; the file has "
                          f"{info.channels} channel(s) (0..{info.channels - 1})")
-    window = model.prosody_.window_s
+    window = rt.prosody.window_s
     if n_samples / sr < window:
         raise AudioError(f"{name}: the audio lasts {n_samples / sr:.3f} s, shorter than the "
                          f"{window:g} s feature window")
-    fps = model.fps_
+    fps = rt.fps
     T = n_frames_for(n_samples, sr, fps)
-    skeleton = model.graph_.skeleton
-    extractor = StreamingExtractor(sr, fps, model.prosody_, channel=channel)
-    ctl = model.controller(policy, seed, precompute_blends=False)
-    ctl.keep_decisions = False
+    skeleton = rt.skeleton
+    session = ListenerSession(rt, policy, seed, sample_rate=sr, channel=channel)
     blocksize = max(1, int(round(block_s * sr)))
     with contextlib.ExitStack() as stack:
         writer = stack.enter_context(BVHWriter(out_path, skeleton, T, fps))
@@ -466,22 +546,20 @@ def generate_file(model: ListenerModel, audio_path: str | os.PathLike,
         if features_out is not None:
             csv_fh = stack.enter_context(atomic_write(features_out, "w", encoding="utf-8",
                                                       newline=""))
-            names = model.quantizer_.selected_names_
+            names = rt.quantizer.selected_names_
             csv_fh.write(",".join(["frame", "time_s", "combination", *names, "edge", "node",
                                    "edge_kind"]) + "\n")
         done = 0
         try:
             blocks = sf.blocks(name, blocksize=blocksize, dtype="float64", always_2d=True)
             for block in blocks:
-                track = extractor.push(block)
-                if track.n_frames == 0:
+                frames = session.push_audio_block(block)
+                if not len(frames):
                     continue
-                combos = model.feature_combinations(track)
-                t, r, e = ctl.run(combos)
-                writer.write(Motion(skeleton, t, r, fps))
+                writer.write(Motion(skeleton, frames.translations, frames.rotations, fps))
                 if csv_fh is not None:
-                    _write_feature_rows(csv_fh, model, done, fps, combos, e)
-                done += len(combos)
+                    _write_feature_rows(csv_fh, rt, done, fps, frames.combination, frames.edge)
+                done += len(frames)
         except sf.LibsndfileError as exc:
             raise AudioError(f"{name}: cannot read it as audio ({exc})") from None
         except AudioError as exc:  # e.g. NaN samples found by the extractor: name the file
@@ -492,14 +570,15 @@ def generate_file(model: ListenerModel, audio_path: str | os.PathLike,
             raise AudioError(f"{name}: expected {T} feature frames from {n_samples} samples, "
                              f"got {done} (file changed while reading?)")
     return {"frames": T, "fps": fps, "audio_s": n_samples / sr, "sample_rate": sr,
-            "decisions": ctl.n_decisions, "policy": policy, "seed": seed, "out": str(out_path)}
+            "decisions": session.n_decisions, "policy": session.policy_name, "seed": seed,
+            "out": str(out_path)}
 
 
-def _write_feature_rows(fh, model: ListenerModel, start: int, fps: float, combos: np.ndarray,
+def _write_feature_rows(fh, rt: RuntimeModel, start: int, fps: float, combos: np.ndarray,
                         edges: np.ndarray) -> None:
-    levels = model.quantizer_.combinations_[combos]
-    table = model.table_
-    kinds = np.where(table.kind[edges] == 1, "transition", "continuation")
+    levels = rt.quantizer.combinations_[combos]
+    table = rt.table
+    kinds = np.where(table.kind[edges] == TRANSITION, "transition", "continuation")
     nodes = table.src[edges]
     rows = []
     for i in range(len(combos)):

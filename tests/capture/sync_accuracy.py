@@ -46,7 +46,7 @@ def synthetic(n: int = 24, seed: int = 0) -> None:
         tk = synthetic_take(x, sr, offset_s=offset, drift=drift, fps=fps, seed=i, noise=noise)
         _, _, rep = align_take(tk.motion, tk.audio, sr)
         off_err.append((rep.offset_s - offset) * fps)
-        drift_err.append((rep.drift - drift) * tk.motion.duration_s * fps)
+        drift_err.append((1 + rep.drift_ppm * 1e-6 - drift) * tk.motion.duration_s * fps)
         res.append(rep.residual_s)
     dt = (time.perf_counter() - t0) / n
     off_err, drift_err = np.abs(off_err), np.abs(drift_err)

@@ -52,14 +52,15 @@ def test_sync_command_writes_a_loadable_aligned_take(raw_take, tmp_path, capsys)
     assert rc == 0
     rep = json.loads(capsys.readouterr().out)
     assert abs(rep["offset_s"] - 0.7) < 1 / 30
-    assert abs(rep["drift"] - (1 + 300e-6)) * tk.motion.duration_s < 1 / 30
+    assert abs(rep["drift_ppm"] - 300.0) * 1e-6 * tk.motion.duration_s < 1 / 30
     assert rep["residual_s"] == 0.0
     m = read_bvh(out / "t1.bvh")
     x, sr = sf.read(out / "t1.wav", dtype="float64")
     assert m.n_frames == rep["n_frames"] and x.size == rep["n_samples"] and sr == SR
     np.testing.assert_allclose(m.rotations, tk.motion.rotations[rep["start_frame"]:
                                                                  rep["end_frame"]], atol=1e-5)
-    cap = load_capture(out)  # an aligned take is a valid capture: durations agree exactly
+    # an aligned take is a valid capture: durations agree exactly
+    cap = load_capture(out).with_features()
     assert cap.names == ("t1",) and cap["t1"].features.n_frames == m.n_frames
     # human-readable report
     rc = main(["sync", str(d / "t1.bvh"), str(d / "t1.wav"), "--out", str(out), "--name", "x",

@@ -49,7 +49,7 @@ def test_fit_sync_two_events_is_exact():
     m = np.array([3.1, 95.4])
     fit = fit_sync(offset + drift * m, m)
     assert fit.offset_s == pytest.approx(offset, abs=1e-12)
-    assert fit.drift == pytest.approx(drift, abs=1e-12)
+    assert fit.drift_ppm == pytest.approx((drift - 1) * 1e6, abs=1e-6)
     assert fit.residual_s == 0.0
 
 
@@ -60,7 +60,7 @@ def test_fit_sync_least_squares_with_more_events(rng):
     fit = fit_sync(a, m)
     A = np.stack([np.ones(4), m], 1)
     coef = np.linalg.solve(A.T @ A, A.T @ a)  # normal equations by hand
-    assert (fit.offset_s, fit.drift) == pytest.approx(tuple(coef), abs=1e-9)
+    assert (fit.offset_s, 1 + fit.drift_ppm * 1e-6) == pytest.approx(tuple(coef), abs=1e-9)
     res = a - A @ coef
     assert fit.residual_s == pytest.approx(np.sqrt(np.mean(res ** 2)), rel=1e-9)
     assert fit.residual_s > 0
@@ -80,10 +80,10 @@ def test_fit_sync_refuses_bad_input():
 
 def test_resample_clock_integer_shift_is_an_exact_copy(rng):
     x = rng.standard_normal(1000)
-    y = resample_clock(x, 1000.0, 0.1, 1.0, 1000)
+    y = resample_clock(x, 1000.0, 0.1, 0.0, 1000)
     np.testing.assert_array_equal(y[:900], x[100:])
     assert np.all(y[900:] == 0)
-    y = resample_clock(x, 1000.0, -0.05, 1.0, 200)
+    y = resample_clock(x, 1000.0, -0.05, 0.0, 200)
     assert np.all(y[:50] == 0)
     np.testing.assert_array_equal(y[50:], x[:150])
 
@@ -94,7 +94,7 @@ def test_resample_clock_undoes_drift_on_a_tone():
     a = np.arange(int(5 * sr)) / sr
     x = np.sin(2 * np.pi * f * a)
     n = int(4 * sr)
-    y = resample_clock(x, sr, offset, drift, n)
+    y = resample_clock(x, sr, offset, (drift - 1) * 1e6, n)
     t = np.arange(n) / sr
     expected = np.sin(2 * np.pi * f * (offset + drift * t))
     assert np.max(np.abs(y - expected)) < 1e-3
@@ -185,8 +185,8 @@ def test_align_recovers_offset_and_drift_within_a_frame(speech, offset, drift, f
     frame = 1 / fps
     span = tk.motion_events_s[1] - tk.motion_events_s[0]
     assert abs(rep.offset_s - offset) < frame
-    assert abs(rep.drift - drift) * span < frame
-    assert abs(rep.drift - drift) * tk.motion.duration_s < frame
+    assert abs(1 + rep.drift_ppm * 1e-6 - drift) * span < frame
+    assert abs(1 + rep.drift_ppm * 1e-6 - drift) * tk.motion.duration_s < frame
     assert rep.motion_events_s == pytest.approx(tk.motion_events_s, abs=frame)
     assert rep.audio_events_s == pytest.approx(tk.audio_cues_s, abs=1 / SR)
     # the output: motion frames between the cues, audio on the motion clock, same length
@@ -202,7 +202,7 @@ def test_align_recovers_offset_and_drift_within_a_frame(speech, offset, drift, f
     t0 = rep.start_frame / fps
     assert cues[0] == pytest.approx(tk.motion_events_s[0] - t0, abs=frame)
     # the end cue is cut off (kept span ends at the end cue's frame): look with extra samples
-    y2 = resample_clock(tk.audio, SR, rep.offset_s, rep.drift, y.size + int(SR), start_s=t0)
+    y2 = resample_clock(tk.audio, SR, rep.offset_s, rep.drift_ppm, y.size + int(SR), start_s=t0)
     cues2, _ = find_audio_cues(y2, SR)
     assert cues2[-1] == pytest.approx(tk.motion_events_s[1] - t0, abs=frame)
 
@@ -212,7 +212,7 @@ def test_align_with_real_speech_and_trims(rng):
     tk = synthetic_take(x, sr, offset_s=1.234, drift=1 - 200e-6, fps=30.0, seed=9, noise=0.02)
     m, y, rep = align_take(tk.motion, tk.audio, sr, trim_start_s=2.0, trim_end_s=1.0)
     assert abs(rep.offset_s - 1.234) < 1 / 30
-    assert abs(rep.drift - (1 - 200e-6)) * tk.motion.duration_s < 1 / 30
+    assert abs(rep.drift_ppm + 200.0) * 1e-6 * tk.motion.duration_s < 1 / 30
     span = tk.motion_events_s[1] - tk.motion_events_s[0] - 3.0
     assert m.n_frames == pytest.approx(span * 30 + 1, abs=1.01)  # both end frames kept
     # the trimmed take starts at the speech onset (settle_s = 2 s after the start cue)
@@ -232,7 +232,7 @@ def test_reaction_time_moves_the_offset(speech):
     _, _, r0 = align_take(tk.motion, tk.audio, SR)
     _, _, r1 = align_take(tk.motion, tk.audio, SR, reaction_s=0.25)
     assert r1.offset_s - r0.offset_s == pytest.approx(0.25, abs=1e-3)
-    assert r1.drift == pytest.approx(r0.drift, abs=1e-9)
+    assert r1.drift_ppm == pytest.approx(r0.drift_ppm, abs=1e-3)
 
 
 def test_motion_config_thresholds_matter():

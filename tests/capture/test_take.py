@@ -20,6 +20,12 @@ from kinesics.errors import CaptureError, KinesicsError, SkeletonMismatchError
 from kinesics.motion import Motion
 from tests.capture.synthetic import NAMES, fake_speech, listener_motion, skeleton
 
+
+def loaded(*args, **kwargs):
+    """A capture loaded and given its voice features (the two stages a trainer runs)."""
+    return load_capture(*args, **kwargs).with_features()
+
+
 SR = 16000
 
 
@@ -41,13 +47,13 @@ def folder(tmp_path, motion, speech):
 
 
 def test_load_two_takes_on_the_motion_axis(folder, motion, speech):
-    cap = load_capture(folder)
+    cap = loaded(folder)
     assert cap.names == ("a", "b")
     assert len(cap) == 2 and cap["b"] is cap.takes[1]
     for t in cap:
         assert t.features.n_frames == t.motion.n_frames == motion.n_frames
         assert t.features.fps == t.motion.fps == 30.0
-        assert t.offset_s == 0.0 and t.drift == 1.0
+        assert t.offset_s == 0.0 and t.drift_ppm == 0.0
         assert t.bvh_path == folder / f"{t.name}.bvh" and t.audio_path == folder / f"{t.name}.wav"
     # the features are those of the file's audio itself (same length, no shift)
     wav, _ = sf.read(folder / "a.wav", dtype="float64")
@@ -59,18 +65,18 @@ def test_load_two_takes_on_the_motion_axis(folder, motion, speech):
 
 
 def test_take_selection_and_unknown_names(folder):
-    cap = load_capture(folder, takes=["b"])
+    cap = loaded(folder, takes=["b"])
     assert cap.names == ("b",)
-    assert load_capture(folder, takes=["b", "a"]).names == ("b", "a")
+    assert loaded(folder, takes=["b", "a"]).names == ("b", "a")
     with pytest.raises(CaptureError, match=r"no take 'zz'; takes are: a, b"):
-        load_capture(folder, takes=["zz"])
+        loaded(folder, takes=["zz"])
     with pytest.raises(CaptureError, match="no take 'q'"):
-        load_capture(folder)["q"]
+        loaded(folder)["q"]
 
 
 def test_short_audio_within_tolerance_is_padded(tmp_path, motion, speech):
     save_take(tmp_path, "s", motion, speech[: int(5.7 * SR)], SR)
-    cap = load_capture(tmp_path)
+    cap = loaded(tmp_path)
     t = cap["s"]
     assert t.features.n_frames == motion.n_frames
     assert cap.meta["takes"]["s"]["padded_s"] == pytest.approx(0.3)
@@ -85,11 +91,11 @@ def test_short_audio_within_tolerance_is_padded(tmp_path, motion, speech):
 def test_durations_that_disagree_name_both_numbers(tmp_path, motion, speech):
     save_take(tmp_path, "late", motion, speech[: 4 * SR], SR)
     with pytest.raises(CaptureError) as ei:
-        load_capture(tmp_path)
+        loaded(tmp_path)
     msg = str(ei.value)
     assert "'late'" in msg and "6.000 s" in msg and "4.000 s" in msg and "180 frames" in msg
     write_capture_toml(tmp_path, capture={"duration_tolerance_s": 2.5})
-    assert load_capture(tmp_path)["late"].features.n_frames == motion.n_frames
+    assert loaded(tmp_path)["late"].features.n_frames == motion.n_frames
 
 
 def test_offset_in_toml_undoes_a_late_motion_start(tmp_path, folder, motion, speech):
@@ -98,8 +104,8 @@ def test_offset_in_toml_undoes_a_late_motion_start(tmp_path, folder, motion, spe
     pre = 0.05 * rng.standard_normal(SR // 2)
     save_take(tmp_path, "a", motion, np.concatenate([pre, speech]), SR)
     write_capture_toml(tmp_path, {"a": {"offset_s": 0.5, "notes": "recorder early"}})
-    t = load_capture(tmp_path)["a"]
-    ref = load_capture(folder)["a"]
+    t = loaded(tmp_path)["a"]
+    ref = loaded(folder)["a"]
     assert t.offset_s == 0.5 and t.notes == "recorder early"
     np.testing.assert_allclose(t.audio.samples, ref.audio.samples, atol=1e-12)
     np.testing.assert_allclose(t.features.values, ref.features.values, atol=1e-9)
@@ -108,8 +114,8 @@ def test_offset_in_toml_undoes_a_late_motion_start(tmp_path, folder, motion, spe
 def test_drift_in_toml(tmp_path, motion, speech):
     save_take(tmp_path, "a", motion, speech, SR)
     write_capture_toml(tmp_path, {"a": {"drift_ppm": 400.0}})
-    t = load_capture(tmp_path)["a"]
-    assert t.drift == pytest.approx(1.0004)
+    t = loaded(tmp_path)["a"]
+    assert t.drift_ppm == pytest.approx(400.0)
     assert t.features.n_frames == motion.n_frames
     wav, _ = sf.read(tmp_path / "a.wav", dtype="float64")
     n = t.audio.samples.size
@@ -129,22 +135,22 @@ def test_stereo_channel_from_toml(tmp_path, motion, speech):
     write_bvh(motion, tmp_path / "st.bvh")
     save_take(tmp_path, "mono", motion, speech, SR)
     write_capture_toml(tmp_path, {"st": {"channel": 1}})
-    cap = load_capture(tmp_path)
+    cap = loaded(tmp_path)
     assert cap["st"].channel == 1
     np.testing.assert_array_equal(cap["st"].features.values, cap["mono"].features.values)
 
 
 def test_prosody_table_is_used(tmp_path, motion, speech):
     save_take(tmp_path, "a", motion, speech, SR)
-    base = load_capture(tmp_path)["a"].features.values
+    base = loaded(tmp_path)["a"].features.values
     write_capture_toml(tmp_path, prosody={"window_s": 0.5})
-    v = load_capture(tmp_path)["a"].features.values
+    v = loaded(tmp_path)["a"].features.values
     assert v.shape == base.shape and not np.allclose(v, base)
-    explicit = load_capture(tmp_path, config=ProsodyConfig())["a"].features.values
+    explicit = load_capture(tmp_path).with_features(ProsodyConfig())["a"].features.values
     np.testing.assert_array_equal(explicit, base)  # an explicit config wins
     (tmp_path / "capture.toml").write_text("[prosody]\nwindow = 0.5\n")
     with pytest.raises(CaptureError, match="unknown key 'window' in \\[prosody\\]"):
-        load_capture(tmp_path)
+        loaded(tmp_path)
 
 
 # ---------------------------------------------------------------------------- folder errors
@@ -152,12 +158,12 @@ def test_prosody_table_is_used(tmp_path, motion, speech):
 
 def test_empty_and_missing_folder(tmp_path):
     with pytest.raises(CaptureError, match="holds no takes"):
-        load_capture(tmp_path)
+        loaded(tmp_path)
     with pytest.raises(CaptureError, match="does not exist"):
-        load_capture(tmp_path / "nope")
+        loaded(tmp_path / "nope")
     (tmp_path / "readme.txt").write_text("x")
     with pytest.raises(CaptureError, match="holds no takes"):
-        load_capture(tmp_path)
+        loaded(tmp_path)
 
 
 def test_unpaired_files_are_named(tmp_path, motion, speech):
@@ -166,12 +172,12 @@ def test_unpaired_files_are_named(tmp_path, motion, speech):
     write_bvh(motion, tmp_path / "lonely.bvh")
     with pytest.raises(CaptureError, match=r"lonely\.bvh: motion of take 'lonely' has no audio.*"
                                            r"lonely\.wav"):
-        load_capture(tmp_path)
+        loaded(tmp_path)
     (tmp_path / "lonely.bvh").unlink()
     save_audio(tmp_path / "voice.wav", speech, SR)
     with pytest.raises(CaptureError, match=r"voice\.wav: audio of take 'voice' has no motion.*"
                                            r"voice\.bvh"):
-        load_capture(tmp_path)
+        loaded(tmp_path)
 
 
 def test_skeleton_mismatch_names_the_takes(tmp_path, motion, speech):
@@ -180,8 +186,8 @@ def test_skeleton_mismatch_names_the_takes(tmp_path, motion, speech):
     save_take(tmp_path, "z", Motion(other, motion.translations, motion.rotations, motion.fps),
               speech, SR)
     with pytest.raises(SkeletonMismatchError, match=r"take 'z'.*take 'a'.*'RElbow' vs 'RWrist'"):
-        load_capture(tmp_path)
-    assert load_capture(tmp_path, takes=["z"]).names == ("z",)
+        loaded(tmp_path)
+    assert loaded(tmp_path, takes=["z"]).names == ("z",)
 
 
 # ---------------------------------------------------------------------------- capture.toml
@@ -195,7 +201,7 @@ def _toml(tmp_path, text: str):
 def test_toml_syntax_error_has_file_and_line(folder):
     _toml(folder, "[capture]\nnotes = \"ok\"\n\n[takes.a]\noffset_s = \n")
     with pytest.raises(CaptureError, match=r"capture\.toml:5: not valid TOML"):
-        load_capture(folder)
+        loaded(folder)
 
 
 @pytest.mark.parametrize(("text", "pattern"), [
@@ -216,7 +222,7 @@ def test_toml_syntax_error_has_file_and_line(folder):
 def test_bad_toml_values(folder, text, pattern):
     _toml(folder, text)
     with pytest.raises(CaptureError, match=pattern):
-        load_capture(folder)
+        loaded(folder)
 
 
 def test_write_capture_toml_round_trip(tmp_path):
@@ -227,9 +233,9 @@ def test_write_capture_toml_round_trip(tmp_path):
                               meta={"actor": "A", "rate": [1, 2.5]})
     got = read_capture_toml(path)
     assert got["takes"]["plain"]["offset_s"] == 0.25
-    assert got["takes"]["plain"]["drift"] == 1.0001
+    assert got["takes"]["plain"]["drift_ppm"] == pytest.approx(100.0)
     assert got["takes"]["plain"]["notes"] == 'say "hi"\n'
-    assert got["takes"]["with space.dot"]["drift"] == pytest.approx(1 - 50e-6)
+    assert got["takes"]["with space.dot"]["drift_ppm"] == -50.0
     assert got["takes"]["with space.dot"]["channel"] == 1  # the capture-level channel
     assert got["capture"]["notes"] == "actor A"
     assert got["prosody"] == {"window_s": 0.8, "semitones": True}
@@ -256,3 +262,34 @@ def test_save_take_refuses_bad_input(tmp_path, motion, speech):
     x, _ = sf.read(tmp_path / "f.wav", dtype="float64")
     np.testing.assert_allclose(x, 1.5 * speech, atol=1e-6)
     assert issubclass(CaptureError, KinesicsError)
+
+
+def test_loading_reads_takes_and_features_are_a_stage_of_their_own(folder, monkeypatch):
+    """load_capture computes no Praat features; with_features computes them once per config
+    (cached, also for subsets) and records the config used."""
+    import kinesics.capture.take as take_mod
+
+    calls = []
+    real = take_mod.extract_features
+
+    def counting(audio, fps, config=None):
+        calls.append(config)
+        return real(audio, fps, config)
+
+    monkeypatch.setattr(take_mod, "extract_features", counting)
+    cap = load_capture(folder)
+    assert calls == [] and not cap.has_features
+    assert all(t.features is None and t.audio.n_samples > 0 for t in cap)
+    a = cap.with_features()
+    assert len(calls) == 2 and a.has_features and a.prosody == cap.prosody
+    assert cap.with_features() is not a and len(calls) == 2  # cached per take and config
+    assert a.with_features() is a
+    sub = cap.subset(["b"]).with_features()
+    assert len(calls) == 2 and sub.names == ("b",)
+    np.testing.assert_array_equal(sub["b"].features.values, a["b"].features.values)
+    half = cap.with_features(ProsodyConfig(window_s=0.5))
+    assert len(calls) == 4 and half.prosody.window_s == 0.5
+    with pytest.raises(CaptureError, match="no take 'zz'"):
+        cap.subset(["zz"])
+    with pytest.raises(KinesicsError, match="ProsodyConfig"):
+        cap.with_features({"window_s": 0.5})

@@ -54,14 +54,14 @@ def test_conditional_divergence_weights_by_reference_frequency():
 
 def test_mi_with_chance_separates_dependence_from_bias(rng):
     x = np.repeat(rng.integers(0, 3, size=40), 25)  # slowly changing labels
-    dep = M.mi_with_chance(x, x, n_shifts=20, min_shift=30, seed=1)
+    dep = M.mi_with_chance(x, x, n_shifts=20, min_shift_frames=30, seed=1)
     assert dep["mi_bits"] == pytest.approx(M.mutual_information(x, x))
     assert dep["excess_bits"] > 0.5
     y = np.repeat(rng.integers(0, 3, size=44), 23)[:1000]  # independent of x
-    ind = M.mi_with_chance(x, y, n_shifts=50, min_shift=30, seed=1)
+    ind = M.mi_with_chance(x, y, n_shifts=50, min_shift_frames=30, seed=1)
     assert ind["mi_bits"] > 0.01  # the plug-in estimate is biased up ...
     assert abs(ind["excess_bits"]) < 0.05  # ... and the chance baseline accounts for it
-    short = M.mi_with_chance(x[:50], y[:50], min_shift=30)
+    short = M.mi_with_chance(x[:50], y[:50], min_shift_frames=30)
     assert math.isnan(short["chance_mean_bits"])
 
 
@@ -185,7 +185,7 @@ def test_state_reach_on_a_hand_made_graph():
     # chain 0 -> 1 (1 s), 1 -> 2 (1 s), 2 -> 0 (2 s) at 30 fps; states -1, -1, +1
     tab = EdgeTable(n_nodes=3, src=np.array([0, 1, 2]), next_node=np.array([1, 2, 0]),
                     kind=np.zeros(3, dtype=np.int8), distance=np.zeros(3),
-                    duration=np.array([30, 30, 60]), motion_start=np.array([0, 30, 60]),
+                    duration_frames=np.array([30, 30, 60]), motion_start=np.array([0, 30, 60]),
                     motion_stop=np.array([30, 60, 120]))
     r = state_reach_s(tab, np.array([-1, -1, 1]), fps=30.0)
     # to +1: from node 0 2 s, node 1 1 s; to -1: from node 2 2 s

@@ -83,18 +83,23 @@ def test_edge_motion_of_transition_is_its_blend(graph):
 
 
 def test_precomputed_blends_equal_lazy_ones(takes):
-    """Blends computed in vectorised chunks equal those computed one by one on first use."""
+    """All blends computed in vectorised chunks equal those computed one at a time, and
+    computing them leaves the graph as it was (it keeps no cache)."""
     from kinesics.graph import GraphConfig, build_graph
     from kinesics.graph.graph import TRANSITION
 
-    lazy = build_graph(takes, config=GraphConfig(blend_s=0.3))
-    eager = build_graph(takes, config=GraphConfig(blend_s=0.3))
-    eager.precompute_blends(chunk=7)  # several chunks, one partial
-    trans = np.flatnonzero(lazy.edge_kind == TRANSITION)
-    assert len(trans) > 7
+    graph = build_graph(takes, config=GraphConfig(blend_s=0.3))
+    before = {k: v.copy() for k, v in graph.to_arrays()[1].items()}
+    index, bt, br = graph.blends(chunk=7)  # several chunks, one partial
+    trans = np.flatnonzero(graph.edge_kind == TRANSITION)
+    assert len(trans) > 7 and np.all(index[graph.edge_kind != TRANSITION] == -1)
+    assert sorted(index[trans]) == list(range(len(trans)))
     for e in trans:
-        t1, r1 = lazy.edge_clip(int(e))
-        t2, r2 = eager.edge_clip(int(e))
-        np.testing.assert_allclose(t1, t2, atol=1e-12)
-        np.testing.assert_allclose(r1, r2, atol=1e-12)
-        assert t2.shape[0] == lazy.blend_frames
+        t1, r1 = graph.edge_clip(int(e))
+        np.testing.assert_array_equal(t1, bt[index[e]])
+        np.testing.assert_array_equal(r1, br[index[e]])
+        assert t1.shape[0] == graph.blend_frames
+    for k, v in graph.to_arrays()[1].items():
+        np.testing.assert_array_equal(v, before[k])
+    t, r = graph.edge_clip(int(np.flatnonzero(graph.edge_kind != TRANSITION)[0]))
+    assert not t.flags.writeable and not r.flags.writeable

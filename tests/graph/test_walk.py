@@ -7,7 +7,8 @@ import pytest
 
 from kinesics.errors import GraphError
 from kinesics.graph import TRANSITION, Player, random_walk, random_walk_edges
-from kinesics.graph.quality import root_speed, rotation_change, walk_quality
+from kinesics.graph.quality import root_speed, walk_quality
+from kinesics.motion import rotation_steps
 
 
 @pytest.mark.parametrize("n", [1, 7, 500, 2401])
@@ -40,8 +41,8 @@ def test_walk_root_is_continuous(graph):
 def test_walking_take_keeps_moving_across_jumps(graph):
     # Root heading stays continuous: per-frame root rotation change is bounded by the source's.
     m = random_walk(graph, 24 * 60, seed=2)
-    step = rotation_change(m)[:, 0].max()
-    src = max(rotation_change(graph.frames[int(a):int(b)])[:, 0].max()
+    step = rotation_steps(m)[:, 0].max()
+    src = max(rotation_steps(graph.frames[int(a):int(b)])[:, 0].max()
               for a, b in zip(graph.take_offsets[:-1], graph.take_offsets[1:], strict=True))
     # outside transitions steps are source steps; inside, the pop filter bounds them
     assert step <= max(src, np.radians(graph.stats["pop_limit_deg"])) + 1e-9

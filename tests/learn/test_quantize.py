@@ -190,9 +190,9 @@ def test_chance_corrected_rule_ignores_the_pairs_plug_in_bias():
     m = np.repeat(rng.integers(0, 20, T // 10), 10)
     X = rng.normal(size=(T, 5))
     X[:, 1] = (m < 10) * 2 + rng.uniform(0, 1, T)
-    raw = MIQuantizer(margin=0.01, n_shifts=100, min_shift=30).fit(X, m, NAMES)
+    raw = MIQuantizer(margin=0.01, n_shifts=100, min_shift_frames=30).fit(X, m, NAMES)
     assert raw.selection_ == "pitch+intensity" and raw.pair_mi_ > raw.mi_[1]
-    cor = MIQuantizer(margin=0.01, n_shifts=100, min_shift=30, chance_corrected=True)
+    cor = MIQuantizer(margin=0.01, n_shifts=100, min_shift_frames=30, chance_corrected=True)
     cor.fit(X, m, NAMES)
     assert cor.selection_ == "single" and cor.selected_names_ == ("pitch_var",)
     assert cor.pair_chance_mean_ - cor.chance_mean_[1] > cor.pair_mi_ - cor.mi_[1]
@@ -262,7 +262,7 @@ def test_independent_dimension_sits_at_chance():
     # a slowly varying feature unrelated to m: its raw MI is not zero, but it is chance level
     a = np.convolve(rng.normal(size=T + 99), np.ones(100) / 100, mode="valid")
     X = np.stack((a, a * 0 + rng.normal(size=T)), axis=1)
-    q = MIQuantizer(n_shifts=60, min_shift=200, seed=1).fit(X, m)
+    q = MIQuantizer(n_shifts=60, min_shift_frames=200, seed=1).fit(X, m)
     for d in range(2):
         row = q.mi_table_["dimensions"][d]
         assert row["mi_bits"] > 0

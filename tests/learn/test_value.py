@@ -27,7 +27,7 @@ def toy_table() -> EdgeTable:
         next_node=np.array([1, 2, 1, 1]),
         kind=np.array([0, 0, 1, 1], dtype=np.int8),
         distance=np.array([0.0, 0.0, 1.0, 2.0]),
-        duration=np.array([3, 3, 4, 4]),
+        duration_frames=np.array([3, 3, 4, 4]),
         motion_start=np.array([0, 3, 0, 0]),
         motion_stop=np.array([3, 6, 3, 3]),
     )
@@ -97,7 +97,7 @@ def reference_solve(table, V0, P, gamma, p_t, expectation="exact", sweeps=200):
                 node_val[n, f] = pm * vb + (1 - pm) * vc
         new = np.zeros_like(V)
         for e in range(E):
-            Pk = np.linalg.matrix_power(P, int(table.duration[e]))
+            Pk = np.linalg.matrix_power(P, int(table.duration_frames[e]))
             new[e] = V0[e] + gamma * Pk @ node_val[table.next_node[e]]
         V = new
     return V
@@ -122,7 +122,7 @@ def test_two_node_cycle_by_hand():
     # V* = V0 + gamma * V*(other) => V*a = (V0a + g V0b) / (1 - g^2).
     table = EdgeTable(n_nodes=2, src=np.array([0, 1]), next_node=np.array([1, 0]),
                       kind=np.array([0, 0], dtype=np.int8), distance=np.zeros(2),
-                      duration=np.array([2, 2]), motion_start=np.array([0, 2]),
+                      duration_frames=np.array([2, 2]), motion_start=np.array([0, 2]),
                       motion_stop=np.array([2, 4]))
     levels = np.array([[0], [0], [0], [1]])
     vf = ValueFunction(gamma=0.2, prior=0.0, tol=1e-14).fit(table, levels, np.array([[0]]),

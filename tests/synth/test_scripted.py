@@ -48,7 +48,7 @@ def test_build_capture_writes_every_file(built):
 
 
 def test_answer_roundtrip_and_lengths(built):
-    cap = load_capture(built)
+    cap = load_capture(built).with_features()
     assert cap.names == ("a", "b")
     for take in cap.takes:
         sched, meta = load_answer(built, take.name)
@@ -66,7 +66,7 @@ def test_answer_roundtrip_and_lengths(built):
 
 def test_answer_is_what_the_rule_gives_on_the_loaded_capture(built):
     """Learnable: the answer is recomputed exactly from the features load_capture gives."""
-    cap = load_capture(built)
+    cap = load_capture(built).with_features()
     for take in cap.takes:
         sched, meta = load_answer(built, take.name)
         rule = ResponseRule.from_dict(meta["rule"])
@@ -149,7 +149,7 @@ def test_builtin_scenarios_load_and_follow_their_styles(tmp_path):
     for name, sc in SCENARIOS.items():
         out = builtin_scenario(name, tmp_path / name, seed=1, n_takes=2, seconds=16.0,
                                segment_s=(7.0, 9.0))
-        cap = load_capture(out)
+        cap = load_capture(out).with_features()
         assert cap.names == (f"{name}_00", f"{name}_01")
         assert cap.meta["meta"]["scenario"] == name
         match, n = 0.0, 0
@@ -180,7 +180,7 @@ def test_real_speech_builds_a_capture(tmp_path, speech_dir):
     excerpt = Audio(a.samples[: int(20 * a.sample_rate)], a.sample_rate, str(beat[0]))
     speech = [("beat", excerpt), ("emo", emo[0]), ("rav", read_audio(rav[0]))]
     out = build_capture(tmp_path / "real", speech, rule="interest", fps=25.0, seed=0)
-    cap = load_capture(out)
+    cap = load_capture(out).with_features()
     assert cap.names == ("beat", "emo", "rav")
     for take in cap.takes:
         sched, meta = load_answer(out, take.name)
@@ -196,7 +196,7 @@ def test_layered_on_real_idle_motion(tmp_path, reactidle, two_takes):
     base = read_bvh(reactidle[0])
     out = build_capture(tmp_path / "layered", two_takes, rule=RULE, base_motion=[base],
                         fps=24.0, seed=0)
-    cap = load_capture(out)
+    cap = load_capture(out).with_features()
     for take in cap.takes:
         sched, meta = load_answer(out, take.name)
         assert take.motion.skeleton.names == base.skeleton.names

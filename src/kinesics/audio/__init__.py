@@ -4,11 +4,15 @@ See :mod:`kinesics.audio.prosody` for how the analysis is laid out so that the b
 streaming extractors agree exactly and stay causal.
 """
 
-from kinesics.audio.features import FeatureTrack, n_frames_for
+from kinesics.audio.features import (
+    FeatureTrack,
+    n_frames_for,
+    n_samples_for_frames,
+    samples_at_frames,
+)
 from kinesics.audio.io import Audio, read_audio
 from kinesics.audio.prosody import (
     FEATURE_NAMES,
-    PRAAT_LOCK,
     ProsodyConfig,
     describe_latency,
     extract_features,
@@ -21,7 +25,6 @@ from kinesics.audio.stream import StreamingExtractor
 
 __all__ = [
     "FEATURE_NAMES",
-    "PRAAT_LOCK",
     "Audio",
     "FeatureTrack",
     "ProsodyConfig",
@@ -31,7 +34,9 @@ __all__ = [
     "feature_names",
     "features_and_frames",
     "n_frames_for",
+    "n_samples_for_frames",
     "no_pitch_value",
     "prosody_frames",
     "read_audio",
+    "samples_at_frames",
 ]

@@ -10,13 +10,38 @@ import numpy as np
 
 from kinesics.errors import AudioError, KinesicsError
 
+#: Rounding tolerance of every frame/sample conversion (so that e.g. 1 s at 16 kHz is exactly
+#: 30 frames at 30 fps although ``16000 * 30 / 16000`` may land a hair below 30 in floats).
+FRAME_EPS = 1e-9
+
 
 def n_frames_for(n_samples: int, sample_rate: float, fps: float) -> int:
-    """Number of feature frames for ``n_samples`` of audio: ``floor(n * fps / sr + 1e-9)``.
+    """Number of feature frames for ``n_samples`` of audio: ``floor(n * fps / sr + eps)``.
 
     Frame ``i`` sits at time ``i / fps``; it exists once the audio reaches that time.
     """
-    return int(math.floor(n_samples * float(fps) / float(sample_rate) + 1e-9))
+    return int(math.floor(n_samples * float(fps) / float(sample_rate) + FRAME_EPS))
+
+
+def samples_at_frames(frames: np.ndarray, fps: float, sample_rate: float) -> np.ndarray:
+    """Input samples available at frame times ``i / fps``: ``floor(i * sr / fps + eps)``
+    (frame ``i`` exists once this many samples have arrived)."""
+    i = np.asarray(frames, dtype=np.float64)
+    return np.floor(i * (float(sample_rate) / float(fps)) + FRAME_EPS).astype(np.int64)
+
+
+def n_samples_for_frames(n_frames: int, fps: float, sample_rate: float) -> int:
+    """Fewest samples at ``sample_rate`` whose frame count (:func:`n_frames_for`) is
+    ``n_frames``."""
+    n_frames = int(n_frames)
+    if n_frames <= 0:
+        return 0
+    n = max(0, int(math.ceil((n_frames - FRAME_EPS) * float(sample_rate) / float(fps))))
+    while n > 0 and n_frames_for(n - 1, sample_rate, fps) >= n_frames:
+        n -= 1
+    while n_frames_for(n, sample_rate, fps) < n_frames:
+        n += 1
+    return n
 
 
 @dataclass(frozen=True, eq=False)

@@ -30,6 +30,15 @@ defined as the same thing: Praat run on **fixed, overlapping segments on a fixed
   pitch by ~0.01% (median) on speech; intensity then ignores energy above the new Nyquist
   frequency (negligible for speech). ``analysis_rate_hz=None`` analyses at the file's own rate.
 
+Threads and processes
+---------------------
+parselmouth holds Python's GIL for the whole of each Praat call (measured by
+``benchmarks/bench_session.py``: two threads running ``to_pitch_ac`` take longer than one, and
+give bit-identical values), so Praat calls of different threads never overlap and need no lock
+of their own, and no session's analysis waits on a kinesics lock. The same fact means threads
+give no parallelism for this work: a server that wants more than one core of feature extraction
+runs sessions in several processes.
+
 Statistics
 ----------
 Over the frames of the window: ``pitch_mean``, ``pitch_var`` over *voiced* frames only (Praat
@@ -57,12 +66,11 @@ from __future__ import annotations
 import functools
 import heapq
 import math
-import threading
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from kinesics.audio.features import FeatureTrack, n_frames_for
+from kinesics.audio.features import FeatureTrack, n_frames_for, samples_at_frames
 from kinesics.audio.io import Audio
 from kinesics.errors import AudioError
 
@@ -77,9 +85,6 @@ def feature_names(config: ProsodyConfig | None = None) -> tuple[str, ...]:
     if config is not None and config.long_window_s is not None:
         return FEATURE_NAMES + tuple(n + LONG_SUFFIX for n in FEATURE_NAMES)
     return FEATURE_NAMES
-
-#: Praat is not thread-safe: every call into it holds this lock.
-PRAAT_LOCK = threading.Lock()
 
 _PERIODS_PER_WINDOW = 3.0  # Praat's standard for to_pitch_ac (window = 3 / pitch floor)
 _INTENSITY_WINDOW = 6.4  # Praat's intensity window is 6.4 / minimum pitch long (3.2 effective)
@@ -237,10 +242,9 @@ class _Plan:
 
         snd = parselmouth.Sound(np.zeros(length), sampling_frequency=self.rate)
         cfg = self.config
-        with PRAAT_LOCK:
-            pt = snd.to_pitch_ac(time_step=self.dt, pitch_floor=cfg.pitch_floor_hz,
-                                 pitch_ceiling=cfg.pitch_ceiling_hz).xs()
-            it = snd.to_intensity(minimum_pitch=cfg.pitch_floor_hz, time_step=self.dt).xs()
+        pt = snd.to_pitch_ac(time_step=self.dt, pitch_floor=cfg.pitch_floor_hz,
+                             pitch_ceiling=cfg.pitch_ceiling_hz).xs()
+        it = snd.to_intensity(minimum_pitch=cfg.pitch_floor_hz, time_step=self.dt).xs()
         lo = self.context / self.rate
         hi = (self.context + self.hop) / self.rate
         eps = 1e-6 * self.dt
@@ -331,13 +335,11 @@ class _Segments:
         loudest = max(self.peaks)
         silence = _SILENCE_THRESHOLD * (loudest / peak) if peak > 0 else _SILENCE_THRESHOLD
         snd = parselmouth.Sound(x, sampling_frequency=plan.rate)
-        with PRAAT_LOCK:
-            pitch = snd.to_pitch_ac(time_step=plan.dt, pitch_floor=cfg.pitch_floor_hz,
-                                    pitch_ceiling=cfg.pitch_ceiling_hz,
-                                    silence_threshold=silence)
-            f0 = np.asarray(pitch.selected_array["frequency"], dtype=np.float64)[plan.pitch_idx]
-            inten = snd.to_intensity(minimum_pitch=cfg.pitch_floor_hz, time_step=plan.dt)
-            db = np.asarray(inten.values, dtype=np.float64)[0, plan.intensity_idx]
+        pitch = snd.to_pitch_ac(time_step=plan.dt, pitch_floor=cfg.pitch_floor_hz,
+                                pitch_ceiling=cfg.pitch_ceiling_hz, silence_threshold=silence)
+        f0 = np.asarray(pitch.selected_array["frequency"], dtype=np.float64)[plan.pitch_idx]
+        inten = snd.to_intensity(minimum_pitch=cfg.pitch_floor_hz, time_step=plan.dt)
+        db = np.asarray(inten.values, dtype=np.float64)[0, plan.intensity_idx]
         db = np.maximum(np.nan_to_num(db, nan=cfg.intensity_floor_db), cfg.intensity_floor_db)
         voiced = np.isfinite(f0) & (f0 > 0)
         f0 = np.where(voiced, f0, 0.0)
@@ -466,13 +468,6 @@ def _check_fps(fps: float) -> float:
     return f
 
 
-def _frame_sample_counts(start: int, stop: int, fps: float, sample_rate: float) -> np.ndarray:
-    """Input samples available at frame times ``i / fps``, ``start <= i < stop``:
-    ``floor(i * sr / fps + 1e-9)`` (the inverse of :func:`n_frames_for`)."""
-    i = np.arange(start, stop, dtype=np.float64)
-    return np.floor(i * (sample_rate / fps) + 1e-9).astype(np.int64)
-
-
 def extract_features(audio: Audio, fps: float, config: ProsodyConfig | None = None
                      ) -> FeatureTrack:
     """Windowed prosody statistics at every motion frame.
@@ -546,7 +541,7 @@ def _run(audio: Audio, fps: float, config: ProsodyConfig, raw: bool, check_lengt
     for k in range(1, k_max + 1):
         seg.analyse(_segment_input(audio.samples, *plan.input_range(k)))
     t = n_frames_for(n, audio.sample_rate, fps)
-    kf = plan.complete_segments(_frame_sample_counts(0, t, fps, audio.sample_rate))
+    kf = plan.complete_segments(samples_at_frames(np.arange(t), fps, audio.sample_rate))
     track = FeatureTrack(seg.stats(kf), feature_names(config), fps, 0.0)
     if not raw:
         return track, None, None

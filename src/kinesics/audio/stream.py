@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinesics.audio.features import FeatureTrack, n_frames_for
+from kinesics.audio.features import FeatureTrack, n_frames_for, samples_at_frames
 from kinesics.audio.io import _check_rate, check_finite, mixdown
 from kinesics.audio.prosody import (
     ProsodyConfig,
     _check_fps,
-    _frame_sample_counts,
     _plan_for,
     _Segments,
     feature_names,
@@ -143,7 +142,7 @@ class StreamingExtractor:
         if t <= first:
             names = feature_names(self.config)
             return FeatureTrack(np.zeros((0, len(names))), names, self.fps, first / self.fps)
-        counts = _frame_sample_counts(first, t, self.fps, self.sample_rate)
+        counts = samples_at_frames(np.arange(first, t), self.fps, self.sample_rate)
         kf = self._plan.complete_segments(counts)
         values = self._seg.stats(kf)
         self._next_frame = t

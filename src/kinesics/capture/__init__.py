@@ -24,6 +24,7 @@ from kinesics.capture.sync import (
 from kinesics.capture.take import (
     Capture,
     Take,
+    audio_on_motion_clock,
     load_capture,
     read_capture_toml,
     save_audio,
@@ -52,6 +53,7 @@ __all__ = [
     "resample_clock",
     "save_audio",
     "save_take",
+    "audio_on_motion_clock",
     "take_features",
     "write_capture_toml",
 ]

@@ -32,6 +32,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from scipy import ndimage, signal
 
+from kinesics.audio.features import n_samples_for_frames
 from kinesics.capture.countdown import CUE_F0_HZ, CUE_F1_HZ, _check_rate, cue_waveform
 from kinesics.errors import CaptureError
 from kinesics.motion import Motion
@@ -67,10 +68,10 @@ def samples_of(audio: Any, sample_rate: float | None = None) -> tuple[np.ndarray
     return x, sr
 
 
-def resample_clock(samples: np.ndarray, sample_rate: float, offset_s: float, drift: float,
+def resample_clock(samples: np.ndarray, sample_rate: float, offset_s: float, drift_ppm: float,
                    n_out: int, start_s: float = 0.0, taps: int = 8) -> np.ndarray:
     """Audio put on the motion clock: output sample ``n`` is the input at audio time
-    ``offset_s + drift * (start_s + n / sample_rate)``.
+    ``offset_s + drift * (start_s + n / sample_rate)``, ``drift = 1 + drift_ppm * 1e-6``.
 
     Parameters
     ----------
@@ -78,7 +79,7 @@ def resample_clock(samples: np.ndarray, sample_rate: float, offset_s: float, dri
         Input audio.
     sample_rate : float
         Its (nominal) rate; the output has the same rate, now counted on the motion clock.
-    offset_s, drift : float
+    offset_s, drift_ppm : float
         Clock model (module docstring).
     n_out : int
         Output length.
@@ -90,12 +91,13 @@ def resample_clock(samples: np.ndarray, sample_rate: float, offset_s: float, dri
     Returns
     -------
     ndarray, shape (n_out,)
-        Times outside the recording are digital silence (zeros). When ``drift == 1`` and the
+        Times outside the recording are digital silence (zeros). When ``drift_ppm == 0`` and the
         shift is a whole number of samples the result is an exact copy of the input samples;
         otherwise band-limited Lanczos interpolation (flat to about 0.4 of the sample rate).
     """
     x = np.asarray(samples, dtype=float)
     n_out = int(n_out)
+    drift = clock_ratio(drift_ppm)
     out = np.zeros(max(n_out, 0))
     if n_out <= 0 or x.size == 0:
         return out
@@ -122,13 +124,9 @@ def resample_clock(samples: np.ndarray, sample_rate: float, offset_s: float, dri
     return out
 
 
-def n_samples_for_frames(n_frames: int, fps: float, sample_rate: float) -> int:
-    """Fewest samples at ``sample_rate`` whose feature frame count at ``fps`` is ``n_frames``.
-
-    Matches ``kinesics.audio.n_frames_for`` = floor(n * fps / sr + 1e-9): returns
-    ``ceil(n_frames * sr / fps - 1e-6)``.
-    """
-    return max(0, int(np.ceil(n_frames * sample_rate / fps - 1e-6)))
+def clock_ratio(drift_ppm: float) -> float:
+    """Audio seconds per motion second of a clock drift: ``1 + drift_ppm * 1e-6``."""
+    return 1.0 + float(drift_ppm) * 1e-6
 
 
 # ---------------------------------------------------------------------------- audio cues
@@ -457,13 +455,13 @@ def detect_motion_events(motion: Motion,
 
 
 class SyncFit(NamedTuple):
-    """Least-squares clock fit ``audio_time = offset_s + drift * motion_time``.
+    """Least-squares clock fit ``audio_time = offset_s + (1 + drift_ppm 1e-6) * motion_time``.
 
     ``residual_s`` is the RMS residual (s); exactly 0 with two events (two points fix a line).
     """
 
     offset_s: float
-    drift: float
+    drift_ppm: float
     residual_s: float
 
 
@@ -482,7 +480,7 @@ def fit_sync(audio_events: Any, motion_events: Any, *, max_drift: float = 0.01) 
     Returns
     -------
     SyncFit
-        ``(offset_s, drift, residual_s)``.
+        ``(offset_s, drift_ppm, residual_s)``.
     """
     a = np.asarray(audio_events, dtype=float).reshape(-1)
     m = np.asarray(motion_events, dtype=float).reshape(-1)
@@ -504,7 +502,7 @@ def fit_sync(audio_events: Any, motion_events: Any, *, max_drift: float = 0.01) 
             f"{', '.join(f'{x:.3f}' for x in m)} s). Check that both streams hold the same "
             "countdowns."
         )
-    return SyncFit(float(offset), float(drift), residual)
+    return SyncFit(float(offset), float((drift - 1.0) * 1e6), residual)
 
 
 @dataclass(frozen=True)
@@ -517,7 +515,6 @@ class SyncReport:
     """
 
     offset_s: float
-    drift: float
     drift_ppm: float
     residual_s: float
     audio_events_s: tuple[float, ...]
@@ -588,7 +585,8 @@ def align_take(motion: Motion, audio: Any, sample_rate: float | None = None, *,
     mev = np.array([m0, m1]) - reaction_s
     fit = fit_sync([a0, a1], mev, max_drift=max_drift)
     # the cues on the motion clock, from the fit (equal to mev with two events)
-    c0, c1 = ((np.array([a0, a1]) - fit.offset_s) / fit.drift)
+    drift = clock_ratio(fit.drift_ppm)
+    c0, c1 = ((np.array([a0, a1]) - fit.offset_s) / drift)
     fps = motion.fps
     k0 = max(0, int(np.floor((c0 + trim_start_s) * fps + 1e-9)))
     k1 = min(motion.n_frames, int(np.floor((c1 - trim_end_s) * fps + 1e-9)) + 1)
@@ -600,12 +598,12 @@ def align_take(motion: Motion, audio: Any, sample_rate: float | None = None, *,
     out_motion = motion[k0:k1]
     n_out = n_samples_for_frames(k1 - k0, fps, sr)
     start_s = k0 / fps
-    y = resample_clock(x, sr, fit.offset_s, fit.drift, n_out, start_s=start_s)
+    y = resample_clock(x, sr, fit.offset_s, fit.drift_ppm, n_out, start_s=start_s)
     report = SyncReport(
-        offset_s=fit.offset_s, drift=fit.drift, drift_ppm=(fit.drift - 1) * 1e6,
+        offset_s=fit.offset_s, drift_ppm=fit.drift_ppm,
         residual_s=fit.residual_s, audio_events_s=(a0, a1), motion_events_s=(m0, m1),
         reaction_s=float(reaction_s), start_frame=k0, end_frame=k1, n_frames=k1 - k0,
         fps=fps, sample_rate=sr, n_samples=n_out,
-        audio_start_s=fit.offset_s + fit.drift * start_s, duration_s=(k1 - k0) / fps,
+        audio_start_s=fit.offset_s + drift * start_s, duration_s=(k1 - k0) / fps,
     )
     return out_motion, y, report

@@ -28,16 +28,16 @@ capture.toml
 
     [takes.NAME]                    # per take, all optional (quote names: [takes."take 1"])
     offset_s = 0.0                  # audio time of motion frame 0 (s); > 0: audio began first
-    drift = 1.0                     # clock ratio, audio seconds per motion second ...
-    # drift_ppm = 0.0               # ... or the same as parts per million: drift = 1 + ppm/1e6
+    drift_ppm = 0.0                 # clock drift of the audio against the motion, parts per
+                                    # million (or drift = audio s per motion s: 1 + ppm/1e6)
     channel = 1
     notes = "..."
 
     [meta]                          # free-form, kept in Capture.meta["meta"]
 
 The clock model is the one of :mod:`kinesics.capture.sync`: motion time ``t`` is heard at audio
-time ``offset_s + drift * t``. A take written by ``kinesics sync`` has ``offset_s = 0`` and
-``drift = 1``.
+time ``offset_s + (1 + drift_ppm * 1e-6) * t``. A take written by ``kinesics sync`` has
+``offset_s = 0`` and ``drift_ppm = 0``.
 
 Time axis of a loaded take
 --------------------------
@@ -57,7 +57,7 @@ import os
 import re
 import tomllib
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -65,7 +65,8 @@ import numpy as np
 import soundfile as sf
 
 from kinesics.audio import Audio, FeatureTrack, ProsodyConfig, extract_features, read_audio
-from kinesics.capture.sync import n_samples_for_frames, resample_clock
+from kinesics.audio.features import n_samples_for_frames
+from kinesics.capture.sync import resample_clock
 from kinesics.errors import CaptureError, KinesicsError, SkeletonMismatchError
 from kinesics.fileio import atomic_write
 from kinesics.motion import Motion
@@ -85,37 +86,40 @@ _TOP_KEYS = ("capture", "prosody", "takes", "meta")
 
 @dataclass(frozen=True, eq=False)
 class Take:
-    """One take: motion and voice features on the motion's time axis.
+    """One take: the motion and the audio heard, on the motion's time axis.
 
     Parameters
     ----------
     name : str
     motion : Motion
         ``F`` frames at ``fps``.
-    features : FeatureTrack
-        ``features.n_frames == motion.n_frames`` and ``features.fps == motion.fps``; feature
-        frame ``i`` is at motion frame ``i``'s time.
-    audio_path, bvh_path : Path
+    audio : Audio
+        The audio on the motion clock (offset and drift undone), exactly the samples that give
+        ``F`` feature frames at ``fps``.
+    audio_path, bvh_path : Path or None
         The files it came from.
-    offset_s, drift : float
-        The clock relation applied (module docstring).
+    offset_s : float
+        Audio time of motion frame 0 in the original recording.
+    drift_ppm : float
+        Clock drift of the audio against the motion, parts per million.
     channel : int or None
         Audio channel used (None: mixed down).
     notes : str
-    audio : Audio or None
-        The audio on the motion clock (what the features were computed from), or None.
+    features : FeatureTrack or None
+        Voice features on the motion's frames (``F`` frames at ``fps``) once computed by
+        :meth:`Capture.with_features`; None straight after :func:`load_capture`.
     """
 
     name: str
     motion: Motion
-    features: FeatureTrack
-    audio_path: Path | None
-    bvh_path: Path | None
+    audio: Audio
+    audio_path: Path | None = None
+    bvh_path: Path | None = None
     offset_s: float = 0.0
-    drift: float = 1.0
+    drift_ppm: float = 0.0
     channel: int | None = None
     notes: str = ""
-    audio: Any = None
+    features: FeatureTrack | None = None
 
     @property
     def n_frames(self) -> int:
@@ -132,22 +136,28 @@ class Take:
 class Capture:
     """A loaded capture folder.
 
+    Loading reads the takes (motion and audio) only; voice features are a stage of their own,
+    :meth:`with_features`, computed once per feature setting and cached on the capture.
+
     Parameters
     ----------
     path : Path
         The folder.
     takes : tuple of Take
         In name order (or in the order asked for).
+    prosody : ProsodyConfig
+        The capture's feature settings (capture.toml's [prosody] table, else the defaults).
     meta : dict
         ``settings`` (the [capture] table with defaults filled in), ``meta`` (the free-form
-        [meta] table), ``prosody`` (the [prosody] table), ``toml`` (path or None) and ``takes``
-        (per take: offset_s, drift, channel, notes, motion_duration_s, audio_duration_s,
-        padded_s, dropped_s).
+        [meta] table), ``toml`` (path or None) and ``takes`` (per take: offset_s, drift_ppm,
+        channel, notes, motion_duration_s, audio_duration_s, padded_s, dropped_s).
     """
 
     path: Path
     takes: tuple[Take, ...]
+    prosody: ProsodyConfig = field(default_factory=ProsodyConfig)
     meta: dict = field(default_factory=dict)
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -173,6 +183,42 @@ class Capture:
     def motions(self) -> list[Motion]:
         """The takes' motions in order."""
         return [t.motion for t in self.takes]
+
+    @property
+    def has_features(self) -> bool:
+        """True when every take carries its voice features."""
+        return all(t.features is not None for t in self.takes)
+
+    def subset(self, names: Sequence[str]) -> Capture:
+        """The same capture with only the takes ``names`` (in that order), sharing the cache."""
+        by = {t.name: t for t in self.takes}
+        missing = [n for n in names if n not in by]
+        if missing:
+            raise CaptureError(f"capture {self.path} has no take {missing[0]!r}; takes are: "
+                               f"{', '.join(self.names)}")
+        return replace(self, takes=tuple(by[n] for n in names))
+
+    def with_features(self, config: ProsodyConfig | None = None) -> Capture:
+        """The capture with every take's voice features (:func:`take_features`).
+
+        ``config`` defaults to :attr:`prosody`; the result's :attr:`prosody` is the config
+        used. Features are computed once per take and config and cached on this capture (and
+        shared with its :meth:`subset` copies).
+        """
+        config = self.prosody if config is None else config
+        if not isinstance(config, ProsodyConfig):
+            raise KinesicsError(f"config must be a ProsodyConfig, got {type(config).__name__}")
+        if config == self.prosody and self.has_features:
+            return self
+        takes = []
+        for t in self.takes:
+            key = (t.name, id(t.audio), config)
+            feats = self._cache.get(key)
+            if feats is None:
+                feats = take_features(t.motion, t.audio, config)
+                self._cache[key] = feats
+            takes.append(replace(t, features=feats))
+        return replace(self, takes=tuple(takes), prosody=config)
 
 
 # ---------------------------------------------------------------------------- capture.toml
@@ -229,7 +275,7 @@ def read_capture_toml(path: str | os.PathLike) -> dict[str, Any]:
     -------
     dict
         ``capture`` (settings, defaults filled in), ``prosody`` (dict), ``takes`` (name ->
-        dict with ``offset_s``, ``drift`` (ratio), ``channel``, ``notes``), ``meta`` (dict).
+        dict with ``offset_s``, ``drift_ppm``, ``channel``, ``notes``), ``meta`` (dict).
 
     Raises
     ------
@@ -298,14 +344,17 @@ def read_capture_toml(path: str | os.PathLike) -> dict[str, Any]:
                                "both drift and drift_ppm; give one")
         drift = t.pop("drift", None)
         ppm = t.pop("drift_ppm", None)
-        drift = 1.0 + ppm * 1e-6 if ppm is not None else (1.0 if drift is None else drift)
-        if not drift > 0:
+        if drift is not None and not drift > 0:
             raise CaptureError(f"{_where(path, text, table, 'drift')}: [takes.{name}] drift "
                                f"must be a positive clock ratio (about 1), got {drift}")
+        ppm = (drift - 1.0) * 1e6 if drift is not None else (0.0 if ppm is None else ppm)
+        if not ppm > -1e6:
+            raise CaptureError(f"{_where(path, text, table, 'drift_ppm')}: [takes.{name}] "
+                               f"drift_ppm must be above -1e6 (a running clock), got {ppm}")
         if t.get("channel", 0) < 0:
             raise CaptureError(f"{_where(path, text, table, 'channel')}: [takes.{name}] channel "
                                f"must be >= 0, got {t['channel']}")
-        takes[name] = {"offset_s": t.get("offset_s", 0.0), "drift": drift,
+        takes[name] = {"offset_s": t.get("offset_s", 0.0), "drift_ppm": ppm,
                        "channel": t.get("channel", cap["channel"]),
                        "notes": t.get("notes", ""), "line": _line_of(text, table)}
     return {"capture": cap, "prosody": dict(data.get("prosody", {})), "takes": takes,
@@ -522,23 +571,28 @@ def _fit_rows(track: FeatureTrack, n: int) -> FeatureTrack:
     return FeatureTrack(v, track.names, track.fps, track.start_s)
 
 
-def take_features(motion: Motion, audio: Audio, offset_s: float = 0.0, drift: float = 1.0,
-                  config: ProsodyConfig | None = None) -> tuple[FeatureTrack, Audio]:
-    """Voice features of ``audio`` on the time axis of ``motion``.
+def take_features(motion: Motion, audio: Audio, config: ProsodyConfig | None = None
+                  ) -> FeatureTrack:
+    """Voice features of a take's audio (already on the motion clock) on the motion's frames.
 
     Returns
     -------
-    features : FeatureTrack
-        ``motion.n_frames`` frames at ``motion.fps``.
-    audio : Audio
-        The audio on the motion clock the features were computed from.
+    FeatureTrack
+        Exactly ``motion.n_frames`` frames at ``motion.fps`` (the audio is cut or padded with
+        digital silence to whole frames at load, so this only trims rounding).
     """
+    track = extract_features(audio, motion.fps, config)
+    return _fit_rows(track, motion.n_frames)
+
+
+def audio_on_motion_clock(motion: Motion, audio: Audio, offset_s: float = 0.0,
+                          drift_ppm: float = 0.0) -> Audio:
+    """The audio resampled onto the motion's clock (offset and drift undone) and cut or padded
+    with digital silence to exactly the samples that give ``motion.n_frames`` feature frames."""
     sr = float(audio.sample_rate)
     n = n_samples_for_frames(motion.n_frames, motion.fps, sr)
-    y = resample_clock(np.asarray(audio.samples, dtype=float), sr, offset_s, drift, n)
-    on_clock = Audio(y, sr, getattr(audio, "path", None))
-    track = extract_features(on_clock, motion.fps, config)
-    return _fit_rows(track, motion.n_frames), on_clock
+    y = resample_clock(np.asarray(audio.samples, dtype=float), sr, offset_s, drift_ppm, n)
+    return Audio(y, sr, getattr(audio, "path", None))
 
 
 def load_capture(path: str | os.PathLike, config: ProsodyConfig | None = None,
@@ -550,7 +604,9 @@ def load_capture(path: str | os.PathLike, config: ProsodyConfig | None = None,
     path : path
         The capture folder.
     config : ProsodyConfig, optional
-        Feature settings; default: the [prosody] table of capture.toml, else ProsodyConfig().
+        The capture's feature settings (:attr:`Capture.prosody`); default: the [prosody]
+        table of capture.toml, else ProsodyConfig(). No features are computed here: call
+        :meth:`Capture.with_features`.
     takes : list of str, optional
         Load only these takes, in this order; default all, in name order.
 
@@ -620,14 +676,15 @@ def load_capture(path: str | os.PathLike, config: ProsodyConfig | None = None,
         motion = motions[name]
         ts = settings["takes"].get(name, {})
         offset = float(ts.get("offset_s", 0.0))
-        drift = float(ts.get("drift", 1.0))
+        drift_ppm = float(ts.get("drift_ppm", 0.0))
+        drift = 1.0 + drift_ppm * 1e-6
         channel = ts.get("channel", cap["channel"])
         audio = read_audio(audios[name], channel=channel)
         audio_end = (audio.duration_s - offset) / drift  # on the motion clock
         tol = max(cap["duration_tolerance_s"], cap["duration_tolerance_frac"] * motion.duration_s)
         if abs(audio_end - motion.duration_s) > tol:
             adj = (f" (it ends {audio_end:.3f} s after motion frame 0 with offset_s={offset:g} "
-                   f"and drift={drift:.6g})" if (offset != 0 or drift != 1) else "")
+                   f"and drift_ppm={drift_ppm:g})" if (offset != 0 or drift_ppm != 0) else "")
             raise CaptureError(
                 f"take {name!r}: motion lasts {motion.duration_s:.3f} s ({motion.n_frames} "
                 f"frames at {motion.fps:g} fps, {bvhs[name].name}) but audio lasts "
@@ -635,18 +692,18 @@ def load_capture(path: str | os.PathLike, config: ProsodyConfig | None = None,
                 f"{tol:.3f} s. Sync the take first (kinesics sync), set offset_s/drift for it "
                 f"in {TOML_NAME}, or raise duration_tolerance_s."
             )
-        features, on_clock = take_features(motion, audio, offset, drift, config)
+        on_clock = audio_on_motion_clock(motion, audio, offset, drift_ppm)
         start_gap = max(0.0, -offset / drift)
         padded = start_gap + max(0.0, motion.duration_s - audio_end)
         per_take[name] = {
-            "offset_s": offset, "drift": drift, "channel": channel, "notes": ts.get("notes", ""),
+            "offset_s": offset, "drift_ppm": drift_ppm, "channel": channel,
+            "notes": ts.get("notes", ""),
             "motion_duration_s": motion.duration_s, "audio_duration_s": audio.duration_s,
             "padded_s": padded, "dropped_s": max(0.0, audio_end - motion.duration_s)
             + max(0.0, offset / drift),
         }
-        out.append(Take(name, motion, features, audios[name], bvhs[name], offset, drift,
-                        channel, ts.get("notes", ""), on_clock))
-    meta = {"settings": {k: v for k, v in cap.items()}, "prosody": settings["prosody"],
-            "meta": settings["meta"], "toml": str(toml_path) if toml_path.is_file() else None,
-            "takes": per_take, "config": config}
-    return Capture(folder, tuple(out), meta)
+        out.append(Take(name, motion, on_clock, audios[name], bvhs[name], offset, drift_ppm,
+                        channel, ts.get("notes", "")))
+    meta = {"settings": {k: v for k, v in cap.items()}, "meta": settings["meta"],
+            "toml": str(toml_path) if toml_path.is_file() else None, "takes": per_take}
+    return Capture(folder, tuple(out), config, meta)

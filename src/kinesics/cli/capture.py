@@ -114,8 +114,8 @@ def sync_command(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(d))
     else:
-        print(f"take {name}: offset {report.offset_s:+.4f} s, drift {report.drift:.7f} "
-              f"({report.drift_ppm:+.1f} ppm), residual {report.residual_s * 1000:.2f} ms")
+        print(f"take {name}: offset {report.offset_s:+.4f} s, drift {report.drift_ppm:+.1f} ppm, "
+              f"residual {report.residual_s * 1000:.2f} ms")
         print(f"  cues in audio at {report.audio_events_s[0]:.3f} s and "
               f"{report.audio_events_s[1]:.3f} s; moves in motion at "
               f"{report.motion_events_s[0]:.3f} s and {report.motion_events_s[1]:.3f} s")

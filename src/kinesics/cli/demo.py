@@ -34,7 +34,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def demo_command(args: argparse.Namespace) -> int:
     """``kinesics demo``."""
     from kinesics.evaluation.demo import format_demo_table, run_demo
-    from kinesics.evaluation.report import clean_json
+    from kinesics.fileio import clean_json
 
     scen = None if args.scenarios is None else [s.strip() for s in args.scenarios.split(",")
                                                 if s.strip()]

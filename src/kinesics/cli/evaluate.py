@@ -40,7 +40,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def evaluate_command(args: argparse.Namespace) -> int:
     """``kinesics evaluate``."""
     from kinesics.evaluation import evaluate_capture
-    from kinesics.evaluation.report import clean_json, format_table, write_report
+    from kinesics.evaluation.report import format_table, write_report
+    from kinesics.fileio import clean_json
 
     pols = [x.strip() for x in args.policies.split(",") if x.strip()]
     rep = evaluate_capture(args.capture, folds=args.folds, seed=args.seed, policies=pols,

@@ -94,14 +94,15 @@ def cmd_build(args: argparse.Namespace) -> int:
 def cmd_info(args: argparse.Namespace) -> int:
     """``kinesics graph info``."""
     from kinesics.graph import MotionGraph
+    from kinesics.graph.graph import CONTINUATION, TRANSITION
 
     g = MotionGraph.load(args.graph)
     summary = {"file": str(args.graph), "fps": g.fps, "joints": g.skeleton.n_joints,
                "take_names": list(g.take_names)}
     summary.update(g.stats)
     summary["nodes"] = g.n_nodes
-    summary["continuation_edges"] = int((g.edge_kind == 0).sum())
-    summary["transition_edges"] = int((g.edge_kind == 1).sum())
+    summary["continuation_edges"] = int((g.edge_kind == CONTINUATION).sum())
+    summary["transition_edges"] = int((g.edge_kind == TRANSITION).sum())
     _print(summary, args.json)
     return 0
 

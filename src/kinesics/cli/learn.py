@@ -13,6 +13,8 @@ from kinesics.cli import progress
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the learn commands."""
+    from kinesics.model import TrainSettings
+
     p = subparsers.add_parser(
         "quantize", help="MI of every voice feature with the motion, against chance",
         description="Fit motion codes (PCA + k-means) to a capture's motion and, for every "
@@ -21,23 +23,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "(the audio circularly shifted against the motion inside each take) and "
                     "the dimensions and thresholds the selection rule picks.")
     p.add_argument("capture", metavar="CAPTURE_DIR", help="capture folder (NAME.bvh + NAME.wav)")
-    p.add_argument("--codes", type=int, default=100, help="motion codes (default 100)")
-    p.add_argument("--levels", type=int, default=2,
-                   help="levels per audio dimension (default 2: one threshold)")
-    p.add_argument("--margin", type=float, default=0.1,
+    d = TrainSettings()
+    p.add_argument("--codes", type=int, default=d.n_codes,
+                   help=f"motion codes (default {d.n_codes}, as 'kinesics train')")
+    p.add_argument("--levels", type=int, default=d.n_levels,
+                   help=f"levels per audio dimension (default {d.n_levels})")
+    p.add_argument("--margin", type=float, default=d.margin,
                    help="paper's rule: keep the best single dimension if its MI is at least "
-                        "(1 - margin) x the best pitch + intensity pair's (default 0.1)")
+                        f"(1 - margin) x the best pitch + intensity pair's (default {d.margin})")
     p.add_argument("--raw-mi", dest="chance_corrected", action="store_false",
                    help="apply the paper's rule to the raw MI, as printed (default: to MI minus "
                         "its chance mean, as 'kinesics train' does; that removes the plug-in "
                         "bias that favours the pair)")
-    p.add_argument("--dims", type=int, default=None,
+    p.add_argument("--dims", type=int, default=d.n_dims,
                    help="instead select this many dimensions greedily by joint MI")
-    p.add_argument("--shifts", type=int, default=100,
-                   help="random circular shifts for the chance baseline (default 100)")
-    p.add_argument("--min-shift-s", type=float, default=2.0,
-                   help="smallest shift in seconds (default 2)")
-    p.add_argument("--seed", type=int, default=0, help="seed of k-means and the shifts")
+    p.add_argument("--shifts", type=int, default=d.n_shifts,
+                   help=f"random circular shifts for the chance baseline (default {d.n_shifts})")
+    p.add_argument("--min-shift-s", type=float, default=d.min_shift_s,
+                   help=f"smallest shift in seconds (default {d.min_shift_s:g})")
+    p.add_argument("--seed", type=int, default=d.seed, help="seed of k-means and the shifts")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=quantize_command)
 
@@ -50,10 +54,14 @@ def quantize_command(args: argparse.Namespace) -> int:
     """``kinesics quantize``."""
     from kinesics.capture import load_capture
     from kinesics.errors import KinesicsError
-    from kinesics.learn import MIQuantizer, MotionCodes
+    from kinesics.model import TrainSettings, fit_features
 
+    settings = TrainSettings(n_codes=args.codes, n_levels=args.levels, margin=args.margin,
+                             n_dims=args.dims, n_shifts=args.shifts,
+                             min_shift_s=args.min_shift_s, seed=args.seed,
+                             chance_corrected=args.chance_corrected)
     progress(f"loading capture {args.capture}")
-    cap = load_capture(args.capture)
+    cap = fit_features(load_capture(args.capture), settings)
     takes = list(cap.takes)
     fps = takes[0].motion.fps
     for t in takes[1:]:
@@ -62,14 +70,12 @@ def quantize_command(args: argparse.Namespace) -> int:
                                 f"{takes[0].name!r} at {fps:g} fps: use one frame rate")
     n_frames = sum(t.n_frames for t in takes)
     progress(f"motion codes: {args.codes} codes over {n_frames} frames of {len(takes)} takes")
-    codes = MotionCodes(n_codes=args.codes, seed=args.seed).fit([t.motion for t in takes])
+    codes = settings.motion_codes().fit([t.motion for t in takes])
     feats = np.concatenate([t.features.values for t in takes])
     names = tuple(takes[0].features.names)
     groups = np.repeat(np.arange(len(takes)), [t.n_frames for t in takes])
     progress(f"quantizer: thresholds of {len(names)} dimensions, {args.shifts} chance shifts")
-    q = MIQuantizer(n_levels=args.levels, margin=args.margin, n_dims=args.dims,
-                    n_shifts=args.shifts, min_shift=int(round(args.min_shift_s * fps)),
-                    seed=args.seed, chance_corrected=args.chance_corrected)
+    q = settings.quantizer(fps)
     q.fit(feats, codes.labels_, names, groups=groups, n_codes=args.codes)
     table = q.mi_table_
     result = {

@@ -84,14 +84,13 @@ def cmd_train(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     progress(f"capture: loading {args.capture}")
     capture = load_capture(args.capture)  # feature settings: the capture's [prosody] table
-    if args.semitones and not capture.meta["config"].semitones:
-        capture = load_capture(args.capture,
-                               config=replace(capture.meta["config"], semitones=True))
     load_s = time.perf_counter() - t0
     make = TrainSettings.paper if args.paper else TrainSettings
     chosen = {k: v for k, v in (("gamma", args.gamma), ("transition", args.transition),
                                 ("expectation", args.expectation),
                                 ("choice_power", args.choice_power)) if v is not None}
+    if args.semitones:
+        chosen["prosody"] = replace(capture.prosody, semitones=True)
     settings = make(n_codes=args.codes, n_levels=args.levels, n_dims=args.dims,
                     sigma=args.sigma, seed=args.seed, **chosen)
     model = ListenerModel(settings).fit(capture, progress=progress)
@@ -153,11 +152,11 @@ def format_summary(s: dict) -> str:
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
-    from kinesics.model import ListenerModel, generate_file
+    from kinesics.model import generate_file, load_runtime
 
     t0 = time.perf_counter()
-    model = ListenerModel.load(args.model)
-    result = generate_file(model, args.audio, args.out, policy=args.policy, seed=args.seed,
+    runtime = load_runtime(args.model)
+    result = generate_file(runtime, args.audio, args.out, policy=args.policy, seed=args.seed,
                            channel=args.channel, features_out=args.features_out)
     result["seconds"] = round(time.perf_counter() - t0, 3)
     _print(result, args.json, lambda r: (

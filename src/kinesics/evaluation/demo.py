@@ -128,9 +128,11 @@ def run_demo(out: str | os.PathLike, seconds: float = 60.0, seed: int = 0,
                              notes=f"demo: new speech for scenario {name!r}")
         resp = d / "responses"
         resp.mkdir(exist_ok=True)
+        runtime = model.compile()
         for wav in sorted(Path(test).glob("*.wav")):
             for pol in POLICIES:
-                generate_file(model, wav, resp / f"{wav.stem}.{pol}.bvh", policy=pol, seed=seed)
+                generate_file(runtime, wav, resp / f"{wav.stem}.{pol}.bvh", policy=pol,
+                              seed=seed)
         say(f"{name}: evaluating")
         rep = evaluate_split(train, test, seed=seed, model=model, n_seeds=n_seeds,
                              progress=lambda m, n=name: say(f"{n}: {m}"))
@@ -153,7 +155,7 @@ def run_demo(out: str | os.PathLike, seconds: float = 60.0, seed: int = 0,
     result = {"out": str(root), "take_seconds": float(seconds), "seed": int(seed),
               "n_train": n_train, "n_test": n_test, "n_seeds": n_seeds, "rows": rows,
               "seconds": time.perf_counter() - t_all}
-    from kinesics.evaluation.report import clean_json
+    from kinesics.fileio import clean_json
 
     with atomic_write(root / "summary.json", "w", encoding="utf-8") as fh:
         fh.write(json.dumps(clean_json(result), indent=1, allow_nan=False))

@@ -30,7 +30,6 @@ nods with perfect features
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -40,19 +39,6 @@ from kinesics.evaluation import metrics as M
 from kinesics.evaluation.run import _answers, _posture_thresholds, _spread, fold_takes
 
 __all__ = ["diagnose_capture"]
-
-
-def _argmax_controller(base_cls):
-    class ArgmaxController(base_cls):
-        """Always take the best-scoring edge (ties broken at random)."""
-
-        def choose(self, node: int, f: int) -> tuple[int, float]:
-            out = self._out[node]
-            scores = self.p_t[out] * self.values[out, f]
-            jitter = self.rng.random(len(out)) * 1e-9
-            return int(out[int(np.argmax(scores + jitter))]), 1.0
-
-    return ArgmaxController
 
 
 def _majority_map(keys: np.ndarray, states: np.ndarray, n_keys: int) -> np.ndarray:
@@ -106,7 +92,7 @@ def state_reach_s(table, node_state: np.ndarray, fps: float) -> dict[str, float]
     from scipy.sparse.csgraph import dijkstra
 
     N = table.n_nodes
-    w = np.asarray(table.duration, dtype=float) / fps
+    w = np.asarray(table.duration_frames, dtype=float) / fps
     # reversed graph: distances *to* the targets
     g = csr_matrix((w, (np.asarray(table.next_node), np.asarray(table.src))), shape=(N, N))
     out = []
@@ -123,14 +109,15 @@ def state_reach_s(table, node_state: np.ndarray, fps: float) -> dict[str, float]
             "unreachable_share": float(1 - ok.mean()) if len(d) else nan}
 
 
-def _play(model, values, p_t, combos, policy, seed, argmax=False):
+def _play(runtime, values, p_t, combos, seed, rule):
+    """Play ``combos`` on the model's graph with another value table and choice rule."""
     from kinesics.motion import Motion
-    from kinesics.runtime.controller import Controller
+    from kinesics.runtime import ListenerSession
 
-    cls = _argmax_controller(Controller) if argmax else Controller
-    ctl = cls(model.graph_, model.table_, values, p_t, policy=policy, seed=seed)
-    t, r, _ = ctl.run(np.asarray(combos, dtype=np.int64))
-    return Motion(model.graph_.skeleton, t, r, model.fps_), ctl
+    rt = runtime.with_values({"value": values}, p_t)
+    session = ListenerSession(rt, rule, seed=seed)
+    block = session.push_combinations(np.asarray(combos, dtype=np.int64))
+    return Motion(rt.skeleton, block.translations, block.rotations, rt.fps), session
 
 
 def diagnose_capture(capture_dir, folds: int | None = None, seed: int = 0, settings=None,
@@ -145,20 +132,20 @@ def diagnose_capture(capture_dir, folds: int | None = None, seed: int = 0, setti
         (per fold: the selected features, the rule's dimension, figures) and
         ``mean_decision_s`` (mean time between the controller's choices).
     """
-    from kinesics.capture import Capture, load_capture
+    from kinesics.capture import load_capture
     from kinesics.evaluation.measure import classify_posture, detect_nods, posture_signal
-    from kinesics.learn.value import ValueFunction
-    from kinesics.model import ListenerModel, TrainSettings
+    from kinesics.model import ListenerModel, TrainSettings, fit_features
+    from kinesics.runtime import ArgmaxRule
 
     say = progress or (lambda m: None)
-    cap = capture if capture is not None else load_capture(capture_dir)
+    s = settings if settings is not None else TrainSettings(seed=seed)
+    cap = fit_features(capture if capture is not None else load_capture(capture_dir), s)
     answers = _answers(cap)
     if len(answers) != len(cap.takes):
         from kinesics.errors import CaptureError
 
         raise CaptureError(f"{cap.path}: diagnosis needs a known answer for every take "
                            f"({len(answers)} of {len(cap.takes)} have one)")
-    s = dataclasses.replace(settings) if settings is not None else TrainSettings(seed=seed)
     rule = answers[cap.takes[0].name][1].get("rule") or {}
     rule_dim = (rule.get("posture") or {}).get("feature")
     units, details = [], []
@@ -166,8 +153,9 @@ def diagnose_capture(capture_dir, folds: int | None = None, seed: int = 0, setti
         test = [cap.takes[i] for i in test_idx]
         train = [t for i, t in enumerate(cap.takes) if i not in test_idx]
         say(f"diagnose fold {k + 1}: hold out {', '.join(t.name for t in test)}")
-        model = ListenerModel(dataclasses.replace(s)).fit(
-            Capture(cap.path, tuple(train), cap.meta))
+        model = ListenerModel(s).fit(cap.subset([t.name for t in train]))
+        runtime = model.compile()
+        method = s.choice_rule()
         fps = model.fps_
         q = model.quantizer_
         th = _posture_thresholds(train, answers)
@@ -178,23 +166,20 @@ def diagnose_capture(capture_dir, folds: int | None = None, seed: int = 0, setti
         d_rule = names.index(rule_dim) if rule_dim in names else None
         # state-oracle value functions (perfect posture features)
         tab = model.table_
-        vf = ValueFunction(gamma=s.gamma, sigma=s.sigma, transition=s.transition,
-                           expectation=s.expectation)
+        vf = s.value_function()
         vf.fit(tab, (tr_post + 1)[:, None], np.arange(3)[:, None], tr_post + 1, groups)
         # the same told the answer lead_s ahead (the motion needs time to change posture)
         lead = int(round(lead_s * fps))
         tr_lead = np.concatenate([_ahead(answers[t.name][0].posture, lead) for t in train])
-        vf_lead = ValueFunction(gamma=s.gamma, sigma=s.sigma, transition=s.transition,
-                                expectation=s.expectation)
+        vf_lead = s.value_function()
         vf_lead.fit(tab, (tr_lead + 1)[:, None], np.arange(3)[:, None], tr_lead + 1, groups)
         # nod oracle: (posture, nod due within the next clip) -> 6 combinations
-        clip_s = float(np.median(tab.duration)) / fps
+        clip_s = float(np.median(tab.duration_frames)) / fps
         tr_due = np.concatenate([_nod_window(answers[t.name][0].nods, t.motion.n_frames, fps,
                                              clip_s) for t in train])
         nod_levels = np.stack([tr_post + 1, tr_due], axis=1)
         nod_combos = np.array([[a, b] for a in range(3) for b in range(2)])
-        vf_nod = ValueFunction(gamma=s.gamma, sigma=s.sigma, transition=s.transition,
-                               expectation=s.expectation)
+        vf_nod = s.value_function()
         vf_nod.fit(tab, nod_levels, nod_combos, nod_levels[:, 0] * 2 + nod_levels[:, 1], groups)
         # node states: the training answer's majority over each node's continuation clip
         node_state = np.zeros(tab.n_nodes, dtype=np.int64)
@@ -225,22 +210,22 @@ def diagnose_capture(capture_dir, folds: int | None = None, seed: int = 0, setti
             f["nod_cue_excess_bits"] = M.mi_with_chance(combos, due, seed=seed)["excess_bits"]
             state = (np.asarray(truth, dtype=np.int64) + 1)
             due_clip = _nod_window(sched.nods, len(truth), fps, clip_s)
+            argmax = ArgmaxRule()
             plays = {
-                "value": (model.value_.V_, model.value_.p_t_, combos, "value", False),
-                "value_argmax": (model.value_.V_, model.value_.p_t_, combos, "value", True),
-                "state_greedy": (vf.V0_, vf.p_t_, state, "greedy", False),
-                "state_value": (vf.V_, vf.p_t_, state, "value", False),
-                "state_argmax": (vf.V_, vf.p_t_, state, "value", True),
-                "state_lead_value": (vf_lead.V_, vf_lead.p_t_, _ahead(truth, lead) + 1, "value",
-                                     False),
+                "value": (model.value_.V_, model.value_.p_t_, combos, method),
+                "value_argmax": (model.value_.V_, model.value_.p_t_, combos, argmax),
+                "state_greedy": (vf.V0_, vf.p_t_, state, method),
+                "state_value": (vf.V_, vf.p_t_, state, method),
+                "state_argmax": (vf.V_, vf.p_t_, state, argmax),
+                "state_lead_value": (vf_lead.V_, vf_lead.p_t_, _ahead(truth, lead) + 1, method),
                 "state_lead_argmax": (vf_lead.V_, vf_lead.p_t_, _ahead(truth, lead) + 1,
-                                      "value", True),
-                "nod_oracle": (vf_nod.V0_, vf_nod.p_t_, state * 2 + due_clip, "greedy", True),
+                                      argmax),
+                "nod_oracle": (vf_nod.V0_, vf_nod.p_t_, state * 2 + due_clip, argmax),
             }
             for sd in range(int(n_seeds)):
                 g: dict[str, float] = dict(f)
-                for name, (vals, p_t, cmb, pol, am) in plays.items():
-                    motion, ctl = _play(model, vals, p_t, cmb, pol, seed + 1000 * sd + ti, am)
+                for name, (vals, p_t, cmb, rule_) in plays.items():
+                    motion, ctl = _play(runtime, vals, p_t, cmb, seed + 1000 * sd + ti, rule_)
                     st = classify_posture(posture_signal(motion), th)
                     g[f"{name}_share"] = M.state_share(st, truth, fps)
                     if name in ("value", "nod_oracle"):

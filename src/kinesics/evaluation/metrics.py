@@ -27,8 +27,7 @@ from scipy.stats import wasserstein_distance
 from kinesics.errors import KinesicsError
 from kinesics.evaluation.measure import settled_mask
 from kinesics.learn.mi import mutual_information
-from kinesics.motion import quat
-from kinesics.motion.motion import Motion
+from kinesics.motion.motion import Motion, rotation_steps
 
 __all__ = [
     "change_points",
@@ -125,12 +124,13 @@ def conditional_divergence(feat_a: np.ndarray, codes_a: np.ndarray, feat_b: np.n
     return float(total / wb.sum())
 
 
-def mi_with_chance(x: np.ndarray, y: np.ndarray, n_shifts: int = 20, min_shift: int = 30,
+def mi_with_chance(x: np.ndarray, y: np.ndarray, n_shifts: int = 20,
+                   min_shift_frames: int = 30,
                    seed: int = 0) -> dict[str, float]:
     """Mutual information ``I(x; y)`` in bits with a circular-shift chance baseline.
 
     The baseline is the MI after circularly shifting ``y`` against ``x`` by random offsets of at
-    least ``min_shift`` frames: it keeps both marginals and their autocorrelation and breaks
+    least ``min_shift_frames`` frames: it keeps both marginals and their autocorrelation and breaks
     only their alignment, so it measures the plug-in estimator's bias on this sample.
 
     Returns
@@ -144,7 +144,7 @@ def mi_with_chance(x: np.ndarray, y: np.ndarray, n_shifts: int = 20, min_shift: 
         raise KinesicsError(f"x and y must have the same length, got {x.shape} and {y.shape}")
     mi = mutual_information(x, y)
     T = len(x)
-    lo = int(min_shift)
+    lo = int(min_shift_frames)
     if n_shifts < 1 or T <= 2 * lo:
         nan = float("nan")
         return {"mi_bits": mi, "chance_mean_bits": nan, "chance_p95_bits": nan,
@@ -364,12 +364,6 @@ def jerk(motion: Motion | Sequence[Motion]) -> float:
     if count == 0:
         raise KinesicsError("jerk needs a motion of at least 4 frames")
     return total / count
-
-
-def rotation_steps(motion: Motion) -> np.ndarray:
-    """Per-frame change of every joint's local rotation, radians, shape ``(F-1, J)``."""
-    r = motion.rotations
-    return quat.angle_between(r[:-1], r[1:])
 
 
 def rotation_change_p999(motions: Sequence[Motion]) -> float:

@@ -18,32 +18,15 @@ from typing import Any
 import numpy as np
 
 from kinesics.errors import KinesicsError
-from kinesics.fileio import atomic_write
+from kinesics.fileio import atomic_write, clean_json
 
-__all__ = ["KEY_FIGURES", "clean_json", "format_table", "write_report"]
+__all__ = ["KEY_FIGURES", "format_table", "write_report"]
 
 #: Figures of the compact table and the comparison plot, in order.
 KEY_FIGURES = ("posture_share", "posture_chance", "nod_f1", "style_lag_s", "mi_excess_bits",
                "code_jsd_bits", "speed_w1_rel", "jerk_ratio", "transition_ratio")
 
 _COLOURS = {"real": "#555555", "value": "#1f77b4", "greedy": "#ff7f0e", "random": "#2ca02c"}
-
-
-def clean_json(x: Any) -> Any:
-    """``x`` with numpy values as Python ones and NaN/inf as None (strict JSON)."""
-    if isinstance(x, dict):
-        return {str(k): clean_json(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [clean_json(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return clean_json(x.tolist())
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, Path):
-        return str(x)
-    return x
 
 
 def _num(x: Any, digits: int = 3) -> str:

@@ -14,7 +14,6 @@ for each policy and for ``real`` (see :data:`FIGURES` for what ``real`` means pe
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import platform
 import time
@@ -219,16 +218,18 @@ def _evaluate_fold(model, train_takes, test_takes, answers: dict, policies: Sequ
                    n_seeds: int, seed: int, progress: Callable[[str], None],
                    example: dict | None = None) -> dict[str, Any]:
     """Figures of every policy and of the real motion on the held-out takes of one fold."""
+    from kinesics.graph.graph import TRANSITION
     from kinesics.motion import Motion
+    from kinesics.runtime import ListenerSession
 
     fps = model.fps_
+    runtime = model.compile()
     th = _posture_thresholds(train_takes, answers)
     src_p999 = M.rotation_change_p999([t.motion for t in train_takes])
     n_codes = int(model.codes_.n_codes)
     train_real = [t.motion for t in train_takes]
     train_codes = np.asarray(model.codes_.labels_)
     train_combos = np.asarray(model.train_index_)
-    table = model.table_
     per_policy: dict[str, list[dict[str, Any]]] = {p: [] for p in ("real", *policies)}
     per_take: dict[str, dict[str, dict[str, float]]] = {}
     for ti, take in enumerate(test_takes):
@@ -254,11 +255,10 @@ def _evaluate_fold(model, train_takes, test_takes, answers: dict, policies: Sequ
         for pol in policies:
             runs = []
             for s in range(int(n_seeds)):
-                ctl = model.controller(pol, seed=seed + 1000 * s + 17 * ti)
-                t, r, _ = ctl.run(combos)
-                gen = Motion(model.graph_.skeleton, t, r, fps)
-                starts = np.array([d.frame for d in ctl.decisions
-                                   if int(table.kind[d.edge]) == 1], dtype=np.int64)
+                session = ListenerSession(runtime, pol, seed=seed + 1000 * s + 17 * ti)
+                block = session.push_features(take.features.values)
+                gen = Motion(runtime.skeleton, block.translations, block.rotations, fps)
+                starts = np.flatnonzero(block.decision & (block.kind == TRANSITION))
                 keep = {} if (keep_ex and s == 0) else None
                 g = _motion_figures(gen, combos, model.codes_.transform(gen), real_codes,
                                     n_codes, answer, th, fps, starts=starts,
@@ -380,8 +380,7 @@ def _model_info(model) -> dict[str, Any]:
 def _settings(settings, seed: int):
     from kinesics.model import TrainSettings
 
-    s = dataclasses.replace(settings) if settings is not None else TrainSettings(seed=seed)
-    return s
+    return settings if settings is not None else TrainSettings(seed=seed)
 
 
 def _check_policies(policies: Sequence[str]) -> tuple[str, ...]:
@@ -429,16 +428,17 @@ def evaluate_capture(capture_dir, folds: int | None = None, seed: int = 0,
         test takes, the model summary, figures per row and per held-out take), ``bars``,
         ``example`` (time series of one held-out take), ``settings``, ``versions``, timings.
     """
-    from kinesics.capture import Capture, load_capture
-    from kinesics.model import ListenerModel
+    from kinesics.capture import load_capture
+    from kinesics.model import ListenerModel, fit_features
 
     say = progress or (lambda m: None)
     pols = _check_policies(policies)
     t_start = time.perf_counter()
+    s = _settings(settings, seed)
     cap = capture if capture is not None else load_capture(capture_dir)
+    cap = fit_features(cap, s)
     answers = _answers(cap)
     splits = fold_takes(len(cap.takes), folds, seed)
-    s = _settings(settings, seed)
     units, details = [], []
     example: dict[str, Any] = {}
     for k, test_idx in enumerate(splits):
@@ -447,8 +447,7 @@ def evaluate_capture(capture_dir, folds: int | None = None, seed: int = 0,
         say(f"fold {k + 1}/{len(splits)}: train on {len(train)} takes, hold out "
             f"{', '.join(t.name for t in test)}")
         t0 = time.perf_counter()
-        model = ListenerModel(dataclasses.replace(s)).fit(
-            Capture(cap.path, tuple(train), cap.meta))
+        model = ListenerModel(s).fit(cap.subset([t.name for t in train]))
         fit_s = time.perf_counter() - t0
         t0 = time.perf_counter()
         res = _evaluate_fold(model, train, test, answers, pols, n_seeds, seed + k, say,
@@ -480,23 +479,24 @@ def evaluate_split(train_dir, test_dir, seed: int = 0, policies: Sequence[str] =
         A model already trained on ``train_dir`` (skips training).
     """
     from kinesics.capture import load_capture
-    from kinesics.model import ListenerModel
+    from kinesics.model import ListenerModel, fit_features
 
     say = progress or (lambda m: None)
     pols = _check_policies(policies)
     t_start = time.perf_counter()
-    train_cap = load_capture(train_dir)
-    test_cap = load_capture(test_dir)
+    s = model.settings if model is not None else _settings(settings, seed)
+    train_cap = fit_features(load_capture(train_dir), s)
+    prosody = model.prosody_ if model is not None else train_cap.prosody
+    test_cap = load_capture(test_dir).with_features(prosody)
     answers = {**_answers(train_cap), **_answers(test_cap)}
     clash = set(train_cap.names) & set(test_cap.names)
     if clash:
         raise CaptureError(f"train and test captures share take names {sorted(clash)}; "
                            "give the test takes other names")
-    s = _settings(settings, seed)
     t0 = time.perf_counter()
     if model is None:
         say(f"train on {len(train_cap.takes)} takes of {train_cap.path}")
-        model = ListenerModel(dataclasses.replace(s)).fit(train_cap)
+        model = ListenerModel(s).fit(train_cap)
     fit_s = time.perf_counter() - t0
     units, details = [], []
     example: dict[str, Any] = {}
@@ -524,7 +524,7 @@ def _report(path, takes, has_answer, pols, settings, seed, n_seeds, figures, det
         "capture": path, "takes": takes, "has_answer": has_answer,
         "policies": list(pols), "rows": ["real", *pols], "seed": int(seed),
         "n_seeds": int(n_seeds), "n_folds": int(n_folds), "spread_over": spread_over,
-        "settings": dataclasses.asdict(settings),
+        "settings": settings.to_dict(),
         "versions": _versions(),
         "figure_descriptions": {k: {"group": g, "description": d}
                                 for k, (g, d) in FIGURES.items()},

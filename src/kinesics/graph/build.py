@@ -15,8 +15,7 @@ from kinesics.graph.config import GraphConfig
 from kinesics.graph.distance import all_minima, nearest_neighbours_by_kind
 from kinesics.graph.features import FrameFeatures, compute_features, exact_distance
 from kinesics.graph.graph import CONTINUATION, TRANSITION, MotionGraph
-from kinesics.motion import quat
-from kinesics.motion.motion import Motion, concatenate
+from kinesics.motion.motion import Motion, concatenate, rotation_steps
 from kinesics.motion.skeleton import Skeleton
 
 
@@ -279,8 +278,7 @@ def _source_steps(frames: Motion, offsets: np.ndarray) -> tuple[np.ndarray, np.n
         a, b = int(offsets[t]), int(offsets[t + 1])
         if b - a < 2:
             continue
-        r = frames.rotations[a:b]
-        ch.append(quat.angle_between(r[:-1], r[1:]).ravel())
+        ch.append(rotation_steps(frames[a:b]).ravel())
         st.append(np.linalg.norm(np.diff(frames.translations[a:b, 0], axis=0), axis=1))
     if not ch:
         return np.zeros(1), np.zeros(1)

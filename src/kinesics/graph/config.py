@@ -133,6 +133,13 @@ class GraphConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> GraphConfig:
-        """Inverse of :meth:`to_dict`; unknown keys are ignored."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in names})
+        """Inverse of :meth:`to_dict`.
+
+        Raises
+        ------
+        GraphError
+            Unknown keys (a newer kinesics wrote them) or values of the wrong kind.
+        """
+        from kinesics.fileio import settings_from_dict
+
+        return settings_from_dict(cls, d, "graph settings", GraphError)

@@ -7,16 +7,48 @@ from typing import Any
 
 import numpy as np
 
-from kinesics.errors import ModelFileError
+from kinesics.errors import KinesicsError, ModelFileError
 from kinesics.fileio import load_archive, require, save_archive
 from kinesics.graph.blend import blend_clip, blend_clips
 from kinesics.motion.motion import Motion
 from kinesics.motion.skeleton import Skeleton
 
+#: Edge kinds: a continuation edge follows its take, a transition edge jumps through a blend.
 CONTINUATION = 0
 TRANSITION = 1
 FILE_KIND = "graph"
 FILE_VERSION = 1
+
+
+def adjacency(n_nodes: int, src: np.ndarray, kind: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-node out-edges of an edge list, and each node's continuation edge.
+
+    Parameters
+    ----------
+    n_nodes : int
+    src : ndarray of int, shape (E,)
+        Source node of every edge.
+    kind : ndarray of int, shape (E,)
+        :data:`CONTINUATION` or :data:`TRANSITION`.
+
+    Returns
+    -------
+    out_order : ndarray of int64, shape (E,)
+        Edge ids sorted by source node (stable: edges of one node keep their order).
+    out_ptr : ndarray of int64, shape (n_nodes + 1,)
+        Node ``n``'s out-edges are ``out_order[out_ptr[n]:out_ptr[n + 1]]``.
+    continuation : ndarray of int64, shape (n_nodes,)
+        The continuation edge leaving each node, or -1 (the last node of a take).
+    """
+    src = np.asarray(src, dtype=np.int64)
+    order = np.argsort(src, kind="stable")
+    ptr = np.zeros(n_nodes + 1, dtype=np.int64)
+    np.add.at(ptr, src + 1, 1)
+    cont = np.full(n_nodes, -1, dtype=np.int64)
+    is_cont = np.asarray(kind) == CONTINUATION
+    cont[src[is_cont]] = np.flatnonzero(is_cont)
+    return order, np.cumsum(ptr), cont
 
 
 class MotionGraph:
@@ -90,17 +122,11 @@ class MotionGraph:
         self.stats = dict(stats or {})
         self.config = dict(config or {})
         N = self.node_frame.shape[0]
-        self._out_start = np.searchsorted(self.edge_src, np.arange(N + 1)).astype(np.int64)
-        self._continuation = np.full(N, -1, dtype=np.int64)
-        cont = np.flatnonzero(self.edge_kind == CONTINUATION)
-        self._continuation[self.edge_src[cont]] = cont
+        self.out_order, self.out_ptr, self.continuation = adjacency(N, self.edge_src,
+                                                                    self.edge_kind)
         self.node_take = np.searchsorted(self.take_offsets, self.node_frame, side="right") - 1
         self._trans = np.ascontiguousarray(frames.translations)
         self._rots = np.ascontiguousarray(frames.rotations)
-        self._clip_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self._edge_list: list[np.ndarray] = [np.arange(self._out_start[n],
-                                                       self._out_start[n + 1])
-                                             for n in range(N)]
 
     # ------------------------------------------------------------------ queries
     @property
@@ -115,14 +141,18 @@ class MotionGraph:
 
     def out_edges(self, node: int) -> np.ndarray:
         """Ids of the edges leaving ``node`` (continuation first, then transitions by ``D``)."""
-        return self._edge_list[node]
+        return self.out_order[self.out_ptr[node]:self.out_ptr[node + 1]]
 
     def continuation_of(self, node: int) -> int:
         """The continuation edge leaving ``node``, or ``-1`` (last node of its take)."""
-        return int(self._continuation[node])
+        return int(self.continuation[node])
 
     def edge_clip(self, e: int) -> tuple[np.ndarray, np.ndarray]:
-        """Raw clip of edge ``e`` in the source take's coordinates (read-only arrays).
+        """Raw clip of edge ``e`` in the source take's coordinates.
+
+        A continuation's clip is a read-only view of the frame store; a transition's blend is
+        computed on each call (the graph keeps no cache, so it is never changed by being
+        played; a :class:`kinesics.runtime.RuntimeModel` holds every blend precomputed).
 
         Returns
         -------
@@ -133,38 +163,44 @@ class MotionGraph:
         if self.edge_kind[e] == CONTINUATION:
             f0 = self.node_frame[self.edge_src[e]]
             f1 = self.node_frame[self.edge_dst[e]]
-            return self._trans[f0:f1], self._rots[f0:f1]
-        clip = self._clip_cache.get(e)
-        if clip is None:
-            t, r = blend_clip(self._trans, self._rots, int(self.node_frame[self.edge_src[e]]),
-                              int(self.node_frame[self.edge_dst[e]]), self.blend_frames,
-                              float(self.edge_yaw[e]), self.edge_shift[e])
-            t.setflags(write=False)
-            r.setflags(write=False)
-            clip = (t, r)
-            self._clip_cache[e] = clip
-        return clip
+            t, r = self._trans[f0:f1], self._rots[f0:f1]
+            t.flags.writeable = False
+            r.flags.writeable = False
+            return t, r
+        return blend_clip(self._trans, self._rots, int(self.node_frame[self.edge_src[e]]),
+                          int(self.node_frame[self.edge_dst[e]]), self.blend_frames,
+                          float(self.edge_yaw[e]), self.edge_shift[e])
 
     def edge_motion(self, e: int) -> Motion:
         """The frames edge ``e`` plays, as a Motion in the source take's coordinates."""
         t, r = self.edge_clip(e)
         return Motion(self.skeleton, t, r, self.fps)
 
-    def precompute_blends(self, chunk: int = 512) -> None:
-        """Compute and cache every transition's blend clip now (else each is done on first use),
-        vectorised over transitions in chunks. Costs ``transitions x blend_frames`` frames of
-        memory (about 140 MB for the 60k-frame ReActIdle graph)."""
-        todo = np.array([e for e in np.flatnonzero(self.edge_kind == TRANSITION)
-                         if int(e) not in self._clip_cache], dtype=np.int64)
-        for a in range(0, len(todo), chunk):
-            es = todo[a:a + chunk]
-            t, r = blend_clips(self._trans, self._rots, self.node_frame[self.edge_src[es]],
-                               self.node_frame[self.edge_dst[es]], self.blend_frames,
-                               self.edge_yaw[es], self.edge_shift[es])
-            t.setflags(write=False)
-            r.setflags(write=False)
-            for i, e in enumerate(es):
-                self._clip_cache[int(e)] = (t[i], r[i])
+    def blends(self, chunk: int = 512) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every transition's blend clip, computed now (vectorised over transitions in chunks).
+
+        Costs ``transitions x blend_frames`` frames of memory (about 140 MB for the 60k-frame
+        ReActIdle graph).
+
+        Returns
+        -------
+        index : ndarray of int64, shape (E,)
+            Row of each edge's blend in the arrays below; -1 for continuation edges.
+        translations : ndarray, shape (n_transitions, blend_frames, J, 3)
+        rotations : ndarray, shape (n_transitions, blend_frames, J, 4)
+        """
+        tr = np.flatnonzero(self.edge_kind == TRANSITION)
+        index = np.full(self.n_edges, -1, dtype=np.int64)
+        index[tr] = np.arange(tr.shape[0])
+        J, k = self.skeleton.n_joints, self.blend_frames
+        t_all = np.empty((tr.shape[0], k, J, 3))
+        r_all = np.empty((tr.shape[0], k, J, 4))
+        for a in range(0, tr.shape[0], chunk):
+            es = tr[a:a + chunk]
+            t_all[a:a + len(es)], r_all[a:a + len(es)] = blend_clips(
+                self._trans, self._rots, self.node_frame[self.edge_src[es]],
+                self.node_frame[self.edge_dst[es]], k, self.edge_yaw[es], self.edge_shift[es])
+        return index, t_all, r_all
 
     def __repr__(self) -> str:
         n_t = int(np.sum(self.edge_kind == TRANSITION))
@@ -275,5 +311,6 @@ class MotionGraph:
                        stats=meta.get("stats"), config=meta.get("config"))
         except ModelFileError:
             raise
-        except Exception as exc:  # any inconsistency in a file that passed the header check
+        except (KeyError, TypeError, ValueError, IndexError, KinesicsError) as exc:
+            # inconsistent arrays or fields in a file that passed the header check
             raise ModelFileError(f"{path}: damaged graph file ({exc})") from None

@@ -8,14 +8,7 @@ from typing import Any
 import numpy as np
 
 from kinesics.graph.graph import TRANSITION, MotionGraph
-from kinesics.motion import quat
-from kinesics.motion.motion import Motion
-
-
-def rotation_change(motion: Motion) -> np.ndarray:
-    """Per-frame change of every joint's local rotation, radians, shape ``(F-1, J)``."""
-    r = motion.rotations
-    return quat.angle_between(r[:-1], r[1:])
+from kinesics.motion.motion import Motion, rotation_steps
 
 
 def root_speed(motion: Motion) -> np.ndarray:
@@ -49,9 +42,9 @@ def walk_quality(graph: MotionGraph, walk: Motion, edges: np.ndarray, starts: np
     if sources is None:
         o = graph.take_offsets
         sources = [graph.frames[int(o[t]):int(o[t + 1])] for t in range(len(o) - 1)]
-    src_change = np.concatenate([rotation_change(m).ravel() for m in sources if m.n_frames > 1])
+    src_change = np.concatenate([rotation_steps(m).ravel() for m in sources if m.n_frames > 1])
     src_speed = max(float(root_speed(m).max()) for m in sources if m.n_frames > 1)
-    change = rotation_change(walk)  # (F-1, J): change[f] is the step from frame f to f+1
+    change = rotation_steps(walk)  # (F-1, J): change[f] is the step from frame f to f+1
     F = walk.n_frames
     is_t = graph.edge_kind[edges] == TRANSITION
     worst = 0.0

@@ -25,14 +25,19 @@ class Player:
         Node to start at.
     seed : int or numpy Generator, optional
         Randomness for :meth:`step` (uniform choice among out edges).
+    clip : callable, optional
+        ``clip(edge) -> (translations, rotations)``, the raw clip of an edge; default
+        ``graph.edge_clip``. A :class:`kinesics.runtime.RuntimeModel` passes its precomputed
+        blends here.
     """
 
     def __init__(self, graph: MotionGraph, start_node: int = 0,
-                 seed: int | np.random.Generator | None = 0):
+                 seed: int | np.random.Generator | None = 0, clip=None):
         if not 0 <= int(start_node) < graph.n_nodes:
             raise GraphError(f"start node {start_node} is not a node of the graph "
                              f"(it has {graph.n_nodes} nodes)")
         self.graph = graph
+        self.clip = graph.edge_clip if clip is None else clip
         self.node = int(start_node)
         self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         self.yaw = 0.0
@@ -49,7 +54,7 @@ class Player:
         edge = int(edge)
         if not 0 <= edge < g.n_edges or g.edge_src[edge] != self.node:
             raise GraphError(f"edge {edge} does not leave the current node {self.node}")
-        t, r = apply_transform(*g.edge_clip(edge), self.yaw, self.shift)
+        t, r = apply_transform(*self.clip(edge), self.yaw, self.shift)
         if g.edge_kind[edge] == TRANSITION:
             self.yaw, self.shift = compose(self.yaw, self.shift, float(g.edge_yaw[edge]),
                                            g.edge_shift[edge])

@@ -35,6 +35,9 @@ from kinesics.learn.mi import entropy, joint_labels, mutual_information
 
 _RULES = ("paper", "greedy")
 _FORMAT = 1
+#: Random circular shifts of the chance baseline, the one default of every caller (training,
+#: ``kinesics quantize``, the evaluation).
+DEFAULT_N_SHIFTS = 50
 
 
 # ---------------------------------------------------------------------------- n log n table
@@ -287,7 +290,7 @@ class MIQuantizer:
         ``"greedy"``: greedy selection of ``n_dims`` (default 2) dimensions.
     n_shifts : int
         Random circular shifts for the chance baseline (0: no baseline, NaN in the table).
-    min_shift : int
+    min_shift_frames : int
         Smallest shift in frames (default 60: 2 s at 30 fps; see :func:`shift_permutations`).
     seed : int
         Seed of the shifts.
@@ -334,21 +337,23 @@ class MIQuantizer:
     """
 
     def __init__(self, n_levels: int = 2, margin: float = 0.1, n_dims: int | None = None,
-                 rule: str = "paper", n_shifts: int = 100, min_shift: int = 60, seed: int = 0,
+                 rule: str = "paper", n_shifts: int = DEFAULT_N_SHIFTS,
+                 min_shift_frames: int = 60, seed: int = 0,
                  chance_corrected: bool = False):
         self.n_levels = n_levels
         self.margin = margin
         self.n_dims = n_dims
         self.rule = rule
         self.n_shifts = n_shifts
-        self.min_shift = min_shift
+        self.min_shift_frames = min_shift_frames
         self.seed = seed
         self.chance_corrected = chance_corrected
 
     def get_params(self) -> dict:
         """The constructor parameters (JSON-serialisable)."""
         return {"n_levels": self.n_levels, "margin": self.margin, "n_dims": self.n_dims,
-                "rule": self.rule, "n_shifts": self.n_shifts, "min_shift": self.min_shift,
+                "rule": self.rule, "n_shifts": self.n_shifts,
+                "min_shift_frames": self.min_shift_frames,
                 "seed": self.seed, "chance_corrected": bool(self.chance_corrected)}
 
     def _check_params(self) -> None:
@@ -361,8 +366,8 @@ class MIQuantizer:
         if self.n_dims is not None and (not isinstance(self.n_dims, int | np.integer)
                                         or self.n_dims < 1):
             raise KinesicsError(f"n_dims must be a positive integer, got {self.n_dims!r}")
-        if self.n_shifts < 0 or self.min_shift < 0:
-            raise KinesicsError("n_shifts and min_shift must be nonnegative")
+        if self.n_shifts < 0 or self.min_shift_frames < 0:
+            raise KinesicsError("n_shifts and min_shift_frames must be nonnegative")
         if self.chance_corrected and self.n_shifts < 1:
             raise KinesicsError("chance_corrected=True compares MI minus its chance baseline: "
                                 "it needs n_shifts >= 1")
@@ -451,7 +456,8 @@ class MIQuantizer:
         shift_mi = np.full((1, D), np.nan)
         if self.n_shifts > 0:
             bounds = _take_bounds(groups, T)
-            shifts, _ = shift_permutations(bounds, int(self.n_shifts), int(self.min_shift),
+            shifts, _ = shift_permutations(bounds, int(self.n_shifts),
+                                           int(self.min_shift_frames),
                                            int(self.seed))
             shift_mi = np.zeros((shifts.shape[0], D))
             set_chance = {name: np.zeros(shifts.shape[0]) for name in sets}
@@ -629,6 +635,8 @@ class MIQuantizer:
         """Rebuild a fitted quantizer from :meth:`to_arrays` output."""
         params = read_params(arrays, ["names", "selected", "thresholds_flat",
                                       "thresholds_count", "mi"], _FORMAT, "quantizer")
+        if "min_shift" in params:  # files written before the parameter said its unit
+            params["min_shift_frames"] = params.pop("min_shift")
         self = cls(**params)
         names = tuple(str(n) for n in np.asarray(arrays["names"]).reshape(-1))
         D = len(names)

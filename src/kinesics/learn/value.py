@@ -28,14 +28,14 @@ best edge (``P_max = 1``).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-from kinesics.errors import KinesicsError, NotFittedError
+from kinesics.errors import KinesicsError, KinesicsWarning, NotFittedError
+from kinesics.graph.graph import CONTINUATION, TRANSITION, adjacency
 
-CONTINUATION = 0
-TRANSITION = 1
 LABELS = {"good": 1.0, "bad": 0.0, "very_bad": -1.0}
 
 
@@ -55,7 +55,7 @@ class EdgeTable:
         0 continuation, 1 transition.
     distance : ndarray, shape (E,)
         Frame distance ``D`` of a transition (0 for continuations).
-    duration : ndarray of int, shape (E,)
+    duration_frames : ndarray of int, shape (E,)
         Frames played from the choice of ``e`` to the next choice (>= 1).
     motion_start, motion_stop : ndarray of int, shape (E,)
         Frame-store range ``[start, stop)`` of the edge's motion ``M_e``.
@@ -66,27 +66,24 @@ class EdgeTable:
     next_node: np.ndarray
     kind: np.ndarray
     distance: np.ndarray
-    duration: np.ndarray
+    duration_frames: np.ndarray
     motion_start: np.ndarray
     motion_stop: np.ndarray
 
     def __post_init__(self) -> None:
         E = len(self.src)
-        for name in ("next_node", "kind", "distance", "duration", "motion_start", "motion_stop"):
+        for name in ("next_node", "kind", "distance", "duration_frames", "motion_start",
+                     "motion_stop"):
             if len(getattr(self, name)) != E:
                 raise KinesicsError(f"edge table: {name} has {len(getattr(self, name))} rows, "
                                     f"expected {E}")
-        if E and (np.any(self.duration < 1) or np.any(self.motion_stop <= self.motion_start)):
+        if E and (np.any(self.duration_frames < 1)
+                  or np.any(self.motion_stop <= self.motion_start)):
             raise KinesicsError("edge table: every edge needs a duration and a motion of >= 1 "
                                 "frame")
-        order = np.argsort(self.src, kind="stable")
-        ptr = np.zeros(self.n_nodes + 1, dtype=np.int64)
-        np.add.at(ptr, np.asarray(self.src) + 1, 1)
-        cont = np.full(self.n_nodes, -1, dtype=np.int64)
-        is_cont = np.asarray(self.kind) == CONTINUATION
-        cont[np.asarray(self.src)[is_cont]] = np.flatnonzero(is_cont)
+        order, ptr, cont = adjacency(self.n_nodes, self.src, self.kind)
         object.__setattr__(self, "out_order", order)
-        object.__setattr__(self, "out_ptr", np.cumsum(ptr))
+        object.__setattr__(self, "out_ptr", ptr)
         object.__setattr__(self, "continuation", cont)
 
     @property
@@ -112,9 +109,8 @@ def edge_table_from_graph(graph) -> EdgeTable:
     frames = np.asarray(graph.edge_frames, dtype=np.int64)
     node_frame = np.asarray(graph.node_frame, dtype=np.int64)
     N = len(node_frame)
-    cont = np.full(N, -1, dtype=np.int64)
+    cont = graph.continuation
     is_cont = kind == CONTINUATION
-    cont[src[is_cont]] = np.flatnonzero(is_cont)
     start = node_frame[src].copy()
     stop = start + frames
     next_node = dst.copy()
@@ -133,7 +129,7 @@ def edge_table_from_graph(graph) -> EdgeTable:
     start[t_no] = stop[t_no] - k
     return EdgeTable(
         n_nodes=N, src=src, next_node=next_node, kind=kind,
-        distance=np.asarray(graph.edge_distance, dtype=float), duration=duration,
+        distance=np.asarray(graph.edge_distance, dtype=float), duration_frames=duration,
         motion_start=start, motion_stop=stop,
     )
 
@@ -265,7 +261,11 @@ class ValueFunction:
         Form of ``<V*>`` (see the module docstring).
     choice_power : float
         Sharpness of the stochastic choice (see :func:`choice_probability`); 1 is the paper's.
-        The expectation ``<V*>`` uses the same rule as the controller.
+        Used when ``choice`` is None.
+    choice : object, optional
+        The choice rule the character will use (e.g. a :mod:`kinesics.runtime.choice` rule):
+        anything with ``p_best(best_score, cont_value) -> probability`` (vectorised). The
+        expectation ``<V*>`` uses it, so the look-ahead plans with the rule that plays.
     tol : float
         Stop when the largest change of a sweep is below ``tol``.
     max_sweeps : int
@@ -273,9 +273,10 @@ class ValueFunction:
 
     def __init__(self, gamma: float = 0.2, sigma: float | None = None,
                  transition: str = "edge", expectation: str = "exact",
-                 choice_power: float = 1.0, tol: float = 1e-9, max_sweeps: int = 1000,
-                 prior: float = 0.5):
+                 choice_power: float = 1.0, choice=None, tol: float = 1e-9,
+                 max_sweeps: int = 1000, prior: float = 0.5):
         self.gamma = gamma
+        self.choice = choice
         self.sigma = sigma
         self.transition = transition
         self.expectation = expectation
@@ -337,7 +338,7 @@ class ValueFunction:
         self.sigma_ = float(sigma)
         self.p_t_ = np.where(tr, np.exp(-D / self.sigma_), 1.0)
         if self.transition == "edge":
-            lengths, self._length_index = np.unique(table.duration, return_inverse=True)
+            lengths, self._length_index = np.unique(table.duration_frames, return_inverse=True)
             self._P_powers = matrix_powers(self.P_, lengths)
         else:
             self._length_index = np.zeros(table.n_edges, dtype=np.int64)
@@ -429,7 +430,9 @@ class ValueFunction:
         v_cont[has_c] = V[cont[has_c]]
         finite = np.isfinite(best_score)
         bs = np.where(finite, best_score, 0.0)
-        p = np.where(has_c[:, None], choice_probability(bs, v_cont, self.choice_power), 1.0)
+        p_best = (choice_probability(bs, v_cont, self.choice_power) if self.choice is None
+                  else self.choice.p_best(bs, v_cont))
+        p = np.where(has_c[:, None], p_best, 1.0)
         take_best = bs if self.expectation == "paper" else best_val
         out = p * take_best + (1.0 - p) * v_cont
         return np.where(finite, out, 0.0)
@@ -456,6 +459,9 @@ class ValueFunction:
             V = new
             if delta < self.tol:
                 return V, sweep
+        warnings.warn(KinesicsWarning(
+            f"value iteration stopped after {self.max_sweeps} sweeps without converging (last "
+            f"change {delta:.3g}, tolerance {self.tol:g}); V* is approximate"), stacklevel=2)
         return V, self.max_sweeps
 
     # ------------------------------------------------------------------ refinement

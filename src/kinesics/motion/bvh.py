@@ -769,13 +769,85 @@ def write_bvh(motion: Motion, path: str | os.PathLike, *, precision: int = 6) ->
         fh.write(text)
 
 
+def _file_order(sk) -> list[int]:
+    """Joints in BVH file order (depth first, children in index order)."""
+    children: list[list[int]] = [[] for _ in range(sk.n_joints)]
+    for j in range(1, sk.n_joints):
+        children[int(sk.parents[j])].append(j)
+    order, stack = [], [0]
+    while stack:
+        j = stack.pop()
+        order.append(j)
+        stack.extend(reversed(children[j]))
+    return order
+
+
+class PoseEncoder:
+    """Poses to BVH channel values, chunk after chunk, with Euler angles continuous across chunks.
+
+    The incremental counterpart of :func:`format_bvh`'s channel columns: encoding a motion in
+    any number of chunks gives exactly the values of encoding it at once. :class:`BVHWriter`
+    writes what it returns; a network output can send the same rows.
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+        Its ``channels`` say what each joint has; ``position_absolute`` whether a position
+        channel holds the translation or the translation minus OFFSET; ``euler_reference``
+        steers the very first frame's Euler branch.
+
+    Attributes
+    ----------
+    order : list of int
+        Joints in file column order.
+    channel_names : list of str
+        ``"JOINT.Xrotation"`` etc., one per column.
+    """
+
+    def __init__(self, skeleton):
+        self.skeleton = skeleton
+        self.order = _file_order(skeleton)
+        self.channel_names = [f"{skeleton.names[j]}.{c}" for j in self.order
+                              for c in skeleton.channels[j]]
+        self._ref: np.ndarray | None = None
+
+    @property
+    def n_channels(self) -> int:
+        """Columns per frame."""
+        return len(self.channel_names)
+
+    def reset(self) -> None:
+        """Forget the previous chunk (the next chunk starts from the skeleton's reference)."""
+        self._ref = None
+
+    def encode(self, motion: Motion) -> np.ndarray:
+        """Channel values ``(F, C)`` (degrees and file units) of the next chunk of frames."""
+        if motion.skeleton is not self.skeleton:
+            self.skeleton.check_same_topology(motion.skeleton, "pose encoder and chunk")
+        data = _channel_values(motion, self.order, self._ref)
+        if motion.n_frames == 0:
+            return data
+        # Euler angles of the last frame steer the next chunk's first frame
+        ref = np.zeros((self.skeleton.n_joints, 3))
+        col = 0
+        for j in self.order:
+            ch = self.skeleton.channels[j]
+            rot = [i for i, c in enumerate(ch) if c.endswith("rotation")]
+            if rot:
+                ref[j, :len(rot)] = np.deg2rad(data[-1, [col + i for i in rot]])
+            col += len(ch)
+        self._ref = ref
+        return data
+
+
 class BVHWriter:
     """Write a BVH file chunk by chunk, for motion too long to hold at once.
 
     The header (with the final frame count, known in advance) is written first, then each
-    :meth:`write` appends frame rows; Euler angles stay continuous across chunks. The file is
-    written to a temporary name and renamed only by a successful :meth:`close` with exactly
-    ``n_frames`` frames written; on an error (or a wrong count) nothing is left behind.
+    :meth:`write` appends frame rows (from a :class:`PoseEncoder`, so Euler angles stay
+    continuous across chunks). The file is written to a temporary name and renamed only by a
+    successful :meth:`close` with exactly ``n_frames`` frames written; on an error (or a wrong
+    count) nothing is left behind.
 
     Use as a context manager::
 
@@ -795,9 +867,8 @@ class BVHWriter:
         self.fps = float(fps)
         self.precision = precision
         self.written = 0
-        self._header, self._order = _format_header(skeleton, self.n_frames, self.fps,
-                                                   precision)
-        self._ref: np.ndarray | None = None
+        self._header, _ = _format_header(skeleton, self.n_frames, self.fps, precision)
+        self._encoder = PoseEncoder(skeleton)
         self._cm = None
         self._fh = None
 
@@ -811,26 +882,14 @@ class BVHWriter:
         """Append the frames of ``motion`` (same skeleton topology and channels)."""
         if self._fh is None:
             raise BVHError("BVHWriter.write called outside its 'with' block", str(self.path))
-        if motion.skeleton is not self.skeleton:
-            self.skeleton.check_same_topology(motion.skeleton, "BVH writer and chunk")
         if self.written + motion.n_frames > self.n_frames:
             raise BVHError(f"writing {self.written + motion.n_frames} frames, but the header "
                            f"declares {self.n_frames}", str(self.path))
         if motion.n_frames == 0:
             return
-        data = _channel_values(motion, self._order, self._ref)
+        data = self._encoder.encode(motion)
         self._fh.write(_format_rows(data, self.precision))
         self.written += motion.n_frames
-        # Euler angles of the last frame steer the next chunk's first frame
-        ref = np.zeros((self.skeleton.n_joints, 3))
-        col = 0
-        for j in self._order:
-            ch = self.skeleton.channels[j]
-            rot = [i for i, c in enumerate(ch) if c.endswith("rotation")]
-            if rot:
-                ref[j, :len(rot)] = np.deg2rad(data[-1, [col + i for i in rot]])
-            col += len(ch)
-        self._ref = ref
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         cm, self._cm, self._fh = self._cm, None, None

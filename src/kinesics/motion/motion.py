@@ -225,6 +225,14 @@ def forward_kinematics(skeleton: Skeleton, translations: np.ndarray,
     return gpos, grot
 
 
+def rotation_steps(motion: Motion) -> np.ndarray:
+    """Per-frame change of every joint's local rotation, radians, shape ``(F-1, J)``: the
+    angle from frame ``f`` to frame ``f + 1`` (the one definition of a "per-frame rotation
+    change" used by the graph's pop filter, the walk figures and the evaluation)."""
+    r = motion.rotations
+    return quat.angle_between(r[:-1], r[1:])
+
+
 def angular_velocity(rotations: np.ndarray, fps: float) -> np.ndarray:
     """Angular velocity ``(F, J, 3)`` in rad/s of local rotations ``(F, J, 4)`` at ``fps``."""
     F = rotations.shape[0]

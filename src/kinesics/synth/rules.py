@@ -309,11 +309,13 @@ def fidget_flags(values: np.ndarray, voiced_share: np.ndarray | None, fps: float
 
 # ---------------------------------------------------------------------------------- rule objects
 def _column(features, name: str) -> np.ndarray:
-    try:
-        return np.asarray(features.column(name), dtype=float)
-    except Exception as exc:  # noqa: BLE001 - report the names the track has
+    names = getattr(features, "names", None)
+    if names is None or not hasattr(features, "column"):
+        raise KinesicsError(f"a rule reads a FeatureTrack, got {type(features).__name__}")
+    if name not in names:
         raise KinesicsError(f"the rule needs voice feature {name!r}; the feature track has "
-                            f"{', '.join(getattr(features, 'names', ()))}") from exc
+                            f"{', '.join(features.names)}")
+    return np.asarray(features.column(name), dtype=float)
 
 
 def two_means_split(values: np.ndarray) -> tuple[float, float, float]:

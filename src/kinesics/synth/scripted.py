@@ -148,8 +148,7 @@ def _as_audio(item: Any, name: str):
 
 def _cut_to_frames(audio, fps: float):
     """The audio cut to exactly the samples of its whole feature frames (what the loader uses)."""
-    from kinesics.audio import Audio, n_frames_for
-    from kinesics.capture.sync import n_samples_for_frames
+    from kinesics.audio import Audio, n_frames_for, n_samples_for_frames
 
     sr = float(audio.sample_rate)
     T = n_frames_for(audio.samples.shape[0], sr, fps)

@@ -1,0 +1,251 @@
+"""RuntimeModel: what playback needs, frozen, shared by any number of listener sessions.
+
+A :class:`RuntimeModel` is made from a trained :class:`kinesics.model.ListenerModel` by
+``ListenerModel.compile()`` (or :func:`kinesics.model.load_runtime` straight from a model file).
+It holds the motion graph's frame store and edges, every transition's blend clip (made once,
+here), the edge table, the value tables of the policies, ``p_t``, the voice quantizer, the
+feature settings and the default choice rule, and none of the training state. Every array is
+read-only and nothing changes after construction, so one instance can be shared between threads
+and sessions; per-listener state lives in :class:`kinesics.runtime.ListenerSession`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from kinesics.audio import ProsodyConfig
+from kinesics.errors import KinesicsError
+from kinesics.graph.graph import CONTINUATION, MotionGraph
+from kinesics.learn.value import EdgeTable
+from kinesics.runtime.choice import ChoiceRule, RandomRule, RatioRule
+
+__all__ = ["POLICIES", "Policy", "RuntimeModel"]
+
+#: Named policies: ``value`` (V*, the model's choice rule: the method), ``greedy`` (V0, no
+#: look-ahead, same rule), ``random`` (a random walk on the same graph).
+POLICIES = ("value", "greedy", "random")
+
+
+def _frozen(a: np.ndarray, dtype=None) -> np.ndarray:
+    """A read-only view (or converted copy) of ``a``."""
+    out = np.asarray(a, dtype=dtype)
+    out = out.view()
+    out.flags.writeable = False
+    return out
+
+
+def _value_tables(values: Mapping[str, np.ndarray], n_edges: int) -> dict[str, np.ndarray]:
+    """Checked, read-only value tables ``(E, n_f)`` sharing one ``n_f``."""
+    vals = {}
+    for name, v in values.items():
+        v = np.asarray(v, dtype=float)
+        if v.ndim != 2 or v.shape[0] != n_edges or not np.all(np.isfinite(v)):
+            raise KinesicsError(f"value table {name!r} must be finite with shape ({n_edges}, "
+                                f"n_f), got {v.shape}")
+        vals[name] = _frozen(v)
+    if not vals:
+        raise KinesicsError("a runtime model needs at least one value table")
+    n_f = {v.shape[1] for v in vals.values()}
+    if len(n_f) > 1:
+        raise KinesicsError(f"value tables disagree on the number of feature combinations: "
+                            f"{sorted(n_f)}")
+    return vals
+
+
+@dataclass(frozen=True)
+class Policy:
+    """How a session chooses: which value table and which :mod:`choice rule
+    <kinesics.runtime.choice>`.
+
+    Parameters
+    ----------
+    values : str
+        Name of a value table of the runtime model (``"value"``: V*, ``"greedy"``: V0).
+        Ignored by a rule that does not use values.
+    rule : ChoiceRule or None
+        None: the model's default rule.
+    name : str
+        A label for reports.
+    """
+
+    values: str = "value"
+    rule: ChoiceRule | None = None
+    name: str = "value"
+
+
+@dataclass(frozen=True, eq=False)
+class RuntimeModel:
+    """The frozen, shareable part of a listener model (module notes).
+
+    Build it with :meth:`build` (``ListenerModel.compile()`` does).
+
+    Attributes
+    ----------
+    graph : MotionGraph
+        The motion graph (never changed: its blends are computed here once).
+    table : EdgeTable
+        The edges as the value function sees them.
+    values : mapping of str to ndarray, shape (E, n_f)
+        Value tables by name (``"value"``: V*, ``"greedy"``: V0), read-only.
+    p_t : ndarray, shape (E,)
+        ``exp(-D / sigma)`` per edge (1 for continuations).
+    quantizer : MIQuantizer
+        Turns raw voice features into the discrete combination (used read-only).
+    feature_names : tuple of str
+        The raw voice feature columns the quantizer expects.
+    prosody : ProsodyConfig
+        The feature settings the model was trained with (live audio must use them).
+    rule : ChoiceRule
+        The default choice rule of the ``value`` and ``greedy`` policies.
+    blend_index : ndarray of int64, shape (E,)
+        Row of each transition's blend in ``blend_translations``/``blend_rotations`` (-1 for a
+        continuation).
+    blend_translations, blend_rotations : ndarray
+        ``(n_transitions, blend_frames, J, 3)`` and ``(..., 4)``.
+    continuation_position : ndarray of int64, shape (N,)
+        Position of each node's continuation edge among its out-edges (-1: none).
+    meta : dict
+        What the model was: software version, takes, settings (for ``/healthz`` and reports).
+    """
+
+    graph: MotionGraph
+    table: EdgeTable
+    values: Mapping[str, np.ndarray]
+    p_t: np.ndarray
+    quantizer: Any
+    feature_names: tuple[str, ...]
+    prosody: ProsodyConfig
+    rule: ChoiceRule
+    blend_index: np.ndarray
+    blend_translations: np.ndarray
+    blend_rotations: np.ndarray
+    continuation_position: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def build(cls, graph: MotionGraph, table: EdgeTable, values: Mapping[str, np.ndarray],
+              p_t: np.ndarray, quantizer, feature_names, prosody: ProsodyConfig,
+              rule: ChoiceRule | None = None, meta: dict | None = None) -> RuntimeModel:
+        """Check the parts, make every blend clip and freeze everything.
+
+        Raises
+        ------
+        KinesicsError
+            Value tables or ``p_t`` that do not fit the edges, or a table of another graph.
+        """
+        E = table.n_edges
+        if graph.n_edges != E or graph.n_nodes != table.n_nodes:
+            raise KinesicsError(f"edge table ({table.n_nodes} nodes, {E} edges) is not of this "
+                                f"graph ({graph.n_nodes} nodes, {graph.n_edges} edges)")
+        p = np.asarray(p_t, dtype=float)
+        if p.shape != (E,) or not np.all(np.isfinite(p)):
+            raise KinesicsError(f"p_t must be {E} finite numbers, got shape {p.shape}")
+        vals = _value_tables(values, E)
+        index, bt, br = graph.blends()
+        cont = table.continuation
+        pos = np.full(table.n_nodes, -1, dtype=np.int64)
+        has = cont >= 0
+        # position of the continuation in its node's out-edge list
+        where = np.empty(E, dtype=np.int64)
+        where[table.out_order] = np.arange(E) - np.repeat(table.out_ptr[:-1],
+                                                           np.diff(table.out_ptr))
+        pos[has] = where[cont[has]]
+        if not np.all(table.kind[cont[has]] == CONTINUATION):  # pragma: no cover - by design
+            raise KinesicsError("internal: a node's continuation edge is not a continuation")
+        return cls(graph=graph, table=table, values=vals, p_t=_frozen(p), quantizer=quantizer,
+                   feature_names=tuple(feature_names), prosody=prosody,
+                   rule=rule if rule is not None else RatioRule(1.0),
+                   blend_index=_frozen(index), blend_translations=_frozen(bt),
+                   blend_rotations=_frozen(br), continuation_position=_frozen(pos),
+                   meta=dict(meta or {}))
+
+    def with_values(self, values: Mapping[str, np.ndarray], p_t: np.ndarray | None = None,
+                    quantizer=None, feature_names=None, rule: ChoiceRule | None = None
+                    ) -> RuntimeModel:
+        """The same graph and blends with other value tables (e.g. refined ones, or an
+        oracle's for a diagnosis); nothing is recomputed but the checks."""
+        E = self.table.n_edges
+        p = self.p_t if p_t is None else np.asarray(p_t, dtype=float)
+        vals = _value_tables(values, E)
+        if p.shape != (E,) or not np.all(np.isfinite(p)):
+            raise KinesicsError(f"p_t must be {E} finite numbers, got shape {p.shape}")
+        return RuntimeModel(
+            graph=self.graph, table=self.table, values=vals, p_t=_frozen(p),
+            quantizer=self.quantizer if quantizer is None else quantizer,
+            feature_names=self.feature_names if feature_names is None else tuple(feature_names),
+            prosody=self.prosody, rule=self.rule if rule is None else rule,
+            blend_index=self.blend_index, blend_translations=self.blend_translations,
+            blend_rotations=self.blend_rotations,
+            continuation_position=self.continuation_position, meta=self.meta)
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def fps(self) -> float:
+        """Frame rate of the output."""
+        return self.graph.fps
+
+    @property
+    def skeleton(self):
+        """The skeleton of the output frames."""
+        return self.graph.skeleton
+
+    @property
+    def n_combinations(self) -> int:
+        """Number of discrete voice-feature combinations ``n_f``."""
+        return int(next(iter(self.values.values())).shape[1])
+
+    def edge_clip(self, e: int) -> tuple[np.ndarray, np.ndarray]:
+        """Raw clip of edge ``e`` (read-only): a continuation's frames or a transition's blend.
+        """
+        b = int(self.blend_index[e])
+        if b < 0:
+            return self.graph.edge_clip(e)
+        return self.blend_translations[b], self.blend_rotations[b]
+
+    def policy(self, policy: str | Policy | ChoiceRule) -> tuple[np.ndarray | None, ChoiceRule,
+                                                                 str]:
+        """Resolve a policy to ``(value table or None, rule, name)``.
+
+        ``policy`` is a name in :data:`POLICIES`, a :class:`Policy`, or a bare
+        :class:`ChoiceRule` (used with V*).
+        """
+        if isinstance(policy, str):
+            if policy not in POLICIES:
+                raise KinesicsError(f"unknown policy {policy!r}: expected one of "
+                                    f"{', '.join(POLICIES)}")
+            policy = (Policy("value", RandomRule(), "random") if policy == "random" else
+                      Policy(policy, None, policy))
+        elif isinstance(policy, ChoiceRule):
+            policy = Policy("value", policy, policy.name)
+        if not isinstance(policy, Policy):
+            raise KinesicsError(f"a policy is a name, a Policy or a ChoiceRule, got "
+                                f"{type(policy).__name__}")
+        rule = self.rule if policy.rule is None else policy.rule
+        if not rule.uses_values:
+            return None, rule, policy.name
+        if policy.values not in self.values:
+            raise KinesicsError(f"the model has no value table {policy.values!r}; it has "
+                                f"{', '.join(self.values)}")
+        return self.values[policy.values], rule, policy.name
+
+    def combinations(self, features: np.ndarray) -> np.ndarray:
+        """Discrete combination per row of raw features ``(T, D)`` (columns
+        :attr:`feature_names`), shape ``(T,)``."""
+        x = np.asarray(features, dtype=float)
+        if x.ndim != 2 or x.shape[1] != len(self.feature_names):
+            raise KinesicsError(f"raw features must have shape (T, {len(self.feature_names)}) "
+                                f"for columns {', '.join(self.feature_names)}, got {x.shape}")
+        q = self.quantizer
+        return q.encode(q.transform(x))
+
+    def describe(self) -> dict[str, Any]:
+        """What a driver or a health check wants to know (JSON-ready)."""
+        return {"fps": self.fps, "joints": self.skeleton.n_joints, "nodes": self.table.n_nodes,
+                "edges": self.table.n_edges, "feature_combinations": self.n_combinations,
+                "features": list(self.quantizer.selected_names_),
+                "rule": self.rule.to_dict(), **self.meta}
