@@ -12,6 +12,7 @@ from kinesics.audio import (
     StreamingExtractor,
     extract_features,
 )
+from kinesics.audio.prosody import _plan_for
 from kinesics.errors import AudioError
 from tests.audio.signals import harmonic
 
@@ -149,3 +150,72 @@ def test_long_window_columns_equal_a_long_main_window_and_stream_equally():
     parts = [ex.push(x[a:a + 1601]) for a in range(0, len(x), 1601)]
     streamed = np.concatenate([p.values for p in parts])
     np.testing.assert_array_equal(streamed, both.values)
+
+
+def _random_sizes(rng, n=400):
+    """Block sizes with many 0- and 1-sample blocks among short and long ones."""
+    kinds = rng.integers(0, 5, size=n)
+    return [int(s) for s in np.select([kinds == 0, kinds == 1, kinds == 2, kinds == 3],
+                                      [0, 1, rng.integers(2, 50, size=n),
+                                       rng.integers(50, 3000, size=n)],
+                                      rng.integers(3000, 20000, size=n))]
+
+
+RICH_CONFIGS = [
+    ProsodyConfig(bank="rich"),
+    ProsodyConfig(bank="rich", semitones=True),
+    ProsodyConfig(bank="rich", semitones=True, pitch_reference_hz=150.0, long_window_s=3.0),
+    # a short look-back and small windows: the stream trims while the signal runs
+    ProsodyConfig(bank="rich", lookback_s=1.5, windows_s=(1.3,), speech_windows_s=(0.4, 1.5),
+                  slope_windows_s=(0.2, 0.7), final_slope_s=0.15, run_gap_s=0.05),
+    ProsodyConfig(bank="rich", window_s=0.37, hop_s=0.2, time_step_s=0.015,
+                  slope_windows_s=(0.3, 2.0)),
+]
+
+
+@pytest.mark.parametrize("cfg", RICH_CONFIGS)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_rich_stream_equals_batch_for_random_block_sizes(cfg, seed):
+    rng = np.random.default_rng(seed)
+    sr = 8000.0 if seed == 0 else 16000.0
+    x = _speechlike(7.3, sr, rng)
+    batch = extract_features(Audio(x, sr), 30.0, cfg)
+    assert batch.n_features == len(batch.names) > 5
+    one_by_one = seed == 0 and cfg is RICH_CONFIGS[3]  # slow (58k pushes): once is enough
+    for sizes in (_random_sizes(rng), [0, 1, 0, 0, 2, 1601]) + (([1],) if one_by_one else ()):
+        got, parts, _ = _stream(x, sr, 30.0, sizes, cfg)
+        np.testing.assert_array_equal(got.values, batch.values)  # bit-identical
+        assert got.names == batch.names and parts[-1].n_frames == 0
+
+
+def test_rich_stream_equals_batch_at_48khz(rng):
+    sr = 48000.0
+    x = _speechlike(4.2, sr, rng)
+    cfg = ProsodyConfig(bank="rich")
+    batch = extract_features(Audio(x, sr), 1 / 0.041667, cfg)
+    got, _, _ = _stream(x, sr, 1 / 0.041667, _random_sizes(rng), cfg)
+    np.testing.assert_array_equal(got.values, batch.values)
+
+
+def test_rich_long_stream_memory_stays_bounded_and_values_equal_batch(rng):
+    """Four minutes through a rich extractor with a 10 s look-back: what it keeps stops
+    growing once the look-back is full, and every frame still equals the batch one."""
+    sr = 8000.0
+    cfg = ProsodyConfig(bank="rich", lookback_s=10.0)
+    ex = StreamingExtractor(sr, 30.0, cfg)
+    block = _speechlike(1.0, sr, rng)
+    sizes, parts = [], []
+    for i in range(240):
+        parts.append(ex.push(block[:(i * 37) % 8000]))  # blocks of varying length
+        parts.append(ex.push(block[(i * 37) % 8000:]))
+        sizes.append((len(ex._buf), ex._seg.sums.shape[1], ex._seg._buf.shape[1],
+                      len(ex._seg.medians)))
+    reach = _plan_for(sr, cfg).max_window_frames  # frames the statistics reach back to
+    assert reach == 1000  # the 10 s look-back
+    assert max(s[0] for s in sizes) < 4 * sr  # samples kept
+    assert max(s[1] for s in sizes) < 2 * reach + 300  # cumulative-sum columns kept
+    assert max(s[2] for s in sizes[120:]) == max(s[2] for s in sizes[:120])  # buffer capacity
+    assert max(s[3] for s in sizes) < 100
+    streamed = FeatureTrack.concatenate(parts)
+    batch = extract_features(Audio(np.tile(block, 240), sr), 30.0, cfg)
+    np.testing.assert_array_equal(streamed.values, batch.values)

@@ -59,6 +59,62 @@ With ``semitones=True`` pitch is ``12 * log2(F0 / reference)``; the reference is
 ``pitch_reference_hz`` when given (e.g. a speaker's known median), else the median voiced F0
 of all audio analysed up to the window's end (a running median: causal, so it agrees live and
 offline; it settles within the first seconds of speech).
+
+The rich bank (``bank="rich"``)
+-------------------------------
+A listener follows a voice over seconds, and nods follow brief events (a pause after a pitch
+fall), so ``ProsodyConfig(bank="rich")`` appends more candidates for the quantizer's selection,
+after the paper's columns (and the ``_long`` ones), which keep their names and values bit for
+bit. Every column is computed at the same window end ``b`` as the paper's (so the latency is
+the same) from the same Praat analysis, from more rows of the same cumulative sums. Window
+lengths are rounded to whole analysis frames (``time_step_s``); a length in a column name is
+the configured one, written ``2s`` for whole seconds, else in milliseconds (``500ms``). ``W``
+below stands for such a tag. "Voiced" means Praat found an F0 in the frame.
+
+Columns, with unit and (in brackets) the value when there is no voice:
+
+* the five paper statistics over each of ``windows_s``, named ``pitch_mean_2s`` etc. (as the
+  paper's).
+* ``intensity_voiced_mean`` (dB [``intensity_floor_db``]) and ``intensity_voiced_var``
+  (dB^2 [0]): mean and variance of the intensity over the *voiced* frames of the main window,
+  i.e. loudness while talking, not diluted by pauses; ``..._2s`` etc. over ``windows_s``.
+* ``pitch_range`` (semitones, also in Hz mode [0]): 2 x the standard deviation of the voiced
+  frames' pitch in semitones over the main window; ``pitch_range_2s`` etc. over ``windows_s``.
+* ``pitch_speech_mean_W`` (Hz, or semitones [:func:`no_pitch_value`]),
+  ``pitch_speech_var_W`` (Hz^2 or semitones^2 [0]) and ``intensity_speech_mean_W`` (dB
+  [``intensity_floor_db``]): over the last ``W`` of *voiced* frames (``speech_windows_s``),
+  looking back past pauses but no further than ``lookback_s``.
+* ``pitch_slope_W`` (semitones per second [0]): least-squares slope of the pitch in
+  semitones against time over the voiced frames of the last ``W`` (``slope_windows_s``).
+* ``pitch_final_slope`` (semitones per second [0]): the same over the last ``final_slope_s``
+  of the last voiced run (ending at its last voiced frame, not reaching before its start),
+  so a fall before a pause is held through the pause.
+* ``pause_s`` (seconds [``lookback_s``]): time since the last voiced frame, 0 while voiced,
+  at most ``lookback_s``.
+* ``voiced_run_s`` (seconds [0]): length of the current or last voiced run, from its first to
+  its last voiced frame, unvoiced gaps shorter than ``run_gap_s`` bridged; at most
+  ``lookback_s``.
+* ``intensity_drop`` (dB [0]): mean intensity (all frames) of the ``drop_before_s`` before
+  the last ``drop_recent_s``, minus the mean of the last ``drop_recent_s``: positive when the
+  voice has just become quieter; 0 until both windows hold a frame.
+
+A slope needs at least ``max(3, n / 4)`` voiced frames in its window of ``n`` frames, else it
+is 0. "No voice" means no voiced frame in the window (for the ``speech``, event and final-slope
+columns: none in the last ``lookback_s``); the start of the audio reads as a long silence.
+Like every column, the event columns describe the audio up to the window end ``b``: they move
+in steps of ``hop_s``.
+
+How they fit the cumulative sums: the rich bank adds rows ``v * I``, ``v * I^2``, ``v * s``,
+``v * s^2`` (``v`` voiced 0/1, ``I`` intensity, ``s`` log pitch), the moments ``v * tau``,
+``v * tau^2``, ``v * s * tau`` of the frame time ``tau`` for the slopes, and a count of "ends of
+a long gap" (frames closing ``run_gap_s`` of unvoiced frames) for the voiced runs. A window's
+sums are differences of two columns as before. The look-back columns find their window start
+with a binary search in the (non-decreasing) voiced-frame count (the start of the last ``W`` of
+voiced frames, the last voiced frame) or the gap count (the start of the run), never looking
+further back than ``lookback_s``; so what a stream keeps stays bounded by ``lookback_s`` plus
+the longest window. ``tau`` is the frame index modulo a power of two ``E`` longer than every
+slope window (a window spans at most one wrap, corrected exactly), so the time moments stay
+small integers and the slopes keep full precision however long a stream runs.
 """
 
 from __future__ import annotations
@@ -77,14 +133,47 @@ from kinesics.errors import AudioError
 FEATURE_NAMES: tuple[str, ...] = ("pitch_mean", "pitch_var", "intensity_mean", "intensity_var",
                                   "voiced_share")
 LONG_SUFFIX = "_long"
+#: Feature banks of :class:`ProsodyConfig`: the paper's five statistics, or those and more.
+BANKS: tuple[str, ...] = ("paper", "rich")
+#: Event columns of the rich bank (after its windowed ones), see the module notes.
+EVENT_NAMES: tuple[str, ...] = ("pitch_final_slope", "pause_s", "voiced_run_s",
+                                "intensity_drop")
+
+
+def window_tag(seconds: float) -> str:
+    """The name suffix of a window length: ``"2s"`` for whole seconds, else milliseconds
+    (``"500ms"``)."""
+    ms = max(1, int(round(float(seconds) * 1000.0)))
+    return f"{ms // 1000}s" if ms % 1000 == 0 else f"{ms}ms"
 
 
 def feature_names(config: ProsodyConfig | None = None) -> tuple[str, ...]:
-    """Names of the feature columns a config produces: :data:`FEATURE_NAMES`, then the same
-    statistics over ``long_window_s`` (suffix ``_long``) when that is set."""
-    if config is not None and config.long_window_s is not None:
-        return FEATURE_NAMES + tuple(n + LONG_SUFFIX for n in FEATURE_NAMES)
-    return FEATURE_NAMES
+    """Names of the feature columns a config produces, in order.
+
+    :data:`FEATURE_NAMES`; then the same statistics over ``long_window_s`` (suffix ``_long``)
+    when that is set; then, with ``bank="rich"``, the rich bank's columns (module notes): the
+    five statistics over each of ``windows_s`` (suffix ``_2s`` etc.), per window (the main one,
+    then each of ``windows_s``) ``intensity_voiced_mean``, ``intensity_voiced_var`` and
+    ``pitch_range``, per ``speech_windows_s`` ``pitch_speech_mean``, ``pitch_speech_var`` and
+    ``intensity_speech_mean``, per ``slope_windows_s`` ``pitch_slope``, and
+    :data:`EVENT_NAMES`.
+    """
+    cfg = config if config is not None else ProsodyConfig()
+    names = list(FEATURE_NAMES)
+    if cfg.long_window_s is not None:
+        names += [n + LONG_SUFFIX for n in FEATURE_NAMES]
+    if cfg.bank == "rich":
+        tags = ["_" + window_tag(w) for w in cfg.windows_s]
+        names += [n + t for t in tags for n in FEATURE_NAMES]
+        for t in ["", *tags]:
+            names += [f"intensity_voiced_mean{t}", f"intensity_voiced_var{t}", f"pitch_range{t}"]
+        for w in cfg.speech_windows_s:
+            t = window_tag(w)
+            names += [f"pitch_speech_mean_{t}", f"pitch_speech_var_{t}",
+                      f"intensity_speech_mean_{t}"]
+        names += [f"pitch_slope_{window_tag(w)}" for w in cfg.slope_windows_s]
+        names += EVENT_NAMES
+    return tuple(names)
 
 _PERIODS_PER_WINDOW = 3.0  # Praat's standard for to_pitch_ac (window = 3 / pitch floor)
 _INTENSITY_WINDOW = 6.4  # Praat's intensity window is 6.4 / minimum pitch long (3.2 effective)
@@ -128,6 +217,29 @@ class ProsodyConfig:
         3 s), as columns named ``..._long``. A listener's posture tends to follow the voice
         over several seconds, which a 1 s window cannot see; the quantizer's MI selection picks
         whichever window tells more about the motion.
+    bank : {"paper", "rich"}
+        ``"paper"``: the five statistics (and the ``_long`` ones). ``"rich"``: those, then the
+        columns of the rich bank (see the module notes and :func:`feature_names`). The fields
+        below only shape the rich bank.
+    windows_s : tuple of float
+        Further windows for the five statistics and the speaking-only ones (seconds).
+    speech_windows_s : tuple of float
+        Amounts of *voiced* audio (seconds) over which ``pitch_speech_*`` and
+        ``intensity_speech_mean_*`` look back past pauses; at most ``lookback_s``.
+    slope_windows_s : tuple of float
+        Windows of the ``pitch_slope_*`` columns (seconds, at least two analysis frames).
+    final_slope_s : float
+        End of a voiced run over which ``pitch_final_slope`` is fitted (seconds; 0.3 s is the
+        fall window of the scripted nod rule).
+    run_gap_s : float
+        Unvoiced gaps shorter than this are bridged in ``voiced_run_s`` (unvoiced consonants
+        and pitch-tracker dropouts); a gap this long ends a run.
+    drop_recent_s, drop_before_s : float
+        The two adjacent windows of ``intensity_drop``: the last ``drop_recent_s`` and the
+        ``drop_before_s`` before them.
+    lookback_s : float
+        How far the look-back columns (speech windows, pause, run, final slope) search, which
+        also caps ``pause_s`` and ``voiced_run_s``; it bounds what a stream keeps.
     """
 
     pitch_floor_hz: float = 75.0
@@ -141,6 +253,15 @@ class ProsodyConfig:
     context_s: float = 0.1
     analysis_rate_hz: float | None = 16000.0
     long_window_s: float | None = None
+    bank: str = "paper"
+    windows_s: tuple[float, ...] = (2.0, 4.0)
+    speech_windows_s: tuple[float, ...] = (1.0, 4.0)
+    slope_windows_s: tuple[float, ...] = (0.5, 1.0)
+    final_slope_s: float = 0.3
+    run_gap_s: float = 0.2
+    drop_recent_s: float = 0.25
+    drop_before_s: float = 1.0
+    lookback_s: float = 30.0
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:
@@ -148,6 +269,31 @@ class ProsodyConfig:
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
                     or v <= 0:
                 raise AudioError(f"ProsodyConfig.{name} must be a positive number, got {v!r}")
+
+        def windows(name: str) -> None:  # a sequence of positive seconds, stored as a tuple
+            v = getattr(self, name)
+            if isinstance(v, str | bytes) or not isinstance(v, tuple | list):
+                raise AudioError(f"ProsodyConfig.{name} must be a tuple of positive numbers of "
+                                 f"seconds, got {v!r}")
+            for w in v:
+                if isinstance(w, bool) or not isinstance(w, int | float) \
+                        or not math.isfinite(w) or w <= 0:
+                    raise AudioError(f"ProsodyConfig.{name} must hold positive numbers of "
+                                     f"seconds, got {w!r} in {v!r}")
+            tags = [window_tag(w) for w in v]
+            if len(set(tags)) != len(tags):
+                raise AudioError(f"ProsodyConfig.{name} must not repeat a window (to the "
+                                 f"millisecond), got {v!r}")
+            object.__setattr__(self, name, tuple(float(w) for w in v))
+
+        if not isinstance(self.bank, str) or self.bank not in BANKS:
+            raise AudioError(f"ProsodyConfig.bank must be one of {', '.join(map(repr, BANKS))}, "
+                             f"got {self.bank!r}")
+        for name in ("windows_s", "speech_windows_s", "slope_windows_s"):
+            windows(name)
+        for name in ("final_slope_s", "run_gap_s", "drop_recent_s", "drop_before_s",
+                     "lookback_s"):
+            positive(name)
 
         for name in ("pitch_floor_hz", "pitch_ceiling_hz", "time_step_s", "window_s", "hop_s"):
             positive(name)
@@ -170,6 +316,16 @@ class ProsodyConfig:
             if self.analysis_rate_hz < 2.5 * self.pitch_ceiling_hz:
                 raise AudioError(f"ProsodyConfig.analysis_rate_hz ({self.analysis_rate_hz}) is "
                                  f"too low for a pitch ceiling of {self.pitch_ceiling_hz} Hz")
+        for w in (*self.slope_windows_s, self.final_slope_s):
+            if w < 2 * self.time_step_s:
+                raise AudioError(f"ProsodyConfig slope windows must span at least two analysis "
+                                 f"frames (2 x time_step_s = {2 * self.time_step_s:g} s), got "
+                                 f"{w:g} s")
+        longest = max(self.speech_windows_s, default=0.0)
+        if self.lookback_s < max(longest, self.run_gap_s):
+            raise AudioError(f"ProsodyConfig.lookback_s ({self.lookback_s:g} s) must be at least "
+                             f"the longest speech window ({longest:g} s) and run_gap_s "
+                             f"({self.run_gap_s:g} s)")
 
 
 def no_pitch_value(config: ProsodyConfig) -> float:
@@ -219,7 +375,26 @@ class _Plan:
         self.window_frames = max(1, int(round(config.window_s / self.dt)))
         self.windows = (self.window_frames,) if config.long_window_s is None else (
             self.window_frames, max(1, int(round(config.long_window_s / self.dt))))
-        self.max_window_frames = max(self.windows)
+        self.max_window_frames = max(self.windows)  # history the statistics reach back to
+        self.rich = config.bank == "rich"
+        if self.rich:
+            def frames(seconds: float, least: int = 1) -> int:
+                return max(least, int(round(seconds / self.dt)))
+
+            self.extra_windows = tuple(frames(w) for w in config.windows_s)
+            self.speech_frames = tuple(frames(w) for w in config.speech_windows_s)
+            self.slope_frames = tuple(frames(w, 2) for w in config.slope_windows_s)
+            self.final_frames = frames(config.final_slope_s, 2)
+            self.gap_frames = frames(config.run_gap_s)
+            self.lookback_frames = frames(config.lookback_s)
+            self.drop_frames = (frames(config.drop_recent_s), frames(config.drop_before_s))
+            # slope time axis: frame index modulo a power of two longer than every slope window
+            longest_slope = max((*self.slope_frames, self.final_frames))
+            self.epoch = 1 << max(6, longest_slope.bit_length())
+            # every look-back search and the final slope stay within lookback_frames
+            self.max_window_frames = max(self.max_window_frames, *self.extra_windows,
+                                         sum(self.drop_frames), self.gap_frames,
+                                         self.lookback_frames)
         self.centre_hz = math.sqrt(config.pitch_floor_hz * config.pitch_ceiling_hz)
         self.log_centre = math.log2(self.centre_hz)
         # Find a lookahead for which both Praat grids put exactly m frames in every core.
@@ -292,16 +467,23 @@ class _Segments:
 
     The per-frame quantities are computed segment by segment with identical code, and the
     cumulative sums are sequential (``np.cumsum`` continues the running total), so feeding the
-    same segments in any grouping gives bit-identical sums.
+    same segments in any grouping gives bit-identical sums. Column ``c`` of :attr:`sums` holds
+    the totals over the analysis frames ``[0, base + c)``.
     """
 
+    # rows of the sums: the paper's, then the rich bank's (see the module notes)
+    COUNT, VOICED, PITCH, PITCH2, INT, INT2 = range(6)
+    V_INT, V_INT2, LOGP, LOGP2, V_TAU, V_TAU2, LOGP_TAU, GAP_ENDS = range(6, 14)
     N_SUMS = 6  # frames, voiced, pitch, pitch^2, intensity, intensity^2
+    N_SUMS_RICH = 14  # ... v*I, v*I^2, s, s^2, v*tau, v*tau^2, s*tau, long-gap ends
 
     def __init__(self, plan: _Plan, keep_raw: bool = False):
         self.plan = plan
         self.k = 0  # segments analysed
         self.base = 0  # frame index of sums[:, 0]
-        self.sums = np.zeros((self.N_SUMS, 1))  # cumulative sums with a leading zero column
+        rows = self.N_SUMS_RICH if plan.rich else self.N_SUMS
+        self._buf = np.zeros((rows, 1 + 64 * plan.m))  # cumulative sums, then free columns
+        self._n = 1  # used columns of _buf: a leading zero column, then one per frame
         self.median = _RunningMedian()
         self.medians = [math.nan]  # log2 median (shifted) after segment k; index 0 = none
         self.median_base = 0  # segment index of medians[0]
@@ -310,6 +492,12 @@ class _Segments:
         self.peak_memory = max(1, int(round(_PEAK_MEMORY_S / plan.hop_time)))
         self.raw_pitch: list[np.ndarray] = []
         self.raw_intensity: list[np.ndarray] = []
+        self._last: tuple[int, np.ndarray] | None = None  # last window end and its row (1, D)
+
+    @property
+    def sums(self) -> np.ndarray:
+        """The cumulative sums kept, ``(rows, frames kept + 1)`` (a view)."""
+        return self._buf[:, :self._n]
 
     def analyse(self, segment: np.ndarray) -> None:
         """Analyse the next segment from its input samples (length ``plan.input_range``)."""
@@ -343,23 +531,49 @@ class _Segments:
         db = np.maximum(np.nan_to_num(db, nan=cfg.intensity_floor_db), cfg.intensity_floor_db)
         voiced = np.isfinite(f0) & (f0 > 0)
         f0 = np.where(voiced, f0, 0.0)
+        if cfg.semitones or plan.rich:
+            logp = np.zeros_like(f0)  # log2 F0 - log2 centre on voiced frames, else 0
+            logp[voiced] = np.log2(f0[voiced]) - plan.log_centre
         if cfg.semitones:
-            p = np.zeros_like(f0)
-            p[voiced] = np.log2(f0[voiced]) - plan.log_centre
+            p = logp
             for v in p[voiced]:
                 self.median.push(float(v))
         else:
             p = np.where(voiced, f0 - plan.centre_hz, 0.0)
         di = db - _INTENSITY_CENTRE_DB
-        per = np.stack([np.ones_like(p), voiced.astype(np.float64), p, p * p, di, di * di])
-        last = self.sums[:, -1:]
-        self.sums = np.concatenate([self.sums, np.cumsum(np.concatenate([last, per], axis=1),
-                                                         axis=1)[:, 1:]], axis=1)
+        vf = voiced.astype(np.float64)
+        rows = [np.ones_like(p), vf, p, p * p, di, di * di]
+        if plan.rich:
+            j = self.k * plan.m + np.arange(plan.m)  # absolute frame indices of the core
+            tau = (j % plan.epoch).astype(np.float64)
+            vt = vf * tau
+            rows += [vf * di, vf * di * di, logp, logp * logp, vt, vt * tau, logp * tau]
+        per = np.stack(rows)
+        r, m, n = len(rows), plan.m, self._n
+        self._reserve(m)
+        buf = self._buf
+        buf[:r, n:n + m] = np.cumsum(np.concatenate([buf[:r, n - 1:n], per], axis=1),
+                                     axis=1)[:, 1:]
+        if plan.rich:
+            # frame j ends a long gap when it and the gap_frames - 1 before it are unvoiced
+            # (frames before 0 count as unvoiced): voiced count over [j + 1 - g, j + 1) is 0
+            back = np.maximum(j + 1 - plan.gap_frames, 0) - self.base
+            ends = (buf[self.VOICED, n:n + m] == buf[self.VOICED, back]).astype(np.float64)
+            g = self.GAP_ENDS
+            buf[g, n:n + m] = np.cumsum(np.concatenate([buf[g, n - 1:n], ends]))[1:]
+        self._n += m
         self.k += 1
         self.medians.append(self.median.value())
         if self.keep_raw:
             self.raw_pitch.append(np.where(voiced, f0, np.nan))
             self.raw_intensity.append(db)
+
+    def _reserve(self, extra: int) -> None:
+        """Room for ``extra`` more columns (the buffer grows geometrically)."""
+        if self._n + extra > self._buf.shape[1]:
+            grown = np.zeros((self._buf.shape[0], max(2 * self._buf.shape[1], self._n + extra)))
+            grown[:, :self._n] = self._buf[:, :self._n]
+            self._buf = grown
 
     def trim(self, k_min: int) -> None:
         """Forget what no window ending after ``k_min`` or more segments can reach.
@@ -368,19 +582,47 @@ class _Segments:
         """
         first = max(0, k_min * self.plan.m - self.plan.max_window_frames)  # lowest frame used
         extra = first - self.base
-        if extra > max(256, self.sums.shape[1] // 2):
-            self.sums = self.sums[:, extra:]
+        if extra > max(256, self._n // 2):
+            keep = self._n - extra
+            self._buf[:, :keep] = self._buf[:, extra:self._n]
+            self._n = keep
             self.base += extra
         drop = k_min - self.median_base
         if drop > max(64, len(self.medians) // 2):
             self.medians = self.medians[drop:]
             self.median_base += drop
 
+    # ---------------------------------------------------------------- statistics
     def stats(self, k_frames: np.ndarray) -> np.ndarray:
-        """Feature rows ``(T, 5)`` (``(T, 10)`` with a long window) for windows ending after
-        ``k_frames[i]`` segments."""
+        """Feature rows ``(T, D)`` for windows ending after ``k_frames[i]`` segments, columns
+        in the order of :func:`feature_names` (``k_frames`` non-decreasing)."""
         k = np.asarray(k_frames, dtype=np.int64)
-        return np.concatenate([self._window_stats(k, w) for w in self.plan.windows], axis=1)
+        if len(k) == 0:
+            return np.zeros((0, len(feature_names(self.plan.config))))
+        # frames that share a window end share their values: compute once per window end
+        new = np.empty(len(k), dtype=bool)
+        new[0] = True
+        np.not_equal(k[1:], k[:-1], out=new[1:])
+        ku = k[new]
+        # a stream asks again for the window end of its last frames: reuse that row
+        reuse = self._last is not None and ku[0] == self._last[0]
+        todo = ku[1:] if reuse else ku
+        parts = [self._last[1]] if reuse else []
+        if len(todo):
+            cols = [self._window_stats(todo, w) for w in self.plan.windows]
+            if self.plan.rich:
+                cols += self._rich_stats(todo)
+            parts.append(np.concatenate(cols, axis=1))
+        rows = np.concatenate(parts)
+        self._last = (int(ku[-1]), rows[-1:].copy())
+        return rows[np.cumsum(new) - 1]
+
+    def _at(self, row: int | list[int], j: np.ndarray) -> np.ndarray:
+        """Cumulative sums of one row ``(K,)`` or of a list of rows ``(R, K)`` at absolute frame
+        indices ``j`` (totals over frames ``[0, j)``)."""
+        if isinstance(row, list):
+            return self.sums[np.asarray(row)[:, None], (j - self.base)[None, :]]
+        return self.sums[row, j - self.base]
 
     def _window_stats(self, k: np.ndarray, window_frames: int) -> np.ndarray:
         """The five statistics over ``window_frames`` analysis frames."""
@@ -388,8 +630,8 @@ class _Segments:
         j1 = k * plan.m
         n = np.minimum(j1, window_frames)
         j0 = j1 - n
-        s1 = self.sums[:, j1 - self.base]
-        s0 = self.sums[:, j0 - self.base]
+        s1 = self.sums[:self.N_SUMS, j1 - self.base]
+        s0 = self.sums[:self.N_SUMS, j0 - self.base]
         d = s1 - s0
         cnt, nv, sp, sp2, si, si2 = d
         out = np.empty((len(k), len(FEATURE_NAMES)))
@@ -399,6 +641,14 @@ class _Segments:
         out[:, 2] = np.where(has, _INTENSITY_CENTRE_DB + mi, cfg.intensity_floor_db)
         out[:, 3] = np.where(has, np.maximum(si2 / cnt_safe - mi * mi, 0.0), 0.0)
         out[:, 4] = np.where(has, nv / cnt_safe, 0.0)
+        out[:, 0], out[:, 1] = self._pitch_stats(k, nv, sp, sp2)
+        return out
+
+    def _pitch_stats(self, k: np.ndarray, nv: np.ndarray, sp: np.ndarray, sp2: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """Pitch mean and variance from voiced count and pitch sums (no-pitch values where
+        ``nv == 0``), in the config's unit, at window ends ``k``."""
+        plan, cfg = self.plan, self.plan.config
         voiced = nv > 0
         nv_safe = np.where(voiced, nv, 1.0)
         mp = sp / nv_safe
@@ -413,9 +663,99 @@ class _Segments:
         else:
             mean = plan.centre_hz + mp
             var = vp
-        out[:, 0] = np.where(voiced, mean, no_pitch_value(cfg))
-        out[:, 1] = np.where(voiced, var, 0.0)
-        return out
+        return np.where(voiced, mean, no_pitch_value(cfg)), np.where(voiced, var, 0.0)
+
+    def _voiced_stats(self, j0: np.ndarray, j1: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Speaking-only sums over frames ``[j0, j1)``: voiced count, and the sums of pitch,
+        pitch^2, intensity, intensity^2, log pitch and log pitch^2 over the voiced frames."""
+        rows = [self.VOICED, self.PITCH, self.PITCH2, self.V_INT, self.V_INT2, self.LOGP,
+                self.LOGP2]
+        d = self._at(rows, j1) - self._at(rows, j0)
+        return tuple(d)
+
+    def _slope(self, j0: np.ndarray, j1: np.ndarray, window_frames: int) -> np.ndarray:
+        """Least-squares slope (semitones per second) of log pitch against time over the voiced
+        frames of ``[j0, j1)`` (``j1 - j0 <= window_frames < epoch``); 0 with fewer than
+        ``max(3, window_frames / 4)`` voiced frames.
+
+        Times are ``tau = j mod E`` from the window's first epoch ``o = E * (j0 // E)``: frames
+        from the next epoch start ``r`` on have ``tau + E``, which shifts their moments
+        exactly (all time moments are integers well below 2^53).
+        """
+        plan = self.plan
+        e = float(plan.epoch)
+        r = np.minimum((j0 // plan.epoch + 1) * plan.epoch, j1)
+        rows = [self.VOICED, self.V_TAU, self.V_TAU2, self.LOGP, self.LOGP_TAU]
+        s1 = self._at(rows, j1)
+        d = s1 - self._at(rows, j0)
+        late = s1 - self._at(rows, r)  # the part past the wrap (empty when r == j1)
+        a = d[0]
+        b = d[1] + e * late[0]
+        c = d[2] + 2.0 * e * late[1] + e * e * late[0]
+        sy = d[3]
+        ty = d[4] + e * late[3]
+        den = a * c - b * b
+        ok = (a >= max(3.0, window_frames / 4.0)) & (den > 0)
+        slope = (a * ty - b * sy) / np.where(ok, den, 1.0)  # log2 units per frame
+        return np.where(ok, slope * (12.0 / plan.dt), 0.0)
+
+    def _rich_stats(self, k: np.ndarray) -> list[np.ndarray]:
+        """The rich bank's columns (after the paper's), each ``(K, c)``, at window ends ``k``."""
+        plan, cfg = self.plan, self.plan.config
+        floor = cfg.intensity_floor_db
+        j1 = k * plan.m
+        cols = [self._window_stats(k, w) for w in plan.extra_windows]
+
+        def voiced_window(n: int) -> np.ndarray:  # intensity_voiced_mean, _var, pitch_range
+            nv, _, _, si, si2, sl, sl2 = self._voiced_stats(j1 - np.minimum(j1, n), j1)
+            has = nv > 0
+            nv_safe = np.where(has, nv, 1.0)
+            mi = si / nv_safe
+            ml = sl / nv_safe
+            return np.stack([np.where(has, _INTENSITY_CENTRE_DB + mi, floor),
+                             np.where(has, np.maximum(si2 / nv_safe - mi * mi, 0.0), 0.0),
+                             np.where(has, 24.0 * np.sqrt(np.maximum(sl2 / nv_safe - ml * ml,
+                                                                     0.0)), 0.0)], axis=1)
+
+        cols += [voiced_window(n) for n in (plan.window_frames, *plan.extra_windows)]
+        # look-back: never before lo; searches run over the kept sums (trim keeps lo and more)
+        lo = np.maximum(j1 - plan.lookback_frames, 0)
+        cv = self.sums[self.VOICED]
+        c1 = self._at(self.VOICED, j1)
+        c_lo = self._at(self.VOICED, lo)
+        for n in plan.speech_frames:  # the last n voiced frames, at most back to lo
+            j0 = np.maximum(np.searchsorted(cv, c1 - n, side="left") + self.base, lo)
+            nv, sp, sp2, si, _, _, _ = self._voiced_stats(j0, j1)
+            mean, var = self._pitch_stats(k, nv, sp, sp2)
+            has = nv > 0
+            mi = si / np.where(has, nv, 1.0)
+            cols.append(np.stack([mean, var, np.where(has, _INTENSITY_CENTRE_DB + mi, floor)],
+                                 axis=1))
+        for n in plan.slope_frames:
+            cols.append(self._slope(j1 - np.minimum(j1, n), j1, n)[:, None])
+        # events: the last voiced frame is jv - 1, the start of its run js
+        spoke = c1 > c_lo
+        jv = np.maximum(np.searchsorted(cv, c1, side="left") + self.base, lo)
+        last = np.maximum(jv - 1, lo)  # the last voiced frame (lo when there is none)
+        gaps = self._at(self.GAP_ENDS, last)
+        js = np.maximum(np.searchsorted(self.sums[self.GAP_ENDS], gaps, side="left")
+                        + self.base, lo)
+        jf = np.maximum(jv - plan.final_frames, js)  # the final-slope window, within the run
+        final = np.where(spoke, self._slope(jf, jv, plan.final_frames), 0.0)
+        pause = np.where(spoke, j1 - jv, plan.lookback_frames) * plan.dt
+        run = np.where(spoke, jv - js, 0) * plan.dt
+        nr, nb = plan.drop_frames
+        r0 = j1 - np.minimum(j1, nr)
+        b0 = r0 - np.minimum(r0, nb)
+        rows = [self.COUNT, self.INT]
+        at_r0 = self._at(rows, r0)
+        recent = self._at(rows, j1) - at_r0
+        before = at_r0 - self._at(rows, b0)
+        both = (recent[0] > 0) & (before[0] > 0)
+        drop = np.where(both, before[1] / np.where(both, before[0], 1.0)
+                        - recent[1] / np.where(both, recent[0], 1.0), 0.0)
+        cols.append(np.stack([final, pause, run, drop], axis=1))
+        return cols
 
     def _medians_at(self, k: np.ndarray) -> np.ndarray:
         return np.asarray(self.medians, dtype=np.float64)[k - self.median_base]
@@ -553,9 +893,23 @@ def _run(audio: Audio, fps: float, config: ProsodyConfig, raw: bool, check_lengt
 
 
 def describe_latency(sample_rate: float, config: ProsodyConfig | None = None) -> dict:
-    """Timing of the analysis for a sample rate: hop, lookahead, latency range (seconds)."""
-    plan = _plan_for(float(sample_rate), config or ProsodyConfig())
+    """Timing of the analysis for a sample rate.
+
+    Returns
+    -------
+    dict
+        ``hop_s``, ``lookahead_s``, ``latency_min_s``, ``latency_max_s`` (seconds; the same
+        for every column of either bank: all are computed at the same window end),
+        ``frame_step_s`` (analysis frame spacing), ``window_frames`` (of the main window),
+        ``decimation``, ``analysis_rate_hz``, ``bank``, ``n_features`` (columns), and
+        ``memory_s``: the audio history the statistics reach back to (what a stream keeps of
+        its analysis frames, at least).
+    """
+    config = config or ProsodyConfig()
+    plan = _plan_for(float(sample_rate), config)
     return {"hop_s": plan.hop_time, "lookahead_s": plan.lookahead_s,
             "latency_min_s": plan.lookahead_s, "latency_max_s": plan.lookahead_s + plan.hop_time,
             "frame_step_s": plan.dt, "window_frames": plan.window_frames,
-            "decimation": plan.q, "analysis_rate_hz": plan.rate}
+            "decimation": plan.q, "analysis_rate_hz": plan.rate, "bank": config.bank,
+            "n_features": len(feature_names(config)),
+            "memory_s": plan.max_window_frames * plan.dt}

@@ -39,7 +39,10 @@ class StreamingExtractor:
     ``[lookahead, lookahead + hop]`` (about 0.05-0.55 s with the default config). The cost is
     one Praat call per ``hop_s`` of audio, done by the push that completes a segment.
 
-    Memory stays bounded: old samples and sums are dropped as the stream advances.
+    Memory stays bounded: old samples and sums are dropped as the stream advances. What is
+    kept of the analysis frames is what the statistics reach back to (``memory_s`` of
+    :func:`~kinesics.audio.describe_latency`): the longest window with the paper bank, the
+    look-back (``lookback_s``, 30 s: under 1 MB) with the rich bank.
     """
 
     def __init__(self, sample_rate: float, fps: float, config: ProsodyConfig | None = None,
