@@ -52,18 +52,18 @@ def _col(values: np.ndarray, names: tuple[str, ...], name: str) -> np.ndarray:
 def test_names_of_the_rich_bank():
     assert feature_names() == FEATURE_NAMES == feature_names(ProsodyConfig())
     names = feature_names(RICH)
-    assert names[:5] == FEATURE_NAMES and len(set(names)) == len(names) == 36
+    assert names[:5] == FEATURE_NAMES and len(set(names)) == len(names) == 37
     assert names[5:15] == tuple(f"{n}_{t}" for t in ("2s", "4s") for n in FEATURE_NAMES)
     assert names[15:18] == ("intensity_voiced_mean", "intensity_voiced_var", "pitch_range")
     for n in ("intensity_voiced_mean_4s", "pitch_range_2s", "pitch_speech_mean_1s",
               "pitch_speech_var_4s", "intensity_speech_mean_4s", "pitch_slope_500ms",
               "pitch_slope_1s"):
         assert n in names
-    assert names[-4:] == EVENT_NAMES
+    assert names[-len(EVENT_NAMES):] == EVENT_NAMES
     # the quantizer's pitch/intensity pairing goes by name prefix
     for n in names:
         assert n.startswith(("pitch", "intensity")) or n in ("voiced_share", "pause_s",
-                                                              "voiced_run_s") \
+                                                              "voiced_run_s", "pause_now_s") \
             or n.startswith("voiced_share_")
     # the existing columns stay first, also with a long window
     long = feature_names(replace(RICH, long_window_s=3.0))
@@ -110,7 +110,7 @@ def test_describe_latency_is_the_same_for_both_banks():
     for key in ("hop_s", "lookahead_s", "latency_min_s", "latency_max_s", "frame_step_s",
                 "window_frames"):
         assert paper[key] == rich[key]
-    assert paper["n_features"] == 5 and rich["n_features"] == 36
+    assert paper["n_features"] == 5 and rich["n_features"] == 37
     assert paper["bank"] == "paper" and rich["bank"] == "rich"
     # a stream keeps the look-back (30 s)
     assert rich["memory_s"] == pytest.approx(30.0)
@@ -265,11 +265,29 @@ def test_speech_windows_look_back_past_pauses():
     np.testing.assert_array_equal(m3[(b3 >= 4.25) & (b3 <= 5.0)], no_pitch_value(RICH))
 
 
+def test_pause_now_grows_frame_by_frame_through_a_pause():
+    """pause_now_s is pause_s plus the features' age in a pause (so it rises every frame, not
+    in 0.25 s steps, and never runs ahead of the frame's own time), and 0 while voiced."""
+    x = np.concatenate([harmonic(200.0, 1.5, SR), _zeros(1.5)])
+    track = extract_features(Audio(x, SR), 30.0, RICH)
+    t = track.times_s()
+    now, pause = track.column("pause_now_s"), track.column("pause_s")
+    inside = (t > 1.9) & (t < 2.9)
+    assert np.all(pause[inside] > 0)
+    np.testing.assert_allclose(np.diff(now[inside]), 1 / 30.0, atol=1e-9)  # one frame a frame
+    # the voice ended at about 1.5 s: pause_now is the time since then, within Praat's edge
+    np.testing.assert_allclose(now[inside], t[inside] - 1.5, atol=0.04)
+    assert np.all(now[pause == 0] == 0)
+    lat = describe_latency(SR, RICH)
+    age = now[inside] - pause[inside]
+    assert np.all((age >= lat["latency_min_s"] - 1e-9) & (age <= lat["latency_max_s"] + 1e-9))
+
+
 def test_silence_gives_documented_finite_values():
     cfg = RICH
     track = extract_features(Audio(_zeros(3.0), SR), 30.0, cfg)
     assert np.all(np.isfinite(track.values))
-    expect = {"pause_s": 30.0, "voiced_run_s": 0.0, "pitch_final_slope": 0.0,
+    expect = {"pause_s": 30.0, "pause_now_s": 30.0, "voiced_run_s": 0.0, "pitch_final_slope": 0.0,
               "intensity_drop": 0.0, "pitch_slope_500ms": 0.0, "pitch_slope_1s": 0.0,
               "pitch_range": 0.0, "pitch_range_4s": 0.0, "intensity_voiced_var": 0.0,
               "intensity_voiced_mean": cfg.intensity_floor_db,

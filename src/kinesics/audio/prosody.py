@@ -97,6 +97,12 @@ Columns, with unit and (in brackets) the value when there is no voice:
 * ``intensity_drop`` (dB [0]): mean intensity (all frames) of the ``drop_before_s`` before
   the last ``drop_recent_s``, minus the mean of the last ``drop_recent_s``: positive when the
   voice has just become quieter; 0 until both windows hold a frame.
+* ``pause_now_s`` (seconds [``lookback_s``]): the pause as of the frame's own time: ``pause_s``
+  plus the time from the window's end to the frame (the features' age, between the latency
+  bounds) when the window ends in a pause, else 0. Every other column changes only at the
+  0.25 s segment boundaries; this one grows frame by frame through a pause, so a cue timed
+  from the end of the voice (a backchannel about 0.5 s into a pause) can be placed at the
+  frame. Still causal: it assumes the pause goes on until audio says otherwise.
 
 A slope needs at least ``max(3, n / 4)`` voiced frames in its window of ``n`` frames, else it
 is 0. "No voice" means no voiced frame in the window (for the ``speech``, event and final-slope
@@ -137,7 +143,7 @@ LONG_SUFFIX = "_long"
 BANKS: tuple[str, ...] = ("paper", "rich")
 #: Event columns of the rich bank (after its windowed ones), see the module notes.
 EVENT_NAMES: tuple[str, ...] = ("pitch_final_slope", "pause_s", "voiced_run_s",
-                                "intensity_drop")
+                                "intensity_drop", "pause_now_s")
 
 
 def window_tag(seconds: float) -> str:
@@ -593,10 +599,23 @@ class _Segments:
             self.median_base += drop
 
     # ---------------------------------------------------------------- statistics
-    def stats(self, k_frames: np.ndarray) -> np.ndarray:
+    def stats(self, k_frames: np.ndarray, times_s: np.ndarray | None = None) -> np.ndarray:
         """Feature rows ``(T, D)`` for windows ending after ``k_frames[i]`` segments, columns
-        in the order of :func:`feature_names` (``k_frames`` non-decreasing)."""
+        in the order of :func:`feature_names` (``k_frames`` non-decreasing); ``times_s`` are
+        the frames' times (for the rich bank's ``pause_now_s``)."""
         k = np.asarray(k_frames, dtype=np.int64)
+        rows = self._stats(k)
+        if self.plan.rich and len(k):
+            if times_s is None:
+                raise AudioError("internal: the rich bank needs the frames' times")
+            ev = len(rows[0]) - len(EVENT_NAMES)
+            pause = rows[:, ev + EVENT_NAMES.index("pause_s")]
+            age = np.asarray(times_s, dtype=float) - k * self.plan.hop_time
+            rows[:, -1] = np.where(pause > 0, np.minimum(pause + age, self.plan.config.lookback_s),
+                                   0.0)
+        return rows
+
+    def _stats(self, k: np.ndarray) -> np.ndarray:
         if len(k) == 0:
             return np.zeros((0, len(feature_names(self.plan.config))))
         # frames that share a window end share their values: compute once per window end
@@ -754,7 +773,7 @@ class _Segments:
         both = (recent[0] > 0) & (before[0] > 0)
         drop = np.where(both, before[1] / np.where(both, before[0], 1.0)
                         - recent[1] / np.where(both, recent[0], 1.0), 0.0)
-        cols.append(np.stack([final, pause, run, drop], axis=1))
+        cols.append(np.stack([final, pause, run, drop, np.zeros_like(drop)], axis=1))
         return cols
 
     def _medians_at(self, k: np.ndarray) -> np.ndarray:
@@ -882,7 +901,7 @@ def _run(audio: Audio, fps: float, config: ProsodyConfig, raw: bool, check_lengt
         seg.analyse(_segment_input(audio.samples, *plan.input_range(k)))
     t = n_frames_for(n, audio.sample_rate, fps)
     kf = plan.complete_segments(samples_at_frames(np.arange(t), fps, audio.sample_rate))
-    track = FeatureTrack(seg.stats(kf), feature_names(config), fps, 0.0)
+    track = FeatureTrack(seg.stats(kf, np.arange(t) / fps), feature_names(config), fps, 0.0)
     if not raw:
         return track, None, None
     pitch = np.concatenate(seg.raw_pitch)

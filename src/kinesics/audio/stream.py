@@ -147,7 +147,7 @@ class StreamingExtractor:
             return FeatureTrack(np.zeros((0, len(names))), names, self.fps, first / self.fps)
         counts = samples_at_frames(np.arange(first, t), self.fps, self.sample_rate)
         kf = self._plan.complete_segments(counts)
-        values = self._seg.stats(kf)
+        values = self._seg.stats(kf, np.arange(first, t) / self.fps)
         self._next_frame = t
         self._seg.trim(int(kf[-1]))
         return FeatureTrack(values, feature_names(self.config), self.fps, first / self.fps)
