@@ -52,25 +52,30 @@ def _col(values: np.ndarray, names: tuple[str, ...], name: str) -> np.ndarray:
 def test_names_of_the_rich_bank():
     assert feature_names() == FEATURE_NAMES == feature_names(ProsodyConfig())
     names = feature_names(RICH)
-    assert names[:5] == FEATURE_NAMES and len(set(names)) == len(names) == 37
+    assert names[:5] == FEATURE_NAMES and len(set(names)) == len(names) == 47
     assert names[5:15] == tuple(f"{n}_{t}" for t in ("2s", "4s") for n in FEATURE_NAMES)
     assert names[15:18] == ("intensity_voiced_mean", "intensity_voiced_var", "pitch_range")
     for n in ("intensity_voiced_mean_4s", "pitch_range_2s", "pitch_speech_mean_1s",
               "pitch_speech_var_4s", "intensity_speech_mean_4s", "pitch_slope_500ms",
               "pitch_slope_1s"):
         assert n in names
-    assert names[-len(EVENT_NAMES):] == EVENT_NAMES
+    n_int = 5 * len(RICH.integrate_s)
+    assert names[-n_int - len(EVENT_NAMES):-n_int] == EVENT_NAMES
+    assert names[-n_int:] == tuple(f"{p}{n}_avg{t}" for t in ("2s", "4s") for p, n in
+                                   (("", "pitch_mean"), ("log_", "pitch_var"),
+                                    ("", "intensity_mean"), ("log_", "intensity_var"),
+                                    ("", "voiced_share")))
     # the quantizer's pitch/intensity pairing goes by name prefix
     for n in names:
-        assert n.startswith(("pitch", "intensity")) or n in ("voiced_share", "pause_s",
-                                                              "voiced_run_s", "pause_now_s") \
+        assert n.startswith(("pitch", "intensity", "log_pitch", "log_intensity")) or n in (
+            "voiced_share", "pause_s", "voiced_run_s", "pause_now_s") \
             or n.startswith("voiced_share_")
     # the existing columns stay first, also with a long window
     long = feature_names(replace(RICH, long_window_s=3.0))
     assert long[:10] == feature_names(ProsodyConfig(long_window_s=3.0))
     assert long[10:] == names[5:]
     few = ProsodyConfig(bank="rich", windows_s=(), speech_windows_s=[2.5],
-                        slope_windows_s=(0.25,))
+                        slope_windows_s=(0.25,), integrate_s=())
     assert feature_names(few) == (*FEATURE_NAMES, "intensity_voiced_mean",
                                   "intensity_voiced_var", "pitch_range",
                                   "pitch_speech_mean_2500ms", "pitch_speech_var_2500ms",
@@ -110,7 +115,7 @@ def test_describe_latency_is_the_same_for_both_banks():
     for key in ("hop_s", "lookahead_s", "latency_min_s", "latency_max_s", "frame_step_s",
                 "window_frames"):
         assert paper[key] == rich[key]
-    assert paper["n_features"] == 5 and rich["n_features"] == 37
+    assert paper["n_features"] == 5 and rich["n_features"] == 47
     assert paper["bank"] == "paper" and rich["bank"] == "rich"
     # a stream keeps the look-back (30 s)
     assert rich["memory_s"] == pytest.approx(30.0)
@@ -344,3 +349,42 @@ def test_rich_bank_on_real_speech():
     slope = track.column("pitch_slope_500ms")[speaking]
     assert 1.0 < np.median(np.abs(slope)) < 40.0
     assert 1.0 < np.median(track.column("pitch_range")[speaking]) < 12.0
+
+
+def test_integrated_percepts_by_hand():
+    """The moving average over the last W s of voiced feature frames, variances as logs,
+    held through silence; the same in any chunking."""
+    from kinesics.audio.integrate import FeatureIntegrator
+
+    names = FEATURE_NAMES
+    fps = 10.0
+    T = 60
+    rows = np.zeros((T, 5))
+    rows[:, 0] = np.arange(T)  # pitch mean rises 1 per frame
+    rows[:, 1] = 100.0  # pitch var: log10 = 2
+    rows[:, 2] = 50.0
+    rows[:, 3] = 10.0
+    rows[:, 4] = 1.0
+    rows[20:40, 4] = 0.0  # 2 s of silence
+    rows[20:40, 0] = -99.0  # never enters
+    integ = FeatureIntegrator(names, fps, (1.0,), 0.2, (0.0, 0.0, 30.0, 0.0, 0.0))
+    out = integ.push(rows)
+    # frame 15: mean of pitch over frames 6..15 = 10.5; log10(100) = 2
+    assert out[15, 0] == pytest.approx(10.5) and out[15, 1] == pytest.approx(2.0)
+    # frames 20..29: the window still holds voiced frames 10..19 (fewer each frame)
+    assert out[25, 0] == pytest.approx(np.mean(np.arange(16, 20)))
+    # frames 30..39: no voiced frame in the last 1 s: held at frame 29's value (19)
+    np.testing.assert_allclose(out[30:40, 0], 19.0)
+    # voiced share averages every frame, silent ones too
+    assert out[25, 4] == pytest.approx(0.4)
+    # the first frame: only itself
+    assert out[0, 0] == 0.0 and out[0, 2] == 50.0
+    # chunked pushes give the same values bit for bit
+    again = FeatureIntegrator(names, fps, (1.0,), 0.2, (0.0, 0.0, 30.0, 0.0, 0.0))
+    parts = [again.push(rows[a:b]) for a, b in ((0, 1), (1, 1), (1, 7), (7, 33), (33, 60))]
+    np.testing.assert_array_equal(np.concatenate(parts), out)
+    # before any voice: the silence values
+    quiet = FeatureIntegrator(names, fps, (1.0,), 0.2, (0.0, 0.0, 30.0, 0.0, 0.0))
+    z = np.zeros((3, 5))
+    got = quiet.push(z)
+    np.testing.assert_allclose(got[:, :4], [[0.0, -6.0, 30.0, -6.0]] * 3)

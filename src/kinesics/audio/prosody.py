@@ -133,6 +133,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from kinesics.audio.features import FeatureTrack, n_frames_for, samples_at_frames
+from kinesics.audio.integrate import INTEGRATED, FeatureIntegrator, integrated_names
 from kinesics.audio.io import Audio
 from kinesics.errors import AudioError
 
@@ -179,6 +180,7 @@ def feature_names(config: ProsodyConfig | None = None) -> tuple[str, ...]:
                       f"intensity_speech_mean_{t}"]
         names += [f"pitch_slope_{window_tag(w)}" for w in cfg.slope_windows_s]
         names += EVENT_NAMES
+        names += integrated_names(cfg.integrate_s, window_tag)
     return tuple(names)
 
 _PERIODS_PER_WINDOW = 3.0  # Praat's standard for to_pitch_ac (window = 3 / pitch floor)
@@ -243,6 +245,11 @@ class ProsodyConfig:
     drop_recent_s, drop_before_s : float
         The two adjacent windows of ``intensity_drop``: the last ``drop_recent_s`` and the
         ``drop_before_s`` before them.
+    integrate_s : tuple of float
+        Windows of the slow percepts (:mod:`kinesics.audio.integrate`): moving averages of the
+        five 1 s statistics over the last W s of voiced feature frames.
+    integrate_min_voiced : float
+        Least ``voiced_share`` of a feature frame that counts as voice for them.
     lookback_s : float
         How far the look-back columns (speech windows, pause, run, final slope) search, which
         also caps ``pause_s`` and ``voiced_run_s``; it bounds what a stream keeps.
@@ -268,6 +275,8 @@ class ProsodyConfig:
     drop_recent_s: float = 0.25
     drop_before_s: float = 1.0
     lookback_s: float = 30.0
+    integrate_s: tuple[float, ...] = (2.0, 4.0)
+    integrate_min_voiced: float = 0.2
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:
@@ -295,11 +304,15 @@ class ProsodyConfig:
         if not isinstance(self.bank, str) or self.bank not in BANKS:
             raise AudioError(f"ProsodyConfig.bank must be one of {', '.join(map(repr, BANKS))}, "
                              f"got {self.bank!r}")
-        for name in ("windows_s", "speech_windows_s", "slope_windows_s"):
+        for name in ("windows_s", "speech_windows_s", "slope_windows_s", "integrate_s"):
             windows(name)
         for name in ("final_slope_s", "run_gap_s", "drop_recent_s", "drop_before_s",
                      "lookback_s"):
             positive(name)
+        mv = self.integrate_min_voiced
+        if isinstance(mv, bool) or not isinstance(mv, int | float) or not 0 <= mv <= 1:
+            raise AudioError(f"ProsodyConfig.integrate_min_voiced must be a share in [0, 1], "
+                             f"got {mv!r}")
 
         for name in ("pitch_floor_hz", "pitch_ceiling_hz", "time_step_s", "window_s", "hop_s"):
             positive(name)
@@ -332,6 +345,16 @@ class ProsodyConfig:
             raise AudioError(f"ProsodyConfig.lookback_s ({self.lookback_s:g} s) must be at least "
                              f"the longest speech window ({longest:g} s) and run_gap_s "
                              f"({self.run_gap_s:g} s)")
+
+
+def integrator_for(config: ProsodyConfig, fps: float) -> FeatureIntegrator:
+    """A fresh :class:`~kinesics.audio.integrate.FeatureIntegrator` for rows of this config's
+    columns (before the integrated ones) at ``fps``."""
+    names = feature_names(config)
+    base = names[:len(names) - len(config.integrate_s) * len(INTEGRATED)]
+    silence = (no_pitch_value(config), 0.0, config.intensity_floor_db, 0.0, 0.0)
+    return FeatureIntegrator(base, fps, config.integrate_s, config.integrate_min_voiced,
+                             silence)
 
 
 def no_pitch_value(config: ProsodyConfig) -> float:
@@ -901,7 +924,10 @@ def _run(audio: Audio, fps: float, config: ProsodyConfig, raw: bool, check_lengt
         seg.analyse(_segment_input(audio.samples, *plan.input_range(k)))
     t = n_frames_for(n, audio.sample_rate, fps)
     kf = plan.complete_segments(samples_at_frames(np.arange(t), fps, audio.sample_rate))
-    track = FeatureTrack(seg.stats(kf, np.arange(t) / fps), feature_names(config), fps, 0.0)
+    values = seg.stats(kf, np.arange(t) / fps)
+    if config.bank == "rich":
+        values = np.concatenate([values, integrator_for(config, fps).push(values)], axis=1)
+    track = FeatureTrack(values, feature_names(config), fps, 0.0)
     if not raw:
         return track, None, None
     pitch = np.concatenate(seg.raw_pitch)

@@ -12,6 +12,7 @@ from kinesics.audio.prosody import (
     _plan_for,
     _Segments,
     feature_names,
+    integrator_for,
 )
 from kinesics.errors import AudioError
 
@@ -58,6 +59,8 @@ class StreamingExtractor:
         self._buf_len = 0  # valid samples in _buf
         self._received = 0
         self._next_frame = 0
+        self._integrator = (integrator_for(self.config, self.fps)
+                            if self.config.bank == "rich" else None)
 
     # ---------------------------------------------------------------- properties
     @property
@@ -148,6 +151,8 @@ class StreamingExtractor:
         counts = samples_at_frames(np.arange(first, t), self.fps, self.sample_rate)
         kf = self._plan.complete_segments(counts)
         values = self._seg.stats(kf, np.arange(first, t) / self.fps)
+        if self._integrator is not None:
+            values = np.concatenate([values, self._integrator.push(values)], axis=1)
         self._next_frame = t
         self._seg.trim(int(kf[-1]))
         return FeatureTrack(values, feature_names(self.config), self.fps, first / self.fps)
