@@ -78,8 +78,13 @@ def test_transition_distance_is_the_exact_distance_below_threshold(graph, takes)
     a = graph.node_frame[graph.edge_src[tr]] + k // 2
     b = graph.node_frame[graph.edge_dst[tr]] - k + k // 2
     np.testing.assert_allclose(graph.edge_distance[tr], exact_distance(feats, a, b), rtol=1e-9)
-    assert np.all(graph.edge_distance[tr] < graph.stats["threshold"])
-    assert np.all(np.bincount(graph.edge_src[tr]) <= GraphConfig().max_transitions_per_node)
+    # below the threshold, but for the coverage pass's transitions: below the coverage bound
+    st = graph.stats
+    assert st["coverage_bound"] >= st["threshold"]
+    assert np.all(graph.edge_distance[tr] < st["coverage_bound"])
+    assert np.sum(graph.edge_distance[tr] >= st["threshold"]) <= st["coverage_transitions"]
+    # the cap holds for each pass: thresholded transitions, and coverage transitions
+    assert np.all(np.bincount(graph.edge_src[tr]) <= 2 * GraphConfig().max_transitions_per_node)
 
 
 def test_largest_strong_component_of_a_hand_made_graph():

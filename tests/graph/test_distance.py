@@ -116,3 +116,31 @@ def test_nearest_neighbours_respect_exclusion_and_kind(feats):
         row = np.where(feats.excluded(np.full(n, f), cols), np.inf, S[f])
         assert row[a] == pytest.approx(row.min())
     assert np.all(dist >= 0)
+
+
+@pytest.mark.parametrize("block", [7, 64, 1000])
+def test_nearest_neighbours_equal_brute_force(feats, block):
+    rng = np.random.default_rng(0)
+    n = feats.n_frames
+    frames = rng.choice(n, 40, replace=False)
+    among = rng.random(n) < 0.6
+    S = distance_block(feats, slice(0, n), slice(0, n))
+    cols = np.arange(n)
+    t = feats.take
+    for where in ("any", "same", "other"):
+        for mask in (None, among):
+            arg, dist = nearest_neighbours(feats, frames, block, where=where, among=mask)
+            for f, a, d in zip(frames, arg, dist, strict=True):
+                ok = ~feats.excluded(np.full(n, f), cols)
+                if where == "same":
+                    ok &= t == t[f]
+                elif where == "other":
+                    ok &= t != t[f]
+                if mask is not None:
+                    ok &= mask
+                row = np.where(ok, S[f], np.inf)
+                if not np.isfinite(row.min()):
+                    assert a == -1 and d == np.inf
+                    continue
+                assert ok[a] and row[a] == pytest.approx(row.min())
+                assert d >= row[a] - 1e-9  # the exact distance is never below the screen

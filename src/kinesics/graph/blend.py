@@ -184,10 +184,13 @@ def blend_steps(translations: np.ndarray, rotations: np.ndarray, src: np.ndarray
         Largest per-frame rotation change of any joint, radians.
     root_step : ndarray, shape (n,)
         Largest per-frame root displacement, file units.
+    rot_joint : ndarray of int, shape (n,)
+        The joint that turns by ``rot_change``.
     """
     n = src.shape[0]
     rot_out = np.zeros(n)
     root_out = np.zeros(n)
+    joint_out = np.zeros(n, dtype=np.int64)
     w = smoothstep(k)[None, :, None]
     ts = np.arange(k)
     for s0 in range(0, n, chunk):
@@ -217,8 +220,9 @@ def blend_steps(translations: np.ndarray, rotations: np.ndarray, src: np.ndarray
         te, re = aligned(j[:, None])
         tseq = np.concatenate((translations[before][:, None], tb, te), axis=1)
         rseq = np.concatenate((rotations[before][:, None], rb, re), axis=1)
-        ang = quat.angle_between(rseq[:, :-1], rseq[:, 1:])  # (m, k+1, J)
-        rot_out[sl] = ang.reshape(m, -1).max(axis=1)
+        ang = quat.angle_between(rseq[:, :-1], rseq[:, 1:]).max(axis=1)  # (m, J)
+        joint_out[sl] = np.argmax(ang, axis=1)
+        rot_out[sl] = ang[np.arange(m), joint_out[sl]]
         step = np.linalg.norm(np.diff(tseq[:, :, 0], axis=1), axis=-1)
         root_out[sl] = step.max(axis=1)
-    return rot_out, root_out
+    return rot_out, root_out, joint_out

@@ -39,6 +39,21 @@ class GraphConfig:
         nearest neighbour anywhere (always so for a single take).
     threshold_sample : int
         How many evenly spaced frames the nearest-neighbour distances are measured on.
+    coverage_quantile : float or None
+        The relaxed *coverage bound*: ``threshold_factor`` times this quantile of the same
+        nearest-neighbour distances (per kind, like the threshold; never below it). After the
+        first pruning, the coverage pass (see :func:`kinesics.graph.build_graph`) matches the
+        places the pruned graph misses or plays only in long clips with their nearest frames in
+        the part it keeps, and adds the transitions below this bound that pass the pop filter:
+        a way into the first frames of every take whose kept part starts late (or that has no
+        part at all, like a take far from the others), a way out of its last frames, and a
+        decision in every stretch longer than ``max_clip_s`` without a node. ``None`` switches
+        the pass off (the graph is then the plain thresholded one, pruned).
+    max_clip_s : float
+        The longest time between decision points (nodes) the coverage pass accepts where it
+        can do better: stretches of a take longer than this without a node get nodes where a
+        transition below the coverage bound exists (``min_clip_s`` still holds). Also the
+        length of the windows at a take's start and end searched first for a way in and out.
     velocity_time_s : float or None
         Time constant ``tau`` weighting velocity differences: a velocity difference ``dv`` counts
         like a pose difference ``tau * dv`` (the drift it causes over ``tau``). Default
@@ -50,7 +65,8 @@ class GraphConfig:
         Per-joint weight overrides by joint name (the defaults are each joint's share of bone
         length that hangs below it, see :func:`kinesics.graph.features.default_joint_weights`).
     max_transitions_per_node : int
-        At most this many outgoing transition edges per node (the lowest-distance ones).
+        At most this many outgoing transition edges per node (the lowest-distance ones), and
+        as many again from the coverage pass.
     pop_quantile : float or None
         A transition is dropped when its blend (with the steps into and out of it) turns a
         joint faster per frame than this quantile of the takes' own per-frame rotation changes,
@@ -72,6 +88,8 @@ class GraphConfig:
     threshold_factor: float = 1.0
     threshold_neighbours: str = "per_kind"
     threshold_sample: int = 1024
+    coverage_quantile: float | None = 0.95
+    max_clip_s: float = 1.0
     velocity_time_s: float | None = None
     position_weight: float = 1.0
     joint_weights: dict[str, float] | None = field(default=None, hash=False)
@@ -88,13 +106,21 @@ class GraphConfig:
             if not ok:
                 raise GraphError(f"GraphConfig.{name} must be a positive number, got {v!r}")
 
-        for name in ("blend_s", "threshold_factor", "position_weight"):
+        for name in ("blend_s", "threshold_factor", "position_weight", "max_clip_s"):
             positive(name)
         for name in ("min_clip_s", "exclude_s"):
             positive(name, allow_zero=True)
         if not 0.0 < float(self.threshold_quantile) <= 1.0:
             raise GraphError("GraphConfig.threshold_quantile must be in (0, 1], got "
                              f"{self.threshold_quantile!r}")
+        if self.coverage_quantile is not None and not (
+                float(self.threshold_quantile) <= float(self.coverage_quantile) <= 1.0):
+            raise GraphError("GraphConfig.coverage_quantile must be in [threshold_quantile, 1] "
+                             f"or None, got {self.coverage_quantile!r} (threshold_quantile "
+                             f"{self.threshold_quantile!r})")
+        if not float(self.max_clip_s) >= float(self.min_clip_s):
+            raise GraphError(f"GraphConfig.max_clip_s must be >= min_clip_s "
+                             f"({self.min_clip_s!r}), got {self.max_clip_s!r}")
         if self.pop_quantile is not None and not 0.0 < float(self.pop_quantile) <= 1.0:
             raise GraphError(f"GraphConfig.pop_quantile must be in (0, 1] or None, got "
                              f"{self.pop_quantile!r}")

@@ -210,7 +210,8 @@ def all_minima(features: FrameFeatures, threshold: float, block_size: int,
 
 
 def nearest_neighbours(features: FrameFeatures, frames: np.ndarray, block_size: int = 4096,
-                       where: str = "any") -> tuple[np.ndarray, np.ndarray]:
+                       where: str = "any", among: np.ndarray | None = None,
+                       ) -> tuple[np.ndarray, np.ndarray]:
     """Each frame's most similar frame outside its exclusion window, by the screen.
 
     Parameters
@@ -223,6 +224,8 @@ def nearest_neighbours(features: FrameFeatures, frames: np.ndarray, block_size: 
     where : str
         ``"any"``: anywhere outside the frame's exclusion window; ``"same"``: only in the
         frame's own take (outside the window); ``"other"``: only in other takes.
+    among : ndarray of bool, shape (F,), optional
+        Only frames where this is true can be neighbours (default: every frame).
 
     Returns
     -------
@@ -231,55 +234,87 @@ def nearest_neighbours(features: FrameFeatures, frames: np.ndarray, block_size: 
     distance : ndarray, shape (n,)
         The exact distance ``D`` to it (``inf`` when none).
     """
-    return nearest_neighbours_by_kind(features, frames, block_size, (where,))[where]
+    return nearest_neighbours_by_kind(features, frames, block_size, (where,), among)[where]
 
 
 def nearest_neighbours_by_kind(features: FrameFeatures, frames: np.ndarray, block_size: int,
                                kinds: tuple[str, ...] = ("same", "other", "any"),
+                               among: np.ndarray | None = None,
                                ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """:func:`nearest_neighbours` for several ``where`` kinds from one pass over the columns."""
+    """:func:`nearest_neighbours` for several ``where`` kinds from one pass over the columns.
+
+    The columns are taken in blocks of ``block_size`` frames (only the admissible ones, with
+    ``among``), the query frames in chunks of at most ``block_size // 4``; within a block, each
+    take's columns are reduced once for every query (the exclusion window is masked on the
+    queries of that take only), so the cost is about that of the matrix products.
+    """
     frames = np.asarray(frames, dtype=np.int64)
     F = features.n_frames
     n = frames.shape[0]
     for kind in kinds:
         if kind not in ("any", "same", "other"):
             raise ValueError(f"unknown neighbour kind {kind!r}")
-    best = {kd: np.full(n, np.inf) for kd in kinds}
-    arg = {kd: np.full(n, -1, dtype=np.int64) for kd in kinds}
-    L = features.left[frames]
-    ftake = features.take[frames]
+    if among is not None:
+        among = np.asarray(among, dtype=bool)
+        if among.shape != (F,):
+            raise ValueError(f"among must have shape ({F},), got {among.shape}")
+    want_same = "same" in kinds or "any" in kinds
+    want_other = "other" in kinds or "any" in kinds
+    best = {kd: np.full(n, np.inf) for kd in ("same", "other")}
+    arg = {kd: np.full(n, -1, dtype=np.int64) for kd in ("same", "other")}
     offs = features.take_offsets
     excl = features.exclude_frames
-    rows_all = np.arange(n)
+    row_chunk = max(1, block_size // 4)
+    chunks = [(slice(r0, min(r0 + row_chunk, n)), features.left[frames[r0:r0 + row_chunk]])
+              for r0 in range(0, n, row_chunk)]
+    qtake = features.take[frames]
 
-    def update(kd: str, S: np.ndarray, c0: int) -> None:
-        j = np.argmin(S, axis=1)
-        v = S[rows_all, j]
-        better = v < best[kd]
-        best[kd][better] = v[better]
-        arg[kd][better] = j[better] + c0
+    def keep_best(kd: str, rows: np.ndarray, v: np.ndarray, j: np.ndarray) -> None:
+        better = v < best[kd][rows]
+        best[kd][rows[better]] = v[better]
+        arg[kd][rows[better]] = j[better]
 
     for c0 in range(0, F, block_size):
         c1 = min(c0 + block_size, F)
-        S = L @ np.ascontiguousarray(features.right[c0:c1].T)
-        cols = np.arange(c0, c1)
-        # Rows whose own take overlaps these columns: their same-take part, window masked.
-        own = np.zeros(S.shape, dtype=bool)
-        for t in np.unique(ftake):
-            t0, t1 = max(offs[t], c0), min(offs[t + 1], c1)
-            if t1 > t0:
-                own[np.flatnonzero(ftake == t), t0 - c0:t1 - c0] = True
-        win = own & (np.abs(frames[:, None] - cols[None, :]) < excl)
-        if "other" in kinds:
-            update("other", np.where(own, np.inf, S), c0)
-        if "same" in kinds:
-            update("same", np.where(own & ~win, S, np.inf), c0)
-        if "any" in kinds:
-            update("any", np.where(win, np.inf, S), c0)
-    out = {}
+        if among is None:
+            cols = np.arange(c0, c1)
+            RT = np.ascontiguousarray(features.right[c0:c1].T)
+        else:
+            cols = c0 + np.flatnonzero(among[c0:c1])
+            if cols.shape[0] == 0:
+                continue
+            RT = np.ascontiguousarray(features.right[cols].T)
+        t_lo = int(np.searchsorted(offs, cols[0], side="right")) - 1
+        t_hi = int(np.searchsorted(offs, cols[-1], side="right")) - 1
+        segments = [(t, int(np.searchsorted(cols, offs[t])),
+                     int(np.searchsorted(cols, offs[t + 1]))) for t in range(t_lo, t_hi + 1)]
+        for out, L in chunks:
+            S = L @ RT
+            rows = np.arange(out.start, out.stop)
+            for t, u0, u1 in segments:
+                if u1 <= u0:
+                    continue
+                seg = S[:, u0:u1]
+                own = qtake[out] == t
+                if want_other and not own.all():
+                    j = np.argmin(seg, axis=1)
+                    v = seg[np.arange(seg.shape[0]), j]
+                    keep_best("other", rows[~own], v[~own], cols[u0 + j[~own]])
+                if want_same and own.any():
+                    sub = seg[own]  # a copy: the window is masked on it only
+                    sub[np.abs(frames[out][own][:, None] - cols[None, u0:u1]) < excl] = np.inf
+                    j = np.argmin(sub, axis=1)
+                    v = sub[np.arange(sub.shape[0]), j]
+                    ok = np.isfinite(v)
+                    keep_best("same", rows[own][ok], v[ok], cols[u0 + j[ok]])
+    if "any" in kinds:
+        use_other = best["other"] < best["same"]
+        best["any"] = np.where(use_other, best["other"], best["same"])
+        arg["any"] = np.where(use_other, arg["other"], arg["same"])
+    result = {}
     for kd in kinds:
         dist = np.full(n, np.inf)
         ok = arg[kd] >= 0
         dist[ok] = exact_distance(features, frames[ok], arg[kd][ok])
-        out[kd] = (arg[kd], dist)
-    return out
+        result[kd] = (arg[kd], dist)
+    return result
