@@ -1,5 +1,5 @@
-"""The listener bars (issue 5) on real data: scripted listeners layered on real idle motion and
-driven by held-out real speech; value vs greedy vs random, and which step limits the bars.
+"""Responsiveness on real speech: scripted listeners layered on real idle motion, driven by
+held-out real voices; value vs greedy vs random (and the paper), with the ceiling of each step.
 
 Captures (built under ``--out``, default a temporary folder):
 
@@ -11,22 +11,23 @@ Captures (built under ``--out``, default a temporary folder):
   arousal -- anger, joy, fear -- alternating with low arousal -- boredom, sadness, neutral --
   in groups of three, ~60 s each), ``ravdess`` (RAVDESS actor 01, the same alternation,
   ~60 s);
-- rules: the built-in scenarios' listeners (``interest``: posture by pitch variance,
-  ``exercise``: by loudness, ``anger``: by mean pitch; nods after a pitch fall + pause).
-  ``NAME:slow`` is the same listener on a longer time scale (posture feature smoothed over
-  3 s, every posture held at least 3 s): on real speech the built-in rules change posture
-  14-37 times a minute, faster than the motion graph can follow.
+- listeners (:func:`listeners`): five realistic scripted listeners that hold a posture >= 2 s
+  and react 0.3-0.6 s after the voice, each following another feature (loudness, pitch
+  variability, mean pitch, talkativeness, loudness variability) on its own time scale, with
+  its own thresholds and nod rule; and ``fast``, a stress case that switches whenever the 1 s
+  feature crosses a threshold.
 
-Each capture is evaluated leave-one-take-out (7 folds: every take's speech -- file, speaker or
-corpus -- is unseen in training), with 3 controller seeds per policy, and diagnosed
-(:mod:`kinesics.evaluation.diagnose`). Usage::
+Each capture is evaluated leave-one-take-out (7 folds: every take's voice -- file, speaker or
+corpus -- is unseen in training), with 3 controller seeds per policy, diagnosed per fold
+(:mod:`kinesics.evaluation.diagnose`: feature ceiling, retention, ...), and built with
+``--capture-seeds`` seeds (other base-motion cuts and realisations). Usage::
 
-    .venv/bin/python benchmarks/bench_listener.py [--scenarios interest exercise anger]
-        [--out DIR] [--seeds 3] [--folds 7] [--no-diagnose] [--json FILE]
+    .venv/bin/python benchmarks/bench_listener.py [--listeners loud lively ...] [--paper]
+        [--out DIR] [--seeds 3] [--capture-seeds 2] [--folds 7] [--json FILE]
 
-Bars: ``value`` >= 0.8 share of time in the right posture and nod F1 >= 0.5, ``random`` near
-chance, naturalness of ``value`` within 20% of the real motion's. Skips (exit 0, message) when
-the shared data is absent.
+Bars (realistic listeners, default settings): posture balanced accuracy of ``value`` >= 0.85
+and >= random + 0.30, retention >= 0.9, median lag <= 1.0 s, nod F1 >= 0.6 (the random-timing
+baseline beside it). Skips (exit 0, message) when the shared data is absent.
 """
 
 from __future__ import annotations
@@ -112,53 +113,102 @@ def base_motions(person: str):
     return [read_bvh(f) for f in files], [f.name for f in files]
 
 
-def _rule(name: str):
-    """A built-in scenario's rule and its feature settings.
+def listeners():
+    """The scripted listeners of the benchmark, by name: ``(rule, prosody config or None)``.
 
-    ``NAME:slow``: posture feature smoothed over 3 s, each posture held >= 3 s.
-    ``NAME:long``: the posture follows the feature over a 3 s window (``ProsodyConfig``
-    ``long_window_s=3``, column ``..._long``), unsmoothed, each posture held >= 2 s; the capture
-    carries the 3 s-window features too, so the model can see what the listener follows.
+    Realistic listeners hold a posture >= 2 s and react 0.3-0.6 s after the voice; they differ
+    in the feature they follow, its time scale (the rule's causal smoothing), the delay, the
+    hysteresis and thresholds, the posture directions, and how they nod (fall size, pause,
+    delay, refractory time). ``fast`` is a stress case that changes posture whenever the 1 s
+    feature crosses a threshold (dwell 1 s, no smoothing): it measures the graph's reach time
+    more than responsiveness.
     """
-    import dataclasses
+    from kinesics.synth.rules import NodRule, PostureRule, ResponseRule
 
-    from kinesics.audio import ProsodyConfig
-    from kinesics.synth import scenario_rule
+    def posture(feature, smooth_s, delay_s, dwell_s, log=False, split="two_means",
+                high_state=1, low_state=-1, hysteresis=0.1, gaps=(0.4, 0.6), q=(0.35, 0.65)):
+        return PostureRule(feature=feature, log=log, smooth_s=smooth_s, delay_s=delay_s,
+                           min_dwell_s=dwell_s, split=split, high_state=high_state,
+                           low_state=low_state, hysteresis=hysteresis, gap_low=gaps[0],
+                           gap_high=gaps[1], low_quantile=q[0], high_quantile=q[1],
+                           min_voiced_share=0.2)
 
-    base, _, variant = name.partition(":")
-    rule = scenario_rule(base)
-    config = None
-    if variant == "slow":
-        rule = dataclasses.replace(rule, name=f"{base}_slow", posture=dataclasses.replace(
-            rule.posture, smooth_s=3.0, min_dwell_s=3.0))
-    elif variant == "long":
-        config = ProsodyConfig(long_window_s=3.0)
-        rule = dataclasses.replace(rule, name=f"{base}_long", posture=dataclasses.replace(
-            rule.posture, feature=rule.posture.feature + "_long", smooth_s=0.0,
-            min_dwell_s=2.0))
-    elif variant:
-        raise SystemExit(f"unknown rule variant {variant!r} (known: slow, long)")
-    return rule, config
+    return {
+        "loud": ResponseRule("loud", posture("intensity_mean", 4.0, 0.4, 2.0, gaps=(0.3, 0.7),
+                                             hysteresis=0.2),
+                             NodRule(fall_st=2.0, min_pause_s=0.2, delay_s=0.5,
+                                     refractory_s=2.0)),
+        "lively": ResponseRule("lively", posture("pitch_var", 5.0, 0.5, 2.5, log=True,
+                                                 split="quantile", q=(0.3, 0.7),
+                                                 hysteresis=0.2),
+                               NodRule(fall_st=2.5, min_pause_s=0.25, delay_s=0.6,
+                                       refractory_s=2.5)),
+        "high_voice": ResponseRule("high_voice", posture("pitch_mean", 4.0, 0.3, 2.0,
+                                                         split="quantile", high_state=-1,
+                                                         low_state=1, hysteresis=0.2),
+                                   NodRule(fall_st=1.5, min_pause_s=0.2, delay_s=0.4,
+                                           refractory_s=1.5)),
+        "talkative": ResponseRule("talkative", posture("voiced_share", 6.0, 0.6, 2.0,
+                                                       split="quantile", q=(0.3, 0.7),
+                                                       hysteresis=0.2),
+                                  NodRule(fall_st=3.0, min_pause_s=0.3, delay_s=0.7,
+                                          refractory_s=3.0)),
+        "varied_loudness": ResponseRule("varied_loudness",
+                                        posture("intensity_var", 4.0, 0.45, 2.5, log=True,
+                                                gaps=(0.3, 0.7), hysteresis=0.2),
+                                        NodRule(fall_st=2.0, min_pause_s=0.15, delay_s=0.35,
+                                                refractory_s=2.0)),
+        "fast": ResponseRule("fast", posture("pitch_var", 0.0, 0.3, 1.0, log=True),
+                             NodRule(fall_st=2.0, min_pause_s=0.2, delay_s=0.6,
+                                     refractory_s=2.5)),
+    }
 
 
-def _row(rep, row, key):
-    return rep["figures"][row][key]["mean"]
+def answer_stats(capture_dir) -> str:
+    """How the scripted answer moves: posture changes per minute, median state duration, and
+    the share of states that last only the rule's dwell (a listener held by its timer rather
+    than by the voice)."""
+    from kinesics.synth import load_answer
+
+    durs, n, total, dwell = [], 0, 0.0, None
+    for f in sorted(Path(capture_dir).glob("*.answer.json")):
+        sched, meta = load_answer(f)
+        p = np.asarray(sched.posture)
+        ch = np.flatnonzero(np.diff(p)) + 1
+        durs += list(np.diff(np.r_[0, ch, len(p)]) / sched.fps)
+        n += len(ch)
+        total += len(p) / sched.fps
+        dwell = (meta["rule"].get("posture") or {}).get("min_dwell_s")
+    d = np.array(durs)
+    at_dwell = float(np.mean(d < (dwell or 0) + 0.5)) if len(d) else float("nan")
+    return (f"{n / total * 60:.1f} posture changes/min, median state {np.median(d):.1f} s, "
+            f"{at_dwell:.0%} of states held only the dwell")
+
+
+REALISTIC = ("loud", "lively", "high_voice", "talkative", "varied_loudness")
+
+
+def _mean(rep, row, key):
+    v = rep["figures"].get(row, {}).get(key, {}).get("mean")
+    return float("nan") if v is None else float(v)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scenarios", nargs="+", default=["interest", "exercise", "anger"])
+    ap.add_argument("--listeners", nargs="+", default=list(REALISTIC) + ["fast"])
     ap.add_argument("--out", default=None, help="folder for the captures and reports")
     ap.add_argument("--person", default="007", help="ReActIdle person id of the base motion")
-    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--seeds", type=int, default=3, help="controller seeds per policy")
+    ap.add_argument("--capture-seeds", type=int, default=2,
+                    help="captures per listener (other base-motion cuts and realisations)")
     ap.add_argument("--folds", type=int, default=None, help="default: leave one take out")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--no-diagnose", action="store_true")
+    ap.add_argument("--paper", action="store_true", help="also evaluate the paper's settings")
     ap.add_argument("--json", default=None, help="write every figure to this file")
     args = ap.parse_args(argv)
 
     from kinesics.evaluation import evaluate_capture, write_report
-    from kinesics.evaluation.diagnose import diagnose_capture
+    from kinesics.evaluation.diagnose import format_diagnosis
+    from kinesics.model import TrainSettings
     from kinesics.synth import build_capture
 
     speech = speech_takes()
@@ -170,49 +220,51 @@ def main(argv=None) -> int:
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench_listener."))
     out.mkdir(parents=True, exist_ok=True)
     folds = args.folds if args.folds else len(speech)
+    rules = listeners()
     print(f"base motion: {', '.join(base_names)}; speech takes: "
           f"{', '.join(f'{n} ({a.duration_s:.0f} s)' for n, a in speech)}; {folds} folds; "
-          f"files in {out}", flush=True)
-    results = {}
-    for sc in args.scenarios:
-        t0 = time.perf_counter()
-        rule, config = _rule(sc)
-        cap = build_capture(out / sc.replace(":", "_"), speech, rule=rule, base_motion=base,
-                            fps=30.0, seed=args.seed, config=config, overwrite=True)
-        t_build = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        rep = evaluate_capture(cap, folds=folds, seed=args.seed, n_seeds=args.seeds,
-                               progress=lambda m: print(m, file=sys.stderr, flush=True))
-        write_report(rep, out / f"{sc.replace(':', '_')}_report")
-        t_eval = time.perf_counter() - t0
-        diag = None
-        if not args.no_diagnose:
-            diag = diagnose_capture(cap, folds=folds, seed=args.seed, n_seeds=args.seeds)
-        results[sc] = {"report": rep, "diagnosis": diag, "build_s": t_build, "eval_s": t_eval}
-        print(f"\n== {sc}: build {t_build:.0f} s, evaluate {t_eval:.0f} s; features per fold: "
-              + "; ".join(",".join(x["name"] for x in f["model"]["features"])
-                          for f in rep["folds"]), flush=True)
-        _print_scenario(rep, diag)
+          f"{args.capture_seeds} captures per listener; files in {out}", flush=True)
+    results: dict[str, list] = {}
+    variants = [("default", None)] + ([("paper", TrainSettings.paper())] if args.paper else [])
+    for name in args.listeners:
+        if name not in rules:
+            raise SystemExit(f"unknown listener {name!r}; known: {', '.join(rules)}")
+        for cs in range(args.capture_seeds):
+            t0 = time.perf_counter()
+            cap = build_capture(out / f"{name}_{cs}", speech, rule=rules[name],
+                                base_motion=base, fps=30.0, seed=cs, overwrite=True)
+            print(f"{name} (capture seed {cs}): {answer_stats(cap)}", flush=True)
+            for variant, settings in variants:
+                rep = evaluate_capture(cap, folds=folds, seed=cs, n_seeds=args.seeds,
+                                       settings=settings, diagnose=variant == "default",
+                                       progress=lambda m: print(m, file=sys.stderr, flush=True))
+                write_report(rep, out / f"{name}_{cs}_{variant}_report")
+                results.setdefault(f"{name}|{variant}", []).append(rep)
+                print(f"\n== {name} (capture seed {cs}, {variant}): "
+                      f"{time.perf_counter() - t0:.0f} s; features per fold: "
+                      + "; ".join(",".join(x["name"] for x in f["model"]["features"])
+                                  for f in rep["folds"]), flush=True)
+                _print_listener(rep)
+                if "diagnosis" in rep:
+                    print(format_diagnosis(rep["diagnosis"]))
     _print_summary(results)
     if args.json:
         from kinesics.fileio import clean_json
 
         Path(args.json).write_text(json.dumps(clean_json(
-            {sc: {"figures": r["report"]["figures"], "bars": r["report"]["bars"],
-                  "folds": [{k: f[k] for k in ("test", "figures")}
-                            for f in r["report"]["folds"]],
-                  "diagnosis": r["diagnosis"] and r["diagnosis"]["figures"]}
-             for sc, r in results.items()}), indent=1))
+            {key: [{"figures": r["figures"], "bars": r["bars"],
+                    "diagnosis": r.get("diagnosis", {}).get("figures")} for r in reps]
+             for key, reps in results.items()}), indent=1))
     return 0
 
 
 def _f(x, d=2):
-    return "   -" if x is None else f"{x:.{d}f}"
+    return "   -" if x is None or x != x else f"{x:.{d}f}"
 
 
-def _print_scenario(rep, diag) -> None:
-    keys = ("posture_share", "posture_chance", "nod_f1", "lag_s", "speed_w1_rel", "speed_ratio",
-            "jerk_ratio", "transition_ratio", "mi_excess_bits", "code_jsd_bits")
+def _print_listener(rep) -> None:
+    keys = ("posture_bacc", "posture_share", "lag_s", "nod_f1", "nod_f1_chance",
+            "speed_ratio", "jerk_ratio", "transition_ratio")
     print("row     " + "".join(f"{k[:14]:>15}" for k in keys))
     for r in rep["rows"]:
         cells = []
@@ -220,39 +272,42 @@ def _print_scenario(rep, diag) -> None:
             s = rep["figures"][r][k]
             cells.append(f"{_f(s['mean'])}+-{_f(s['std'])}" if s["mean"] is not None else "-")
         print(f"{r:<8}" + "".join(f"{c:>15}" for c in cells))
-    print("per held-out take, posture share value / greedy / random (real):")
-    for f in rep["folds"]:
-        g = f["figures"]
-        print(f"  {', '.join(f['test']):<14} {_f(g['value'].get('posture_share'))} / "
-              f"{_f(g['greedy'].get('posture_share'))} / {_f(g['random'].get('posture_share'))}"
-              f"  ({_f(g['real'].get('posture_share'))})   nod F1 value "
-              f"{_f(g['value'].get('nod_f1'))}")
-    if diag:
-        from kinesics.evaluation.diagnose import format_diagnosis
 
-        print("ceilings (diagnosis, mean over folds):")
-        print(format_diagnosis(diag))
+
+def _spread(values):
+    v = np.array([x for x in values if x == x], dtype=float)
+    if not len(v):
+        return "-"
+    return f"{v.mean():.2f}+-{v.std():.2f}"
 
 
 def _print_summary(results) -> None:
-    print("\n== summary (mean over folds)")
-    print(f"{'scenario':<15}{'policy':<8}{'posture':>9}{'chance':>8}{'nod F1':>8}"
-          f"{'speedW1':>9}{'speed x':>9}{'jerk x':>8}{'pop x':>7}")
-    for sc, r in results.items():
-        rep = r["report"]
-        for p in rep["rows"]:
-            print(f"{sc:<15}{p:<8}{_f(_row(rep, p, 'posture_share')):>9}"
-                  f"{_f(_row(rep, p, 'posture_chance')):>8}{_f(_row(rep, p, 'nod_f1')):>8}"
-                  f"{_f(_row(rep, p, 'speed_w1_rel')):>9}{_f(_row(rep, p, 'speed_ratio')):>9}"
-                  f"{_f(_row(rep, p, 'jerk_ratio')):>8}"
-                  f"{_f(_row(rep, p, 'transition_ratio')):>7}")
-    print("bars: value posture >= 0.8, nod F1 >= 0.5, mean speed and jerk within 20% of real, "
-          "speed W1 <= 1.2 x real floor, pop x <= 1.2; random near its chance")
-    for sc, r in results.items():
-        b = r["report"]["bars"]
-        print(f"  {sc:<15} " + ", ".join(f"{k.split(' ', 1)[1]}: "
-                                        f"{'pass' if v['pass'] else 'FAIL'}"
-                                        for k, v in b.items()))
+    """One row per listener and settings: mean +- std over captures (each a mean over
+    leave-one-voice-out folds and controller seeds)."""
+    print("\n== summary: balanced accuracy of the posture (mean +- std over captures)")
+    head = (f"{'listener':<16}{'settings':<9}{'value':>11}{'greedy':>11}{'random':>11}"
+            f"{'ceiling':>11}{'all feat.':>11}{'retention':>11}{'lag s':>11}{'nod F1':>11}"
+            f"{'nod rnd':>11}")
+    print(head)
+    for key, reps in results.items():
+        name, variant = key.split("|")
+        d = [r.get("diagnosis", {}).get("figures", {}) for r in reps]
+
+        def dg(k, d=d):
+            return [(x.get(k) or {}).get("mean") for x in d]
+
+        print(f"{name:<16}{variant:<9}"
+              f"{_spread([_mean(r, 'value', 'posture_bacc') for r in reps]):>11}"
+              f"{_spread([_mean(r, 'greedy', 'posture_bacc') for r in reps]):>11}"
+              f"{_spread([_mean(r, 'random', 'posture_bacc') for r in reps]):>11}"
+              f"{_spread([x for x in dg('feature_ceiling') if x is not None]):>11}"
+              f"{_spread([x for x in dg('all_features_ceiling') if x is not None]):>11}"
+              f"{_spread([x for x in dg('retention') if x is not None]):>11}"
+              f"{_spread([_mean(r, 'value', 'lag_s') for r in reps]):>11}"
+              f"{_spread([_mean(r, 'value', 'nod_f1') for r in reps]):>11}"
+              f"{_spread([_mean(r, 'value', 'nod_f1_chance') for r in reps]):>11}")
+    print("bars (realistic listeners, default settings): value >= 0.85 and >= random + 0.30; "
+          "retention >= 0.9; lag <= 1.0 s; nod F1 >= 0.6")
 
 
 if __name__ == "__main__":

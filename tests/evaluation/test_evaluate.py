@@ -111,21 +111,44 @@ def test_cli_errors(capture, tmp_path, capsys):
 
 
 def test_diagnosis_ceilings_and_cli(capture, tmp_path, capsys):
-    from kinesics.evaluation.diagnose import diagnose_capture
-
-    d = diagnose_capture(capture, n_seeds=1, settings=SETTINGS)
+    rep = evaluate_capture(capture, seed=0, n_seeds=1, settings=SETTINGS,
+                           policies=("value", "random"), diagnose=True)
+    d = rep["diagnosis"]
     f = d["figures"]
-    for name in ("combo_oracle", "rule_dim_oracle", "state_value_share", "state_argmax_share",
-                 "state_lead_argmax_share", "value_share", "value_argmax_share",
-                 "nod_oracle_f1", "graph_reach_median_s"):
+    for name in ("feature_ceiling", "all_features_ceiling", "retention", "value_bacc",
+                 "state_value_bacc", "state_argmax_bacc", "graph_reach_median_s",
+                 "feature_lag_s", "nod_cue_excess_bits"):
         assert f[name]["n"] == 3, name
-    for name in ("combo_oracle", "state_argmax_share", "value_share", "nod_oracle_f1"):
-        assert 0.0 <= f[name]["min"] <= f[name]["max"] <= 1.0
-    assert d["rule_dim"] == "pitch_var"
+    for name in ("feature_ceiling", "all_features_ceiling", "state_argmax_bacc", "value_bacc"):
+        assert 1 / 3 - 1e-9 <= f[name]["min"] <= f[name]["max"] <= 1.0, name
+    assert 0.0 <= f["feature_lag_s"]["min"] <= f["feature_lag_s"]["max"] <= 1.0
+    # retention is the value policy over the feature ceiling, fold by fold
+    for fold in d["folds"]:
+        g = fold["figures"]
+        assert g["retention"] == pytest.approx(g["value_bacc"] / g["feature_ceiling"])
+    assert f["value_bacc"]["mean"] == pytest.approx(rep["figures"]["value"]["posture_bacc"]
+                                                    ["mean"])
     # synthetic styles: the current feature combination tells the posture well
-    assert f["combo_oracle"]["mean"] > 0.7
+    assert f["feature_ceiling"]["mean"] > 1 / 3 + 0.2
     rc = main(["evaluate", str(capture), "--out", str(tmp_path / "r"), "--folds", "2",
                "--seeds", "1", "--policies", "value", "--diagnose"])
     assert rc == 0
-    assert "combo_oracle" in capsys.readouterr().out
+    assert "feature_ceiling" in capsys.readouterr().out
     assert "Ceilings per step" in (tmp_path / "r" / "report.html").read_text()
+
+
+def test_bacc_map_and_lag_by_hand():
+    """The balanced-accuracy map picks, per key, the state whose frames it covers the largest
+    share of (not the majority), and lagged() delays inside each take."""
+    import numpy as np
+
+    from kinesics.evaluation.diagnose import bacc_map, lagged
+
+    # key 0: 8 frames of state 0 and 2 of state 1 -- but state 1 has only 2 frames in all,
+    # so key 0 covers all of state 1: balanced accuracy prefers 1 for key 0
+    keys = np.array([0] * 10 + [1] * 30)
+    states = np.array([0] * 8 + [1] * 2 + [0] * 30)
+    np.testing.assert_array_equal(bacc_map(keys, states, 3), [1, 0, 0])
+    x = np.arange(10)
+    np.testing.assert_array_equal(lagged(x, 2, [4, 6]), [0, 0, 0, 1, 4, 4, 4, 5, 6, 7])
+    np.testing.assert_array_equal(lagged(x, 0, [10]), x)

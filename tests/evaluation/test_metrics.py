@@ -194,11 +194,19 @@ def test_state_reach_on_a_hand_made_graph():
     assert r["unreachable_share"] == 0.0
 
 
-def test_majority_map_and_ahead():
-    from kinesics.evaluation.diagnose import _ahead, _majority_map
-
-    keys = np.array([0, 0, 0, 1, 1, 1])
-    states = np.array([1, 1, -1, -1, -1, 0])
-    assert _majority_map(keys, states, 3).tolist() == [1, -1, -1]  # key 2 unseen: overall
-    assert _ahead(np.array([0, 0, 1, 1, -1]), 2).tolist() == [1, 1, -1, -1, -1]
-    assert _ahead(np.array([3, 4]), 0).tolist() == [3, 4]
+def test_balanced_accuracy_by_hand():
+    """Per-state recall averaged: holding the majority scores 1/states, not its share."""
+    fps = 10.0
+    truth = np.array([0] * 40 + [1] * 10)
+    majority = np.zeros(50, dtype=int)
+    assert M.state_share(majority, truth, fps, settle_s=0.0) == pytest.approx(0.8)
+    assert M.state_balanced_accuracy(majority, truth, fps, settle_s=0.0) == pytest.approx(0.5)
+    half = truth.copy()
+    half[45:] = 0  # half of state 1 right, all of state 0
+    assert M.state_balanced_accuracy(half, truth, fps, settle_s=0.0) == pytest.approx(0.75)
+    # settled frames only: the 1 s after the change at frame 40 is not counted
+    late = np.array([0] * 45 + [1] * 5)
+    assert M.state_balanced_accuracy(late, truth, fps, settle_s=0.5) == pytest.approx(1.0)
+    # pooled over takes: a take holding one state is not a perfect score on its own
+    a, b = (np.zeros(20, int), np.zeros(20, int)), (np.zeros(20, int), np.ones(20, int))
+    assert M.balanced_accuracy_pooled([a, b], fps, settle_s=0.0) == pytest.approx(0.5)

@@ -45,12 +45,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
 
     pols = [x.strip() for x in args.policies.split(",") if x.strip()]
     rep = evaluate_capture(args.capture, folds=args.folds, seed=args.seed, policies=pols,
-                           progress=progress, n_seeds=args.seeds)
-    if args.diagnose:
-        from kinesics.evaluation.diagnose import diagnose_capture
-
-        rep["diagnosis"] = diagnose_capture(args.capture, folds=args.folds, seed=args.seed,
-                                            n_seeds=args.seeds, progress=progress)
+                           progress=progress, n_seeds=args.seeds, diagnose=args.diagnose)
     paths = write_report(rep, args.out)
     progress(f"wrote {paths['json']} and {paths['html']}")
     if args.json:

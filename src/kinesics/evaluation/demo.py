@@ -144,8 +144,11 @@ def run_demo(out: str | os.PathLike, seconds: float = 60.0, seed: int = 0,
 
         rows.append({
             "scenario": name,
+            "posture_bacc": {r: rep["pooled"].get(r, {}).get("posture_bacc")
+                             for r in ("real", *POLICIES)},
             "posture_share": {r: mean(r, "posture_share") for r in ("real", *POLICIES)},
             "posture_chance": {r: mean(r, "posture_chance") for r in POLICIES},
+            "nod_f1_chance": mean("value", "nod_f1_chance"),
             "nod_f1": {r: mean(r, "nod_f1") for r in ("real", *POLICIES)},
             "features": [x["name"] for x in model.summary()["features"]],
             "report": str(d / "report" / "report.html"),
@@ -163,23 +166,26 @@ def run_demo(out: str | os.PathLike, seconds: float = 60.0, seed: int = 0,
 
 
 def format_demo_table(result: dict[str, Any]) -> str:
-    """The demo's table: per scenario, posture share and nod F1 per policy (and real)."""
+    """The demo's table: per scenario, the posture's balanced accuracy and nod F1 per policy
+    (and for the real motion)."""
     def n(x):
         return "   -" if x is None else f"{x:.2f}"
 
-    head = (f"{'scenario':<10} | {'right posture (share of time)':^36} | "
-            f"{'nod F1 (+-0.5 s)':^29}")
-    sub = (f"{'':<10} | {'value':>6} {'greedy':>6} {'random':>6} {'chance':>6} {'real':>6}  | "
-           f"{'value':>6} {'greedy':>6} {'random':>6} {'real':>6}")
+    head = (f"{'scenario':<10} | {'right posture (balanced accuracy)':^29} | "
+            f"{'nod F1 (+-0.5 s)':^36}")
+    sub = (f"{'':<10} | {'value':>6} {'greedy':>6} {'random':>6} {'real':>6}  | "
+           f"{'value':>6} {'greedy':>6} {'random':>6} {'timing':>6} {'real':>6}")
     lines = [head, sub, "-" * len(sub)]
     for r in result["rows"]:
-        ps, nf = r["posture_share"], r["nod_f1"]
-        lines.append(f"{r['scenario']:<10} | {n(ps['value']):>6} {n(ps['greedy']):>6} "
-                     f"{n(ps['random']):>6} {n(r['posture_chance']['random']):>6} "
-                     f"{n(ps['real']):>6}  | {n(nf['value']):>6} {n(nf['greedy']):>6} "
-                     f"{n(nf['random']):>6} {n(nf['real']):>6}")
+        pb, nf = r["posture_bacc"], r["nod_f1"]
+        lines.append(f"{r['scenario']:<10} | {n(pb['value']):>6} {n(pb['greedy']):>6} "
+                     f"{n(pb['random']):>6} {n(pb['real']):>6}  | {n(nf['value']):>6} "
+                     f"{n(nf['greedy']):>6} {n(nf['random']):>6} {n(r['nod_f1_chance']):>6} "
+                     f"{n(nf['real']):>6}")
     lines.append(f"({result['n_test']} new-speech takes x {result['take_seconds']:g} s per "
-                 f"scenario, {result['n_seeds']} seeds per policy; chance = random's states "
-                 f"shuffled in time; real = the scripted answer realised as motion; "
-                 f"{result['seconds']:.0f} s in all; files in {result['out']})")
+                 f"scenario, {result['n_seeds']} seeds per policy; balanced accuracy = mean "
+                 f"per-posture recall over all held-out frames (1/3: ignoring the voice); "
+                 f"timing = random nod times at the value policy's nod rate; real = the "
+                 f"scripted answer realised as motion; {result['seconds']:.0f} s in all; files "
+                 f"in {result['out']})")
     return "\n".join(lines)

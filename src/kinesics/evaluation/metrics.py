@@ -192,6 +192,49 @@ def state_share(measured: np.ndarray, truth: np.ndarray, fps: float,
     return float(np.mean(m[ok] == t[ok]))
 
 
+def state_balanced_accuracy(measured: np.ndarray, truth: np.ndarray, fps: float,
+                            settle_s: float = 1.0) -> float:
+    """Balanced accuracy of measured states: the mean, over the states the truth holds, of the
+    share of that state's frames the measurement gets right (per-state recall).
+
+    Unlike :func:`state_share`, a motion that holds the majority state scores ``1 / K`` (K
+    states in the truth), not the majority's share of time. Frames within ``settle_s``
+    seconds after a change of ``truth`` are not counted.
+
+    Parameters
+    ----------
+    measured, truth : ndarray of int, shape (T,)
+    fps : float
+    settle_s : float
+    """
+    m, t = _pair(measured, truth)
+    ok = settled_mask(t, fps, settle_s)
+    if not np.any(ok):
+        raise KinesicsError("no settled frames to compare (the take is shorter than settle_s)")
+    m, t = m[ok], t[ok]
+    states = np.unique(t)
+    return float(np.mean([np.mean(m[t == s] == s) for s in states]))
+
+
+def balanced_accuracy_pooled(pairs: Sequence[tuple[np.ndarray, np.ndarray]], fps: float,
+                             settle_s: float = 1.0) -> float:
+    """:func:`state_balanced_accuracy` over several takes at once: the per-state recalls are
+    pooled over all settled frames of all ``(measured, truth)`` pairs, then averaged (so a
+    take that holds one state does not count as a perfect score for that take)."""
+    hits: dict[int, float] = {}
+    totals: dict[int, float] = {}
+    for measured, truth in pairs:
+        m, t = _pair(measured, truth)
+        ok = settled_mask(t, fps, settle_s)
+        for s in np.unique(t[ok]):
+            sel = ok & (t == s)
+            hits[int(s)] = hits.get(int(s), 0.0) + float(np.sum(m[sel] == s))
+            totals[int(s)] = totals.get(int(s), 0.0) + float(np.sum(sel))
+    if not totals:
+        raise KinesicsError("no settled frames to compare")
+    return float(np.mean([hits[s] / totals[s] for s in totals]))
+
+
 def state_chance(measured: np.ndarray, truth: np.ndarray, fps: float,
                  settle_s: float = 1.0) -> dict[str, float]:
     """Chance levels of :func:`state_share` on the same frames.

@@ -23,7 +23,8 @@ from kinesics.fileio import atomic_write, clean_json
 __all__ = ["KEY_FIGURES", "format_table", "write_report"]
 
 #: Figures of the compact table and the comparison plot, in order.
-KEY_FIGURES = ("posture_share", "posture_chance", "nod_f1", "style_lag_s", "mi_excess_bits",
+KEY_FIGURES = ("posture_bacc", "posture_share", "posture_chance", "nod_f1", "lag_s",
+               "style_lag_s", "mi_excess_bits",
                "code_jsd_bits", "speed_w1_rel", "jerk_ratio", "transition_ratio")
 
 _COLOURS = {"real": "#555555", "value": "#1f77b4", "greedy": "#ff7f0e", "random": "#2ca02c"}

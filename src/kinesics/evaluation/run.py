@@ -44,6 +44,9 @@ FIGURES: dict[str, tuple[str, str]] = {
     "mi_excess_bits": ("responsiveness", "MI minus its chance mean, bits"),
     "code_jsd_bits": ("responsiveness", "frequency-weighted Jensen-Shannon divergence of "
                       "p(code | features) from the held-out real motion's, bits (0 best)"),
+    "posture_bacc": ("responsiveness", "balanced accuracy of the posture (mean per-state recall "
+                     "over settled frames, pooled over takes); 1 / states for a motion that "
+                     "ignores the voice"),
     "posture_share": ("responsiveness", "share of settled frames in the answer's posture state"),
     "posture_chance": ("responsiveness", "share expected from this motion's state frequencies "
                        "alone (states shuffled in time)"),
@@ -52,6 +55,8 @@ FIGURES: dict[str, tuple[str, str]] = {
     "nod_recall": ("responsiveness", "answer nods matched within 0.5 s"),
     "nod_f1": ("responsiveness", "F1 of nod timing within 0.5 s"),
     "nod_rate_per_min": ("responsiveness", "detected nods per minute"),
+    "nod_f1_chance": ("responsiveness", "nod F1 of random timing with the same number of nods "
+                      "(uniform onsets, mean of 20 draws): the random-timing baseline"),
     "lag_s": ("responsiveness", "median time from a change of the answer's posture to the "
               "motion first reaching the new state, s"),
     "lag_reached": ("responsiveness", "share of answer posture changes reached before the next"),
@@ -141,7 +146,7 @@ def _motion_figures(motion, combos, codes, real_codes, n_codes, answer, th, fps,
     """Figures of one motion (generated or real) on one held-out take."""
     from kinesics.evaluation.measure import classify_posture, detect_nods, posture_signal
 
-    f: dict[str, Any] = {}
+    f: dict[str, Any] = {"_fps": float(fps)}
     mi = M.mi_with_chance(combos, codes, seed=seed)
     f["mi_bits"], f["mi_chance_bits"] = mi["mi_bits"], mi["chance_mean_bits"]
     f["mi_excess_bits"] = mi["excess_bits"]
@@ -153,10 +158,14 @@ def _motion_figures(motion, combos, codes, real_codes, n_codes, answer, th, fps,
         sig = posture_signal(motion)
         states = classify_posture(sig, th)
         f["posture_share"] = M.state_share(states, sched.posture, fps)
+        f["posture_bacc"] = M.state_balanced_accuracy(states, sched.posture, fps)
+        f["_posture"] = (states, np.asarray(sched.posture))
         ch = M.state_chance(states, sched.posture, fps)
         f["posture_chance"], f["posture_constant"] = ch["independent"], ch["constant"]
         nods = detect_nods(motion)
         f["_nods"] = (nods, np.asarray(sched.nods, dtype=float))
+        f["nod_f1_chance"] = _random_timing_f1(len(nods), np.asarray(sched.nods, dtype=float),
+                                               motion.duration_s, seed)
         f["nod_rate_per_min"] = len(nods) / minutes if minutes > 0 else _nan()
         fr, st = M.change_points(sched.posture)
         lag = M.response_lags(states, fr, st, fps)
@@ -192,6 +201,9 @@ def _pool(items: list[dict[str, Any]]) -> dict[str, float]:
     for k in keys:
         vals = np.array([it.get(k, np.nan) for it in items], dtype=float)
         out[k] = float(np.nanmean(vals)) if np.any(np.isfinite(vals)) else _nan()
+    posture = [it["_posture"] for it in items if "_posture" in it]
+    if posture:  # per-state recalls pooled over the takes, then averaged
+        out["posture_bacc"] = M.balanced_accuracy_pooled(posture, _fps_of(items))
     nods = [it["_nods"] for it in items if "_nods" in it]
     if nods:
         n_det = n_true = n_match = 0.0
@@ -207,6 +219,21 @@ def _pool(items: list[dict[str, Any]]) -> dict[str, float]:
     return out
 
 
+def _random_timing_f1(n: int, truth: np.ndarray, duration_s: float, seed: int,
+                      draws: int = 20) -> float:
+    """Mean nod F1 of ``n`` uniformly random onsets against ``truth`` over ``draws`` draws."""
+    rng = np.random.default_rng([int(seed), 77])
+    return float(np.mean([_score_nods(np.sort(rng.uniform(0, duration_s, n)), truth)["f1"]
+                          for _ in range(draws)]))
+
+
+def _fps_of(items: list[dict[str, Any]]) -> float:
+    fps = {it["_fps"] for it in items if "_fps" in it}
+    if len(fps) != 1:
+        raise KinesicsError(f"internal: pooled figures of takes at different rates {fps}")
+    return fps.pop()
+
+
 def _score_nods(detected, truth):
     from kinesics.evaluation.measure import score_nods
 
@@ -216,8 +243,9 @@ def _score_nods(detected, truth):
 # ----------------------------------------------------------------------------- one fold
 def _evaluate_fold(model, train_takes, test_takes, answers: dict, policies: Sequence[str],
                    n_seeds: int, seed: int, progress: Callable[[str], None],
-                   example: dict | None = None) -> dict[str, Any]:
-    """Figures of every policy and of the real motion on the held-out takes of one fold."""
+                   example: dict | None = None, diagnose: bool = False) -> dict[str, Any]:
+    """Figures of every policy and of the real motion on the held-out takes of one fold (and
+    with ``diagnose`` the ceilings of :func:`kinesics.evaluation.diagnose.fold_diagnosis`)."""
     from kinesics.graph.graph import TRANSITION
     from kinesics.motion import Motion
     from kinesics.runtime import ListenerSession
@@ -276,9 +304,24 @@ def _evaluate_fold(model, train_takes, test_takes, answers: dict, policies: Sequ
             f"{p} {take_rows[p].get('posture_share', math.nan):.2f}"
             for p in ("real", *policies)) + " (posture share)")
     figures = {p: _pool(items) for p, items in per_policy.items()}
-    return {"figures": figures, "takes": per_take,
-            "posture_thresholds": list(th) if th is not None else None,
-            "source_rotation_p999_deg": src_p999}
+    out = {"figures": figures, "takes": per_take,
+           "posture_thresholds": list(th) if th is not None else None,
+           "source_rotation_p999_deg": src_p999}
+    if diagnose:
+        from kinesics.evaluation.diagnose import fold_diagnosis
+
+        missing = [t.name for t in (*train_takes, *test_takes) if t.name not in answers]
+        if missing or th is None:
+            raise CaptureError(f"the diagnosis needs a known answer for every take; missing "
+                               f"for {', '.join(missing)}")
+        vb = figures.get("value", {}).get("posture_bacc")
+        keep: dict = {}
+        out["diagnosis"] = fold_diagnosis(model, runtime, train_takes, test_takes, answers, th,
+                                          vb, n_seeds, seed, keep=keep)
+        out["_diagnosis_pairs"] = keep
+    out["_posture_pairs"] = {p: [it["_posture"] for it in items if "_posture" in it]
+                             for p, items in per_policy.items()}
+    return out
 
 
 def _example(model, take, combos, answer, th, ex_real, ex_pol) -> dict[str, Any]:
@@ -322,7 +365,11 @@ def _aggregate(units: list[dict[str, dict[str, float]]], rows: Sequence[str]) ->
 
 
 def _bars(figures: dict) -> dict[str, Any]:
-    """The issue's bars, checked on the mean over folds.
+    """The bars of responsiveness and naturalness, checked on the mean over folds.
+
+    Responsiveness: posture balanced accuracy of ``value`` >= 0.85 and >= ``random`` + 0.30,
+    median posture lag <= 1.0 s, nod F1 >= 0.6 (the random-timing baseline is the ``random``
+    row's nod F1).
 
     Naturalness "within 20% of the real motion's": the mean angular speed and the jerk within
     20% of the held-out real motion's, the speed-distribution distance at most 1.2 times the
@@ -336,9 +383,13 @@ def _bars(figures: dict) -> dict[str, Any]:
     out: dict[str, Any] = {}
     floor = m("real", "speed_w1_rel")
     w1 = m("value", "speed_w1_rel")
+    vb, rb = m("value", "posture_bacc"), m("random", "posture_bacc")
     checks = [
-        ("value posture_share >= 0.8", m("value", "posture_share"), lambda x: x >= 0.8),
-        ("value nod_f1 >= 0.5", m("value", "nod_f1"), lambda x: x >= 0.5),
+        ("value posture_bacc >= 0.85", vb, lambda x: x >= 0.85),
+        ("value posture_bacc >= random + 0.30", None if vb is None or rb is None else vb - rb,
+         lambda x: x >= 0.30),
+        ("value lag_s <= 1.0", m("value", "lag_s"), lambda x: x <= 1.0),
+        ("value nod_f1 >= 0.6", m("value", "nod_f1"), lambda x: x >= 0.6),
         ("value speed_ratio within 20% of 1", m("value", "speed_ratio"),
          lambda x: abs(x - 1) <= 0.2),
         ("value jerk_ratio within 20% of 1", m("value", "jerk_ratio"),
@@ -347,12 +398,8 @@ def _bars(figures: dict) -> dict[str, Any]:
          None if w1 is None or not floor else w1 / floor, lambda x: x <= 1.2),
         ("value transition_ratio <= 1.2", m("value", "transition_ratio"), lambda x: x <= 1.2),
     ]
-    rs, rc = m("random", "posture_share"), m("random", "posture_chance")
     for name, val, ok in checks:
         out[name] = {"value": val, "pass": None if val is None else bool(ok(val))}
-    out["random posture_share within 0.1 of its chance"] = {
-        "value": rs, "chance": rc,
-        "pass": None if rs is None or rc is None else bool(abs(rs - rc) <= 0.1)}
     return out
 
 
@@ -396,7 +443,7 @@ def _check_policies(policies: Sequence[str]) -> tuple[str, ...]:
 def evaluate_capture(capture_dir, folds: int | None = None, seed: int = 0,
                      policies: Sequence[str] = POLICIES, settings=None,
                      progress: Callable[[str], None] | None = None, n_seeds: int = 3,
-                     capture=None) -> dict[str, Any]:
+                     capture=None, diagnose: bool = False) -> dict[str, Any]:
     """Cross-validate a listener model on a capture: leave takes out, train, generate, compare.
 
     Parameters
@@ -419,6 +466,9 @@ def evaluate_capture(capture_dir, folds: int | None = None, seed: int = 0,
         Controller seeds per policy and held-out take.
     capture : kinesics.capture.Capture, optional
         The capture already loaded from ``capture_dir`` (skips loading it again).
+    diagnose : bool
+        Also measure each step's ceiling per fold (:mod:`kinesics.evaluation.diagnose`;
+        needs known answers): ``report["diagnosis"]``.
 
     Returns
     -------
@@ -451,15 +501,40 @@ def evaluate_capture(capture_dir, folds: int | None = None, seed: int = 0,
         fit_s = time.perf_counter() - t0
         t0 = time.perf_counter()
         res = _evaluate_fold(model, train, test, answers, pols, n_seeds, seed + k, say,
-                             example if k == 0 else None)
+                             example if k == 0 else None, diagnose=diagnose)
+        if diagnose:
+            say("  ceilings: " + "  ".join(f"{n} {v:.2f}" for n, v in res["diagnosis"].items()))
         units.append(res["figures"])
         details.append({"fold": k, "train": [t.name for t in train],
                         "test": [t.name for t in test], "model": _model_info(model),
                         "fit_s": fit_s, "evaluate_s": time.perf_counter() - t0, **res})
     figures = _aggregate(units, ("real", *pols))
-    return _report(str(cap.path), [t.name for t in cap.takes], bool(answers), pols, s, seed,
-                   n_seeds, figures, details, example, "folds", time.perf_counter() - t_start,
-                   n_folds=len(splits))
+    rep = _report(str(cap.path), [t.name for t in cap.takes], bool(answers), pols, s, seed,
+                  n_seeds, figures, details, example, "folds", time.perf_counter() - t_start,
+                  n_folds=len(splits))
+    # balanced accuracy pooled over every held-out frame of every fold (and seed): per-state
+    # recalls over all held-out voices together, steadier than a mean of per-fold values
+    fps_all = float(cap.takes[0].fps)
+    rep["pooled"] = pooled = _pool_folds(details, ("real", *pols), fps_all)
+    if diagnose:
+        diags = [d["diagnosis"] for d in details]
+        names = sorted({n for d in diags for n in d})
+        pd: dict[str, float] = {}
+        for n in ("feature_ceiling", "all_features_ceiling", "state_value", "state_argmax"):
+            pairs = [pr for d in details for pr in d["_diagnosis_pairs"].get(n, [])]
+            if pairs:
+                pd[n] = M.balanced_accuracy_pooled(pairs, fps_all)
+        if "value" in pooled and pd.get("feature_ceiling"):
+            pd["value"] = pooled["value"]["posture_bacc"]
+            pd["retention"] = pd["value"] / pd["feature_ceiling"]
+        for d in details:
+            d.pop("_diagnosis_pairs", None)
+        rep["diagnosis"] = {"figures": {n: _spread([d.get(n, math.nan) for d in diags])
+                                        for n in names},
+                            "pooled": pd,
+                            "folds": [{"test": d["test"], "figures": d["diagnosis"]}
+                                      for d in details]}
+    return rep
 
 
 def evaluate_split(train_dir, test_dir, seed: int = 0, policies: Sequence[str] = POLICIES,
@@ -514,7 +589,22 @@ def evaluate_split(train_dir, test_dir, seed: int = 0, policies: Sequence[str] =
                   model.settings, seed, n_seeds, figures, details, example, "test takes",
                   time.perf_counter() - t_start, n_folds=len(units))
     rep["train_capture"] = str(train_cap.path)
+    rep["pooled"] = _pool_folds(details, ("real", *pols), model.fps_)
     return rep
+
+
+def _pool_folds(details: list[dict], rows, fps: float) -> dict[str, dict[str, float]]:
+    """Balanced accuracy pooled over every held-out frame of every fold and seed (per-state
+    recalls over all held-out voices together: steadier than a mean of per-fold values, whose
+    minority states may last seconds). Takes the folds' posture pairs out of ``details``."""
+    pooled: dict[str, dict[str, float]] = {}
+    for row in rows:
+        pairs = [pr for d in details for pr in d.get("_posture_pairs", {}).get(row, [])]
+        if pairs:
+            pooled[row] = {"posture_bacc": M.balanced_accuracy_pooled(pairs, fps)}
+    for d in details:
+        d.pop("_posture_pairs", None)
+    return pooled
 
 
 def _report(path, takes, has_answer, pols, settings, seed, n_seeds, figures, details,

@@ -378,11 +378,14 @@ class PostureRule:
     delay_s: float = 0.5
     min_dwell_s: float = 1.0
     min_voiced_share: float = 0.2
+    initial: int = 0
 
     def __post_init__(self) -> None:
         if self.split not in ("two_means", "quantile"):
             raise KinesicsError(f"PostureRule split must be 'two_means' or 'quantile', got "
                                 f"{self.split!r}")
+        if self.initial not in (-1, 0, 1):
+            raise KinesicsError(f"PostureRule initial must be -1, 0 or 1, got {self.initial!r}")
 
     def feature_values(self, features) -> np.ndarray:
         """The rule's (transformed) feature per frame, NaN where the voice is absent.
@@ -414,7 +417,8 @@ class PostureRule:
         return posture_states(self.feature_values(features), features.fps, low=self.low,
                               high=self.high, hysteresis=self.hysteresis, smooth_s=self.smooth_s,
                               delay_s=self.delay_s, min_dwell_s=self.min_dwell_s,
-                              high_state=self.high_state, low_state=self.low_state)
+                              high_state=self.high_state, low_state=self.low_state,
+                              initial=self.initial)
 
     def resolve(self, tracks: Sequence) -> PostureRule:
         """A copy with missing thresholds chosen from the smoothed feature of ``tracks``."""

@@ -79,13 +79,16 @@ class Scenario:
 def _scenarios() -> dict[str, Scenario]:
     nods = NodRule(fall_st=2.0, fall_window_s=0.3, min_pause_s=0.2, delay_s=0.6,
                    refractory_s=2.5)
-    posture = {"split": "two_means", "gap_low": 0.4, "gap_high": 0.6, "hysteresis": 0.1,
-               "smooth_s": 1.0, "delay_s": 0.5, "min_dwell_s": 1.0, "min_voiced_share": 0.2}
+    # two postures (one threshold midway between the two styles' means, no neutral band): a
+    # neutral the answer only passes through would weigh a third of a balanced accuracy
+    posture = {"split": "two_means", "gap_low": 0.5, "gap_high": 0.5, "hysteresis": 0.0,
+               "smooth_s": 1.0, "delay_s": 0.5, "min_dwell_s": 1.5, "min_voiced_share": 0.2}
     return {
         "interest": Scenario(
             "interest", ("varied", "monotonous"),
             ResponseRule("interest", posture=PostureRule(
-                feature="pitch_var", log=True, high_state=1, low_state=-1, **posture),
+                feature="pitch_var", log=True, high_state=1, low_state=-1, initial=-1,
+                **posture),
                 nods=nods, fidget=FidgetRule(feature="pitch_var", log=True, gap=0.5,
                                              min_flat_s=2.0, hold_s=0.5, delay_s=0.5)),
             {"varied": 1, "monotonous": -1},
@@ -94,7 +97,7 @@ def _scenarios() -> dict[str, Scenario]:
         "exercise": Scenario(
             "exercise", ("energetic", "calming"),
             ResponseRule("exercise", posture=PostureRule(
-                feature="intensity_mean", high_state=1, low_state=-1, **posture),
+                feature="intensity_mean", high_state=1, low_state=-1, initial=-1, **posture),
                 nods=nods, fidget=None),
             {"energetic": 1, "calming": -1},
             "exercise class: leans in (tense, ready) while the instructor is loud and "
@@ -102,7 +105,7 @@ def _scenarios() -> dict[str, Scenario]:
         "anger": Scenario(
             "anger", ("angry", "calm"),
             ResponseRule("anger", posture=PostureRule(
-                feature="pitch_mean", high_state=-1, low_state=1, **posture),
+                feature="pitch_mean", high_state=-1, low_state=1, initial=1, **posture),
                 nods=nods, fidget=None),
             {"angry": -1, "calm": 1},
             "angry speaker: the listener leans back (withdraws) while the voice is high and "
