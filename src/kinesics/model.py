@@ -30,9 +30,16 @@ from kinesics.fileio import (
 from kinesics.graph import GraphConfig, MotionGraph, build_graph
 from kinesics.graph.graph import CONTINUATION, TRANSITION
 from kinesics.learn import MIQuantizer, MotionCodes
+from kinesics.learn.codes import ResponseAxis
+from kinesics.learn.gestures import GestureLibrary, NodTrigger, find_nods
 from kinesics.learn.quantize import DEFAULT_N_SHIFTS
-from kinesics.learn.value import LABELS, ValueFunction, edge_table_from_graph
-from kinesics.runtime import ListenerSession, RatioRule, RuntimeModel
+from kinesics.learn.value import (
+    LABELS,
+    ValueFunction,
+    edge_table_from_graph,
+    level_given_codes,
+)
+from kinesics.runtime import ArgmaxRule, ListenerSession, RatioRule, RuntimeModel
 
 MODEL_KIND = "model"
 MODEL_VERSION = 1
@@ -51,24 +58,35 @@ class TrainSettings:
     :meth:`paper` gives the method exactly as printed.
 
     ``min_shift_s`` is the smallest circular shift of the quantizer's chance baseline, in
-    seconds (turned into frames at the capture's rate). ``graph`` is the motion graph's
-    :class:`~kinesics.graph.GraphConfig`; ``prosody`` the voice-feature settings, or None for
-    the capture's own (its capture.toml ``[prosody]`` table).
+    seconds (turned into frames at the capture's rate). ``gestures`` (beyond the paper) learns
+    the listener's nods from their own motion and when they happen from the voice, and plays
+    them as a layer on the running motion (:mod:`kinesics.learn.gestures`). ``graph`` is the
+    motion graph's :class:`~kinesics.graph.GraphConfig`; ``prosody`` the voice-feature settings,
+    or None for the capture's own (its capture.toml ``[prosody]`` table).
     """
 
     n_codes: int = 100
-    n_levels: int = 2
+    code_smooth_s: float = 0.0
+    code_velocity_weight: float = 1.0
+    code_target: str = "response"
+    n_levels: int = 3
     n_dims: int | None = None
     margin: float = 0.1
     n_shifts: int = DEFAULT_N_SHIFTS
     min_shift_s: float = 2.0
     chance_corrected: bool = True
     gamma: float = 0.2
+    half_life_s: float | None = 10.0
     sigma: float | None = None
+    weigh_transitions: bool = False
+    transition_cost: float = 0.0
     transition: str = "edge"
     expectation: str = "exact"
+    choice: str = "argmax"
     choice_power: float = 3.0
     seed: int = 0
+    gestures: bool = True
+    feature_bank: str | None = None
     graph: GraphConfig = field(default_factory=GraphConfig)
     prosody: ProsodyConfig | None = None
 
@@ -88,8 +106,10 @@ class TrainSettings:
     def paper(cls, **overrides: Any) -> TrainSettings:
         """The settings of Gillies et al. (2008) as printed: raw-MI feature selection, the
         one-step feature transition, the printed ``<V*>`` and the plain ratio choice rule."""
-        base = {"chance_corrected": False, "choice_power": 1.0, "transition": "one_step",
-                "expectation": "paper", "gamma": 0.2}
+        base = {"chance_corrected": False, "choice": "ratio", "choice_power": 1.0,
+                "transition": "one_step", "expectation": "paper", "gamma": 0.2,
+                "half_life_s": None, "weigh_transitions": True, "gestures": False,
+                "n_levels": 2, "code_target": "kmeans", "feature_bank": "paper"}
         base.update(overrides)
         return cls(**base)
 
@@ -114,7 +134,8 @@ class TrainSettings:
     # ------------------------------------------------------------------ parts
     def motion_codes(self) -> MotionCodes:
         """The motion-code quantiser these settings train."""
-        return MotionCodes(n_codes=self.n_codes, seed=self.seed)
+        return MotionCodes(n_codes=self.n_codes, seed=self.seed, smooth_s=self.code_smooth_s,
+                           velocity_weight=self.code_velocity_weight)
 
     def quantizer(self, fps: float) -> MIQuantizer:
         """The voice quantizer these settings train, for a capture at ``fps`` (``kinesics
@@ -124,15 +145,23 @@ class TrainSettings:
                            min_shift_frames=int(round(self.min_shift_s * float(fps))),
                            seed=self.seed, chance_corrected=self.chance_corrected)
 
-    def choice_rule(self) -> RatioRule:
-        """The choice rule of the ``value`` and ``greedy`` policies."""
-        return RatioRule(power=self.choice_power)
+    def choice_rule(self):
+        """The choice rule of the ``value`` and ``greedy`` policies: ``choice="ratio"`` (the
+        paper's, sharpened by ``choice_power``) or ``"argmax"``."""
+        if self.choice == "argmax":
+            return ArgmaxRule()
+        if self.choice == "ratio":
+            return RatioRule(power=self.choice_power)
+        raise KinesicsError(f"TrainSettings.choice must be 'ratio' or 'argmax', got "
+                            f"{self.choice!r}")
 
     def value_function(self) -> ValueFunction:
         """The (unfitted) value function these settings solve."""
         return ValueFunction(gamma=self.gamma, sigma=self.sigma, transition=self.transition,
                              expectation=self.expectation, choice_power=self.choice_power,
-                             choice=self.choice_rule())
+                             choice=self.choice_rule(), half_life_s=self.half_life_s,
+                             weigh_transitions=self.weigh_transitions,
+                             transition_cost=self.transition_cost)
 
 
 @dataclass(frozen=True)
@@ -151,8 +180,12 @@ class Feedback:
 
 def fit_features(capture, settings: TrainSettings):
     """The capture with the voice features these settings train on: ``settings.prosody``, or
-    the capture's own feature settings when that is None."""
-    return capture.with_features(settings.prosody)
+    the capture's own feature settings when that is None, with ``settings.feature_bank`` (when
+    set) as its bank."""
+    config = settings.prosody if settings.prosody is not None else capture.prosody
+    if settings.feature_bank is not None and config.bank != settings.feature_bank:
+        config = replace(config, bank=settings.feature_bank)
+    return capture.with_features(config)
 
 
 class ListenerModel:
@@ -202,6 +235,19 @@ class ListenerModel:
                 raise KinesicsError(f"take {t.name!r} is at {t.motion.fps:g} fps, the first take "
                                     f"at {fps:g} fps: resample the takes to one frame rate")
 
+        self.gestures_, self.trigger_ = None, None
+        if s.gestures:
+            # nods: found in the listener's motion, taken out of what the graph plays, and
+            # learned as a layer timed by the voice
+            t0 = time.perf_counter()
+            nods = [find_nods(m) for m in motions]
+            self.gestures_, motions = GestureLibrary.from_motions(motions, nods, seed=s.seed)
+            self.trigger_ = NodTrigger(seed=s.seed).fit([t.features.values for t in takes],
+                                                        [n[:, 0] for n in nods], fps)
+            timings["gestures_s"] = time.perf_counter() - t0
+            say(f"gestures: {self.gestures_.n_gestures} nods found, trigger F1 on the training "
+                f"takes {self.trigger_.train_f1_:.2f}")
+
         t0 = time.perf_counter()
         say(f"graph: building from {len(motions)} takes, "
             f"{sum(m.n_frames for m in motions)} frames")
@@ -221,7 +267,12 @@ class ListenerModel:
         groups = np.concatenate([np.full(t.motion.n_frames, i) for i, t in enumerate(takes)])
         say("quantizer: mutual-information thresholds and chance baselines")
         quant = s.quantizer(fps)
-        quant.fit(feats, labels, feat_names, groups=groups)
+        target = labels
+        if s.code_target == "response":
+            resp = ResponseAxis().fit(codes, motions, [t.features.values for t in takes])
+            target = resp.labels_
+            say(f"response axis: voice predicts {resp.r2_:.2f} of its variance")
+        quant.fit(feats, target, feat_names, groups=groups)
         levels = quant.transform(feats)
         index = quant.encode(levels)
         timings["quantize_s"] = time.perf_counter() - t0
@@ -232,7 +283,13 @@ class ListenerModel:
             raise KinesicsError(f"internal: graph frame store has {graph.take_offsets[-1]} "
                                 f"frames, features {len(feats)}")
         vf = s.value_function()
-        vf.fit(table, levels, quant.combinations_, index, groups)
+        v0_levels = levels
+        if s.code_target == "response":
+            # V0 pools, over every frame with the same response code, which voice levels it
+            # was answering (lagged as the response axis), instead of the clip's own frames
+            lag = int(round(resp.lag_s * fps))
+            v0_levels = level_given_codes(levels, target, quant.n_levels_, lag, groups)
+        vf.fit(table, v0_levels, quant.combinations_, index, groups)
         timings["value_s"] = time.perf_counter() - t0
         say(f"value: {vf.sweeps_} sweeps over {table.n_edges} edges x "
             f"{quant.n_combinations_} feature combinations")
@@ -299,7 +356,8 @@ class ListenerModel:
         return RuntimeModel.build(
             self.graph_, self.table_, {"value": vf.V_.copy(), "greedy": vf.V0_.copy()},
             vf.p_t_, self.quantizer_, self.feature_names_, self.prosody_,
-            rule=self.settings.choice_rule(),
+            rule=self.settings.choice_rule(), gestures=getattr(self, "gestures_", None),
+            trigger=getattr(self, "trigger_", None),
             meta={"software_version": __version__, "takes": list(self.take_names_),
                   "settings": self.settings.to_dict(),
                   "model": str(getattr(self, "path_", ""))})
@@ -380,6 +438,9 @@ class ListenerModel:
         arrays["feedback.label"] = np.array([list(LABELS).index(f.label) for f in fb],
                                             dtype=np.int8)
         arrays["feedback.active"] = np.array(self.active_, dtype=bool)
+        if getattr(self, "gestures_", None) is not None:
+            arrays.update({f"gest.{k}": v for k, v in self.gestures_.to_arrays().items()})
+            arrays.update({f"trig.{k}": v for k, v in self.trigger_.to_arrays().items()})
         meta = {
             "software_version": __version__,
             "settings": self.settings.to_dict(),
@@ -411,7 +472,8 @@ class ListenerModel:
             vf = ValueFunction.from_arrays(table, _prefixed(arrays, "value."),
                                            **{k: getattr(vf, k) for k in
                                               ("gamma", "transition", "expectation",
-                                               "choice_power", "choice")})
+                                               "choice_power", "choice", "half_life_s",
+                                               "weigh_transitions", "transition_cost")})
             if vf.n_combinations_ != quant.n_combinations_:
                 raise ModelFileError(f"{path}: damaged model: the value table has "
                                      f"{vf.n_combinations_} feature combinations, the "
@@ -421,6 +483,10 @@ class ListenerModel:
                   zip(arrays["feedback.edge"], arrays["feedback.combination"],
                       arrays["feedback.label"], strict=True)]
             prosody = ProsodyConfig(**meta["prosody"])
+            gestures = trigger = None
+            if any(k.startswith("gest.") for k in arrays):
+                gestures = GestureLibrary.from_arrays(_prefixed(arrays, "gest."))
+                trigger = NodTrigger.from_arrays(_prefixed(arrays, "trig."))
         except ModelFileError:
             raise
         except (KeyError, TypeError, ValueError, IndexError, KinesicsError) as exc:
@@ -434,6 +500,7 @@ class ListenerModel:
         model.feature_names_ = tuple(meta["feature_names"])
         model.fps_ = float(meta["fps"])
         model.prosody_ = prosody
+        model.gestures_, model.trigger_ = gestures, trigger
         model.feedback_ = fb
         model.active_ = [bool(a) for a in arrays["feedback.active"]]
         if len(model.active_) != len(fb):

@@ -32,10 +32,11 @@ def test_features_csv_and_plot(tmp_path, wav, capsys):
     out, png = tmp_path / "f.csv", tmp_path / "f.png"
     assert main(["features", str(wav), "--out", str(out), "--plot", str(png)]) == 0
     rows = _rows(out)
-    assert rows[0] == ["time_s", "pitch_hz", "intensity_db", "pitch_mean", "pitch_var",
-                       "intensity_mean", "intensity_var", "voiced_share"]
-    body = rows[1:]
     expected = extract_features(read_audio(wav), 30.0)
+    assert rows[0] == ["time_s", "pitch_hz", "intensity_db", *expected.names]
+    assert rows[0][3:8] == ["pitch_mean", "pitch_var", "intensity_mean", "intensity_var",
+                            "voiced_share"]
+    body = rows[1:]
     assert len(body) == expected.n_frames
     got = np.array([[float(v) for v in r[3:]] for r in body])
     np.testing.assert_allclose(got, expected.values, rtol=1e-5, atol=1e-4)

@@ -56,7 +56,7 @@ def test_pitch_at_other_sample_rates(sr):
 
 
 def test_silence_gives_finite_floor_features():
-    cfg = ProsodyConfig()
+    cfg = ProsodyConfig(bank="paper")
     track = extract_features(Audio(np.zeros(int(3 * SR)), SR), 30.0, cfg)
     assert track.names == FEATURE_NAMES
     assert np.all(np.isfinite(track.values))

@@ -50,7 +50,8 @@ def _col(values: np.ndarray, names: tuple[str, ...], name: str) -> np.ndarray:
 
 # ---------------------------------------------------------------- names and config
 def test_names_of_the_rich_bank():
-    assert feature_names() == FEATURE_NAMES == feature_names(ProsodyConfig())
+    assert feature_names(ProsodyConfig(bank="paper")) == FEATURE_NAMES
+    assert feature_names() == feature_names(ProsodyConfig()) == feature_names(RICH)
     names = feature_names(RICH)
     assert names[:5] == FEATURE_NAMES and len(set(names)) == len(names) == 47
     assert names[5:15] == tuple(f"{n}_{t}" for t in ("2s", "4s") for n in FEATURE_NAMES)
@@ -72,7 +73,7 @@ def test_names_of_the_rich_bank():
             or n.startswith("voiced_share_")
     # the existing columns stay first, also with a long window
     long = feature_names(replace(RICH, long_window_s=3.0))
-    assert long[:10] == feature_names(ProsodyConfig(long_window_s=3.0))
+    assert long[:10] == feature_names(ProsodyConfig(long_window_s=3.0, bank="paper"))
     assert long[10:] == names[5:]
     few = ProsodyConfig(bank="rich", windows_s=(), speech_windows_s=[2.5],
                         slope_windows_s=(0.25,), integrate_s=())
@@ -111,7 +112,7 @@ def test_rich_config_is_validated_and_normalised():
 
 
 def test_describe_latency_is_the_same_for_both_banks():
-    paper, rich = describe_latency(SR), describe_latency(SR, RICH)
+    paper, rich = describe_latency(SR, ProsodyConfig(bank="paper")), describe_latency(SR, RICH)
     for key in ("hop_s", "lookahead_s", "latency_min_s", "latency_max_s", "frame_step_s",
                 "window_frames"):
         assert paper[key] == rich[key]
@@ -123,8 +124,9 @@ def test_describe_latency_is_the_same_for_both_banks():
 
 
 # ---------------------------------------------------------------- the paper's columns stay
-@pytest.mark.parametrize("base", [ProsodyConfig(), ProsodyConfig(semitones=True),
-                                  ProsodyConfig(long_window_s=3.0, window_s=0.7)])
+@pytest.mark.parametrize("base", [ProsodyConfig(bank="paper"),
+                                  ProsodyConfig(bank="paper", semitones=True),
+                                  ProsodyConfig(long_window_s=3.0, window_s=0.7, bank="paper")])
 def test_rich_bank_keeps_the_paper_columns_bit_for_bit(rng, base):
     x = np.concatenate([glide(140.0, 5.0, 1.7, SR), _zeros(0.6), harmonic(210.0, 1.4, SR)])
     x = x + 0.003 * rng.standard_normal(len(x))

@@ -104,7 +104,7 @@ def test_frames_are_emitted_as_soon_as_their_time_is_reached(rng):
 
 def test_long_stream_memory_stays_bounded(rng):
     sr = 8000.0
-    ex = StreamingExtractor(sr, 30.0, ProsodyConfig(semitones=True))
+    ex = StreamingExtractor(sr, 30.0, ProsodyConfig(semitones=True, bank="paper"))
     block = _speechlike(1.0, sr, rng)
     sizes = []
     for _ in range(120):  # 2 minutes: 12000 analysis frames, 240 segments
@@ -139,14 +139,14 @@ def test_long_window_columns_equal_a_long_main_window_and_stream_equally():
     x = 0.3 * np.sin(2 * np.pi * np.cumsum(f0) / sr) * (np.sin(2 * np.pi * 0.5 * t) > -0.3)
     x = x + 0.001 * rng.normal(size=len(t))
     audio = Audio.from_array(x, sr)
-    both = extract_features(audio, 30.0, ProsodyConfig(long_window_s=3.0))
+    both = extract_features(audio, 30.0, ProsodyConfig(long_window_s=3.0, bank="paper"))
     assert both.names[5:] == tuple(n + "_long" for n in both.names[:5])
-    short = extract_features(audio, 30.0, ProsodyConfig())
-    long = extract_features(audio, 30.0, ProsodyConfig(window_s=3.0))
+    short = extract_features(audio, 30.0, ProsodyConfig(bank="paper"))
+    long = extract_features(audio, 30.0, ProsodyConfig(window_s=3.0, bank="paper"))
     np.testing.assert_array_equal(both.values[:, :5], short.values)
     np.testing.assert_allclose(both.values[:, 5:], long.values, rtol=1e-12, atol=1e-9)
     assert not np.allclose(both.values[:, 1], both.values[:, 6])
-    ex = StreamingExtractor(sr, 30.0, ProsodyConfig(long_window_s=3.0))
+    ex = StreamingExtractor(sr, 30.0, ProsodyConfig(long_window_s=3.0, bank="paper"))
     parts = [ex.push(x[a:a + 1601]) for a in range(0, len(x), 1601)]
     streamed = np.concatenate([p.values for p in parts])
     np.testing.assert_array_equal(streamed, both.values)

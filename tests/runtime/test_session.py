@@ -327,10 +327,19 @@ PIN = {
 }
 
 
-def test_generate_output_is_pinned(interest_model, wav, tmp_path):
+@pytest.fixture(scope="module")
+def pinned_model(interest_capture):
+    from kinesics.capture import load_capture
+    from kinesics.model import ListenerModel
+
+    return ListenerModel(n_codes=40, n_shifts=20, gestures=False).fit(
+        load_capture(interest_capture))
+
+
+def test_generate_output_is_pinned(pinned_model, wav, tmp_path):
     if not np.__version__.startswith(PIN["numpy"]):
         pytest.skip(f"pinned hashes were recorded with numpy {PIN['numpy']}x")
-    model, _ = interest_model
+    model = pinned_model
     for policy in ("value", "random"):
         out, csv = tmp_path / f"{policy}.bvh", tmp_path / f"{policy}.csv"
         generate_file(model, wav, out, policy=policy, seed=3, features_out=csv)

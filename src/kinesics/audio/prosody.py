@@ -266,7 +266,7 @@ class ProsodyConfig:
     context_s: float = 0.1
     analysis_rate_hz: float | None = 16000.0
     long_window_s: float | None = None
-    bank: str = "paper"
+    bank: str = "rich"
     windows_s: tuple[float, ...] = (2.0, 4.0)
     speech_windows_s: tuple[float, ...] = (1.0, 4.0)
     slope_windows_s: tuple[float, ...] = (0.5, 1.0)

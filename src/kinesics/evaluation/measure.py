@@ -23,12 +23,11 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from scipy.ndimage import grey_opening
 from scipy.signal import find_peaks
 
 from kinesics.errors import KinesicsError
 from kinesics.motion import quat
-from kinesics.motion.body import find_body_map
+from kinesics.motion.body import find_body_map, head_pitch, tophat
 from kinesics.motion.motion import Motion
 
 _DEG = np.pi / 180.0
@@ -69,34 +68,12 @@ def posture_signal(motion: Motion, joint_map: JointMap = None) -> np.ndarray:
     return np.arctan2(np.sum(d * fw, axis=1), d @ bm.up)
 
 
-def head_pitch(motion: Motion, joint_map: JointMap = None, relative: bool = True) -> np.ndarray:
-    """Head pitch per frame, radians, positive when looking down.
-
-    The head's rest forward direction, rotated by the head's global rotation, measured in the
-    sagittal frame of the upper torso (its rotated rest forward and up) when ``relative`` (the
-    default: a nod is the head moving on the body, and a whole-torso lean is not a nod), else
-    against the world horizontal.
-    """
-    bm = find_body_map(motion.skeleton, joint_map)
-    _, rot = motion.forward_kinematics()
-    v = quat.rotate(rot[:, bm.head], bm.forward)
-    if not relative:
-        return -np.arcsin(np.clip(v @ bm.up, -1.0, 1.0))
-    top = rot[:, bm.torso[-1]]
-    f = quat.rotate(top, bm.forward)
-    u = quat.rotate(top, bm.up)
-    return np.arctan2(-np.sum(v * u, axis=1), np.sum(v * f, axis=1))
-
-
 def nod_signal(motion: Motion, joint_map: JointMap = None, window_s: float = 1.0) -> np.ndarray:
-    """High-passed head pitch ``(F,)`` in radians, >= 0: pitch minus its grey opening over
-    ``window_s`` seconds (white top-hat, see the module notes); peaks narrower than the window
-    (nods, 0.4-0.9 s) keep their height, slower changes vanish."""
-    if not (np.isfinite(window_s) and window_s > 0):
-        raise KinesicsError(f"window_s must be a positive number, got {window_s!r}")
-    p = head_pitch(motion, joint_map)
-    w = max(3, int(round(window_s * motion.fps)) | 1)
-    return p - grey_opening(p, size=w, mode="nearest")
+    """High-passed head pitch ``(F,)`` in radians, >= 0: head pitch
+    (:func:`kinesics.motion.body.head_pitch`) minus its grey opening over ``window_s`` seconds
+    (white top-hat, :func:`kinesics.motion.body.tophat`); peaks narrower than the window (nods,
+    0.4-0.9 s) keep their height, slower changes vanish."""
+    return tophat(head_pitch(motion, joint_map), motion.fps, window_s)
 
 
 def detect_nods(motion: Motion, joint_map: JointMap = None, *,

@@ -111,6 +111,11 @@ class MotionCodes:
         at most this many frames (PCA always sees all frames); ``labels_`` still covers all.
     seed : int
         Seed of k-means (its only random choice); same seed, same codes.
+    smooth_s : float
+        Beyond the paper: average the per-frame features over a centred window of this many
+        seconds (inside each take) before coding them, so that the codes describe the slowly
+        varying body state (a posture held for seconds) rather than momentary movement. 0
+        (default): the paper's per-frame codes.
 
     Attributes
     ----------
@@ -134,8 +139,9 @@ class MotionCodes:
     def __init__(self, n_codes: int = 100, n_components: float | int = 0.95, *,
                  velocity_weight: float = 1.0, scaling: str = "block",
                  algorithm: str = "kmeans", n_init: int = 1, max_iter: int = 300,
-                 max_fit_frames: int | None = None, seed: int = 0):
+                 max_fit_frames: int | None = None, seed: int = 0, smooth_s: float = 0.0):
         self.n_codes = n_codes
+        self.smooth_s = smooth_s
         self.n_components = n_components
         self.velocity_weight = velocity_weight
         self.scaling = scaling
@@ -151,7 +157,8 @@ class MotionCodes:
         return {"n_codes": self.n_codes, "n_components": self.n_components,
                 "velocity_weight": self.velocity_weight, "scaling": self.scaling,
                 "algorithm": self.algorithm, "n_init": self.n_init, "max_iter": self.max_iter,
-                "max_fit_frames": self.max_fit_frames, "seed": self.seed}
+                "max_fit_frames": self.max_fit_frames, "seed": self.seed,
+                "smooth_s": self.smooth_s}
 
     def _check_params(self) -> None:
         if not isinstance(self.n_codes, int | np.integer) or self.n_codes < 1:
@@ -171,6 +178,8 @@ class MotionCodes:
         if not (np.isfinite(self.velocity_weight) and self.velocity_weight >= 0):
             raise KinesicsError(
                 f"velocity_weight must be a nonnegative number, got {self.velocity_weight!r}")
+        if not (np.isfinite(self.smooth_s) and self.smooth_s >= 0):
+            raise KinesicsError(f"smooth_s must be a nonnegative number, got {self.smooth_s!r}")
         if self.max_fit_frames is not None and self.max_fit_frames < self.n_codes:
             raise KinesicsError(f"max_fit_frames ({self.max_fit_frames}) must be at least "
                                 f"n_codes ({self.n_codes})")
@@ -184,7 +193,17 @@ class MotionCodes:
         first = motions[0].skeleton
         for i, m in enumerate(motions[1:], start=1):
             first.check_same_topology(m.skeleton, f"motion 0 and motion {i}")
-        return np.concatenate([motion_features(m) for m in motions], axis=0)
+        return np.concatenate([self._smooth(motion_features(m), m.fps) for m in motions],
+                              axis=0)
+
+    def _smooth(self, X: np.ndarray, fps: float) -> np.ndarray:
+        """Centred moving average over ``smooth_s`` (edges: the window shrinks)."""
+        w = int(round(float(getattr(self, "smooth_s", 0.0)) * fps))
+        if w <= 1 or len(X) < 2:
+            return X
+        from scipy.ndimage import uniform_filter1d
+
+        return uniform_filter1d(X, size=min(w, len(X)), axis=0, mode="nearest")
 
     def fit(self, motions: Sequence[Motion]) -> MotionCodes:
         """Learn the standardisation, PCA and k-means centres from the frames of ``motions``.
@@ -290,7 +309,8 @@ class MotionCodes:
                 f"motion's skeleton has joints {names[:4]}... ({len(names)}), but these codes were "
                 f"fitted on {self.joint_names_[:4]}... ({len(self.joint_names_)}); use a motion "
                 "of the fitted skeleton")
-        Z = (motion_features(motion) - self.feature_mean_) / self.feature_scale_
+        X = self._smooth(motion_features(motion), motion.fps)
+        Z = (X - self.feature_mean_) / self.feature_scale_
         return (Z - self.pca_mean_) @ np.ascontiguousarray(self.components_.T)
 
     def transform(self, motion: Motion) -> np.ndarray:
@@ -344,3 +364,101 @@ class MotionCodes:
 
 def _jsonable(x: float | int) -> float | int:
     return int(x) if isinstance(x, int | np.integer) else float(x)
+
+
+class ResponseAxis:
+    """The direction of body motion that the voice predicts best, and codes along it.
+
+    Beyond the paper. Whole-body motion codes mostly describe what a listener does anyway
+    (weight shifts, arm and head fidgets); the part that answers the voice (leaning in,
+    slumping) is one direction among many, and thresholds that tell most about all the codes
+    need not cut the voice where that answer changes. This finds it from the data: the slow
+    pose (motion-code PCA coordinates, averaged over ``smooth_s``) is predicted from the voice
+    features ``lag_s`` earlier by ridge regression; the first principal direction of the
+    prediction is the *response axis*; each frame's pose projected on it is its response, cut
+    into ``n_bins`` equally populated bins: the response codes. The quantizer then chooses
+    voice thresholds by their information about these codes.
+
+    Parameters
+    ----------
+    n_bins : int
+    smooth_s : float
+        Centred moving average of the pose before projecting (seconds).
+    lag_s : float
+        The voice features are taken this long before the pose they predict.
+    ridge : float
+        Ridge penalty, relative to the number of frames (features standardised).
+
+    Attributes
+    ----------
+    axis_ : ndarray, shape (n_components,)
+        Unit direction in the motion codes' PCA space.
+    edges_ : ndarray, shape (n_bins - 1,)
+        Bin edges of the response.
+    labels_ : ndarray of int64, shape (T,)
+        Response code of every fitted frame.
+    r2_ : float
+        Share of the response's variance the voice predicts (in sample).
+    """
+
+    def __init__(self, n_bins: int = 8, smooth_s: float = 1.0, lag_s: float = 0.5,
+                 ridge: float = 1.0):
+        self.n_bins = n_bins
+        self.smooth_s = smooth_s
+        self.lag_s = lag_s
+        self.ridge = ridge
+
+    def _pose(self, codes: MotionCodes, motion: Motion) -> np.ndarray:
+        from scipy.ndimage import uniform_filter1d
+
+        Y = codes.project(motion)
+        w = int(round(self.smooth_s * motion.fps))
+        if w > 1 and len(Y) > 1:
+            Y = uniform_filter1d(Y, size=min(w, len(Y)), axis=0, mode="nearest")
+        return Y
+
+    def fit(self, codes: MotionCodes, motions: Sequence[Motion],
+            features: Sequence[np.ndarray]) -> ResponseAxis:
+        """Fit on takes (``features[k]`` rows aligned with ``motions[k]``'s frames)."""
+        if not motions or len(motions) != len(features):
+            raise KinesicsError("ResponseAxis.fit needs one feature array per motion")
+        Ys, Xs = [], []
+        for m, x in zip(motions, features, strict=True):
+            x = np.asarray(x, dtype=float)
+            if len(x) != m.n_frames:
+                raise KinesicsError(f"features have {len(x)} rows for {m.n_frames} frames")
+            L = min(int(round(self.lag_s * m.fps)), max(m.n_frames - 1, 0))
+            Ys.append(self._pose(codes, m)[L:])
+            Xs.append(x[:len(x) - L])
+        Y = np.concatenate(Ys)
+        X = np.concatenate(Xs)
+        mu_x, sd_x = X.mean(axis=0), X.std(axis=0)
+        sd_x = np.where(sd_x > 1e-12, sd_x, 1.0)
+        Xs_ = (X - mu_x) / sd_x
+        mu_y = Y.mean(axis=0)
+        Yc = Y - mu_y
+        n, d = Xs_.shape
+        A = Xs_.T @ Xs_ + self.ridge * n * np.eye(d) / max(d, 1)
+        B = np.linalg.solve(A, Xs_.T @ Yc)
+        Yhat = Xs_ @ B
+        _, sv, vt = np.linalg.svd(Yhat, full_matrices=False)
+        axis = vt[0]
+        r_hat = Yhat @ axis
+        r = Yc @ axis
+        if np.corrcoef(r_hat, r)[0, 1] < 0:  # orientation: the voice's sign (cosmetic)
+            axis = -axis
+            r = -r
+        self.axis_ = axis
+        self.pose_mean_ = mu_y
+        self.r2_ = float(1.0 - np.var(r - (Yhat @ axis) * np.sign(
+            np.dot(Yhat @ axis, r) or 1.0)) / max(np.var(r), 1e-300))
+        # codes of every frame (all frames of every take, lag only for the fit)
+        rr = np.concatenate([(self._pose(codes, m) - mu_y) @ axis for m in motions])
+        q = np.linspace(0, 1, int(self.n_bins) + 1)[1:-1]
+        self.edges_ = np.unique(np.quantile(rr, q))
+        self.labels_ = np.searchsorted(self.edges_, rr, side="right").astype(np.int64)
+        return self
+
+    def response(self, codes: MotionCodes, motion: Motion) -> np.ndarray:
+        """Each frame's response (pose projected on the axis), shape ``(F,)``."""
+        return (self._pose(codes, motion) - self.pose_mean_) @ self.axis_

@@ -59,6 +59,8 @@ class EdgeTable:
         Frames played from the choice of ``e`` to the next choice (>= 1).
     motion_start, motion_stop : ndarray of int, shape (E,)
         Frame-store range ``[start, stop)`` of the edge's motion ``M_e``.
+    fps : float or None
+        Frame rate of the frame store (needed for a discount per second).
     """
 
     n_nodes: int
@@ -69,6 +71,7 @@ class EdgeTable:
     duration_frames: np.ndarray
     motion_start: np.ndarray
     motion_stop: np.ndarray
+    fps: float | None = None
 
     def __post_init__(self) -> None:
         E = len(self.src)
@@ -130,7 +133,7 @@ def edge_table_from_graph(graph) -> EdgeTable:
     return EdgeTable(
         n_nodes=N, src=src, next_node=next_node, kind=kind,
         distance=np.asarray(graph.edge_distance, dtype=float), duration_frames=duration,
-        motion_start=start, motion_stop=stop,
+        motion_start=start, motion_stop=stop, fps=float(graph.fps),
     )
 
 
@@ -184,14 +187,16 @@ def matrix_powers(P: np.ndarray, powers: np.ndarray) -> np.ndarray:
     return out
 
 
-def match_values(levels: np.ndarray, combinations: np.ndarray, start: np.ndarray,
+def match_values(levels, combinations: np.ndarray, start: np.ndarray,
                  stop: np.ndarray) -> np.ndarray:
     """``V0[e, f]``: mean over frames ``[start_e, stop_e)`` of the share of dims ``f`` matches.
 
     Parameters
     ----------
-    levels : ndarray of int, shape (T, S)
-        Training levels per frame (frame store order).
+    levels : ndarray of int, shape (T, S), or list of S ndarrays of shape (T, L_s)
+        Training levels per frame (frame store order): the paper's observed levels, or per
+        dimension a probability of each level per frame (beyond the paper: the expected match
+        under a model of the voice given the motion, see :func:`level_given_codes`).
     combinations : ndarray of int, shape (n_f, S)
     start, stop : ndarray of int, shape (E,)
 
@@ -199,10 +204,15 @@ def match_values(levels: np.ndarray, combinations: np.ndarray, start: np.ndarray
     -------
     ndarray, shape (E, n_f), values in [0, 1]
     """
-    levels = np.asarray(levels, dtype=np.int64)
-    if levels.ndim != 2:
-        raise KinesicsError(f"levels must have shape (T, S), got {levels.shape}")
-    T, S = levels.shape
+    if isinstance(levels, list | tuple):
+        probs = [np.asarray(p, dtype=float) for p in levels]
+        T, S = (probs[0].shape[0] if probs else 0), len(probs)
+    else:
+        levels = np.asarray(levels, dtype=np.int64)
+        if levels.ndim != 2:
+            raise KinesicsError(f"levels must have shape (T, S), got {levels.shape}")
+        T, S = levels.shape
+        probs = None
     start = np.asarray(start, dtype=np.int64)
     stop = np.asarray(stop, dtype=np.int64)
     if len(start) and (start.min() < 0 or stop.max() > T):
@@ -211,13 +221,64 @@ def match_values(levels: np.ndarray, combinations: np.ndarray, start: np.ndarray
     V0 = np.zeros((len(start), n_f))
     length = (stop - start).astype(float)
     for s in range(S):
-        L = int(max(levels[:, s].max(initial=0), np.max(combinations[:, s], initial=0))) + 1
-        onehot = np.zeros((T + 1, L))
-        onehot[np.arange(1, T + 1), levels[:, s]] = 1.0
+        if probs is None:
+            L = int(max(levels[:, s].max(initial=0), np.max(combinations[:, s], initial=0))) + 1
+            onehot = np.zeros((T + 1, L))
+            onehot[np.arange(1, T + 1), levels[:, s]] = 1.0
+        else:
+            if probs[s].shape[0] != T or probs[s].shape[1] <= np.max(combinations[:, s],
+                                                                       initial=0):
+                raise KinesicsError(f"level probabilities of dimension {s} have shape "
+                                    f"{probs[s].shape}, expected ({T}, >= levels)")
+            onehot = np.concatenate([np.zeros((1, probs[s].shape[1])), probs[s]])
         csum = np.cumsum(onehot, axis=0)  # (T+1, L)
         share = (csum[stop] - csum[start]) / length[:, None]  # (E, L)
         V0 += share[:, combinations[:, s]]
     return V0 / max(S, 1)
+
+
+def level_given_codes(levels: np.ndarray, codes: np.ndarray, n_levels: np.ndarray,
+                      lag_frames: int = 0, groups: np.ndarray | None = None,
+                      prior: float = 1.0) -> list[np.ndarray]:
+    """Per frame and dimension, the probability of each voice level given the frame's motion
+    code: ``P(level_s (lag earlier) | code)``, counted over all training frames with the
+    same code (additive ``prior`` per cell), so that an edge's value pools what every similar
+    motion was answering rather than the few frames it was recorded with.
+
+    Parameters
+    ----------
+    levels : ndarray of int, shape (T, S)
+    codes : ndarray of int, shape (T,)
+    n_levels : ndarray of int, shape (S,)
+    lag_frames : int
+        The voice a frame answers is this many frames earlier (inside its take).
+    groups : ndarray, shape (T,), optional
+        Take of every frame (takes contiguous); the lag stays inside a take.
+
+    Returns
+    -------
+    list of S ndarrays, shape (T, n_levels[s])
+    """
+    levels = np.asarray(levels, dtype=np.int64)
+    codes = np.asarray(codes, dtype=np.int64)
+    T, S = levels.shape
+    src = np.arange(T) - int(lag_frames)
+    if groups is not None:
+        g = np.asarray(groups)
+        first = np.searchsorted(g, g, side="left") if np.all(np.diff(g) >= 0) else None
+        if first is None:
+            raise KinesicsError("groups must be contiguous and increasing")
+        src = np.maximum(src, first)
+    src = np.maximum(src, 0)
+    K = int(codes.max(initial=0)) + 1
+    out = []
+    for s in range(S):
+        L = int(n_levels[s])
+        counts = np.full((K, L), float(prior))
+        np.add.at(counts, (codes, levels[src, s]), 1.0)
+        table = counts / counts.sum(axis=1, keepdims=True)
+        out.append(table[codes])
+    return out
 
 
 def choice_probability(best: np.ndarray, cont: np.ndarray, power: float = 1.0) -> np.ndarray:
@@ -254,9 +315,27 @@ class ValueFunction:
     sigma : float or None
         Scale of ``p_t = exp(-D / sigma)``. ``None``: the median transition distance of the graph
         (unit-free, whatever the distance's scale).
-    transition : {"edge", "one_step"}
+    transition : {"edge", "one_step", "persist"}
         ``"edge"``: feature transitions over each edge's duration (``P ** k``); ``"one_step"``:
-        the paper's one-step ``P``.
+        the paper's one-step ``P``; ``"persist"``: the features are planned for as if they
+        stayed as they are (``P = I``): every decision plans toward what the current features
+        call for, and plans again when they change.
+    weigh_transitions : bool
+        The paper's ``p_t``: a transition's score is ``p_t V``. ``False`` (beyond the paper):
+        ``p_t = 1`` for every edge, the graph's thresholds and pop filter having already kept
+        only transitions that look right. With a look-ahead of several seconds ``V`` grows and
+        ``p_t`` (about 0.37 at the median transition) would make any transition lose against
+        a continuation, so the character could hardly change posture.
+    transition_cost : float
+        Beyond the paper: subtracted from the immediate value of every transition edge (in
+        the units of ``V0``, a share of matching features), times its frame distance over the
+        median transition distance, so that the character jumps through a blend when that
+        serves what the voice calls for, not for a marginally better clip of the same posture,
+        and prefers close jumps (blends are less natural than recorded motion).
+    half_life_s : float or None
+        Beyond the paper: discount the future by time played rather than by decision: an edge
+        of ``d`` frames discounts what follows it by ``2 ** (-d / (fps * half_life_s))``
+        (``gamma`` is then ignored). Needs the table's ``fps``.
     expectation : {"exact", "paper"}
         Form of ``<V*>`` (see the module docstring).
     choice_power : float
@@ -274,8 +353,12 @@ class ValueFunction:
     def __init__(self, gamma: float = 0.2, sigma: float | None = None,
                  transition: str = "edge", expectation: str = "exact",
                  choice_power: float = 1.0, choice=None, tol: float = 1e-9,
-                 max_sweeps: int = 1000, prior: float = 0.5):
+                 max_sweeps: int = 1000, prior: float = 0.5, half_life_s: float | None = None,
+                 weigh_transitions: bool = True, transition_cost: float = 0.0):
         self.gamma = gamma
+        self.transition_cost = transition_cost
+        self.weigh_transitions = weigh_transitions
+        self.half_life_s = half_life_s
         self.choice = choice
         self.sigma = sigma
         self.transition = transition
@@ -289,9 +372,13 @@ class ValueFunction:
     def _check_params(self) -> None:
         if not 0 <= self.gamma < 1:
             raise KinesicsError(f"gamma must be in [0, 1), got {self.gamma}")
-        if self.transition not in ("edge", "one_step"):
-            raise KinesicsError(f"transition must be 'edge' or 'one_step', got "
+        if self.transition not in ("edge", "one_step", "persist"):
+            raise KinesicsError(f"transition must be 'edge', 'one_step' or 'persist', got "
                                 f"{self.transition!r}")
+        if self.half_life_s is not None and not (np.isfinite(self.half_life_s)
+                                                 and self.half_life_s > 0):
+            raise KinesicsError(f"half_life_s must be a positive number, got "
+                                f"{self.half_life_s!r}")
         if self.expectation not in ("exact", "paper"):
             raise KinesicsError(f"expectation must be 'exact' or 'paper', got "
                                 f"{self.expectation!r}")
@@ -300,15 +387,16 @@ class ValueFunction:
         if self.sigma is not None and not self.sigma > 0:
             raise KinesicsError(f"sigma must be positive, got {self.sigma}")
 
-    def fit(self, table: EdgeTable, levels: np.ndarray, combinations: np.ndarray,
+    def fit(self, table: EdgeTable, levels, combinations: np.ndarray,
             feature_index: np.ndarray, groups: np.ndarray | None = None) -> ValueFunction:
         """Compute ``V0``, ``P`` and solve ``V*``.
 
         Parameters
         ----------
         table : EdgeTable
-        levels : ndarray of int, shape (T, S)
-            Training voice levels per frame-store frame.
+        levels : ndarray of int, shape (T, S), or list of S arrays (T, L_s)
+            Training voice levels per frame-store frame, or their probabilities per frame
+            (see :func:`match_values`).
         combinations : ndarray of int, shape (n_f, S)
             The level tuple of each feature combination.
         feature_index : ndarray of int, shape (T,)
@@ -336,8 +424,24 @@ class ValueFunction:
             pos = D[tr & (D > 0)]
             sigma = float(np.median(pos)) if len(pos) else 1.0
         self.sigma_ = float(sigma)
-        self.p_t_ = np.where(tr, np.exp(-D / self.sigma_), 1.0)
-        if self.transition == "edge":
+        self.p_t_ = (np.where(tr, np.exp(-D / self.sigma_), 1.0) if self.weigh_transitions
+                     else np.ones(len(D)))
+        if self.half_life_s is not None:
+            if not table.fps:
+                raise KinesicsError("half_life_s needs the edge table's fps")
+            self._discount = 2.0 ** (-np.asarray(table.duration_frames, dtype=float)
+                                     / (table.fps * self.half_life_s))
+        else:
+            self._discount = np.full(table.n_edges, float(self.gamma))
+        # the cost grows with the transition's frame distance (1 x transition_cost at the
+        # median distance): a jump between close frames costs little, a far one more
+        med = float(np.median(D[tr])) if tr.any() else 1.0
+        self._cost = np.where(tr, float(self.transition_cost) * D / max(med, 1e-300),
+                              0.0)[:, None]
+        if self.transition == "persist":
+            self._length_index = np.zeros(table.n_edges, dtype=np.int64)
+            self._P_powers = np.eye(self.P_.shape[0])[None]
+        elif self.transition == "edge":
             lengths, self._length_index = np.unique(table.duration_frames, return_inverse=True)
             self._P_powers = matrix_powers(self.P_, lengths)
         else:
@@ -454,7 +558,7 @@ class ValueFunction:
             new = np.empty_like(V)
             for li, idx in self._groups:
                 new[idx] = W[idx] @ self._P_powers[li].T
-            new = V0 + self.gamma * new
+            new = V0 - self._cost + self._discount[:, None] * new
             delta = float(np.max(np.abs(new - V))) if V.size else 0.0
             V = new
             if delta < self.tol:

@@ -298,3 +298,52 @@ def find_body_map(skeleton: Skeleton,
     return BodyMap(torso=tuple(int(t) for t in torso), neck=tuple(int(n) for n in neck),
                    head=int(head), side=side, forward=fwd, up=UP.copy(), left=left,
                    bone_dir=bone)
+
+
+def head_pitch(motion, joint_map: Mapping[str, str | Sequence[str]] | None = None,
+               relative: bool = True) -> np.ndarray:
+    """Head pitch per frame, radians, positive when looking down.
+
+    The head's rest forward direction, rotated by the head's global rotation, measured in the
+    sagittal frame of the upper torso (its rotated rest forward and up) when ``relative`` (the
+    default: a nod is the head moving on the body, and a whole-torso lean is not a nod), else
+    against the world horizontal.
+
+    Parameters
+    ----------
+    motion : Motion
+    joint_map : mapping, optional
+        Role overrides for :func:`find_body_map`.
+
+    Returns
+    -------
+    ndarray, shape (F,)
+    """
+    from kinesics.motion import quat
+
+    bm = find_body_map(motion.skeleton, joint_map)
+    _, rot = motion.forward_kinematics()
+    v = quat.rotate(rot[:, bm.head], bm.forward)
+    if not relative:
+        return -np.arcsin(np.clip(v @ bm.up, -1.0, 1.0))
+    top = rot[:, bm.torso[-1]]
+    f = quat.rotate(top, bm.forward)
+    u = quat.rotate(top, bm.up)
+    return np.arctan2(-np.sum(v * u, axis=1), np.sum(v * f, axis=1))
+
+
+def tophat(signal: np.ndarray, fps: float, window_s: float = 1.0) -> np.ndarray:
+    """White top-hat of a 1-D signal: the signal minus its grey opening over ``window_s``.
+
+    The opening follows monotone changes exactly (a slow drift or a posture change leaves
+    nothing) and cuts off every peak narrower than the window, so a brief excursion (a nod)
+    stands out at its full height even on a sloping background. Result >= 0, shape of
+    ``signal``.
+    """
+    from scipy.ndimage import grey_opening
+
+    if not (np.isfinite(window_s) and window_s > 0):
+        raise KinesicsError(f"window_s must be a positive number, got {window_s!r}")
+    p = np.asarray(signal, dtype=float)
+    w = max(3, int(round(window_s * fps)) | 1)
+    return p - grey_opening(p, size=w, mode="nearest")

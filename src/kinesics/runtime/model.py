@@ -108,6 +108,10 @@ class RuntimeModel:
         ``(n_transitions, blend_frames, J, 3)`` and ``(..., 4)``.
     continuation_position : ndarray of int64, shape (N,)
         Position of each node's continuation edge among its out-edges (-1: none).
+    gestures : GestureLibrary or None
+        The listener's recorded nods as additive clips (:mod:`kinesics.learn.gestures`).
+    trigger : NodTrigger or None
+        When to play one, from the raw voice features.
     meta : dict
         What the model was: software version, takes, settings (for ``/healthz`` and reports).
     """
@@ -124,13 +128,16 @@ class RuntimeModel:
     blend_translations: np.ndarray
     blend_rotations: np.ndarray
     continuation_position: np.ndarray
+    gestures: Any = None
+    trigger: Any = None
     meta: dict = field(default_factory=dict)
 
     # ------------------------------------------------------------------ construction
     @classmethod
     def build(cls, graph: MotionGraph, table: EdgeTable, values: Mapping[str, np.ndarray],
               p_t: np.ndarray, quantizer, feature_names, prosody: ProsodyConfig,
-              rule: ChoiceRule | None = None, meta: dict | None = None) -> RuntimeModel:
+              rule: ChoiceRule | None = None, gestures=None, trigger=None,
+              meta: dict | None = None) -> RuntimeModel:
         """Check the parts, make every blend clip and freeze everything.
 
         Raises
@@ -157,12 +164,18 @@ class RuntimeModel:
         pos[has] = where[cont[has]]
         if not np.all(table.kind[cont[has]] == CONTINUATION):  # pragma: no cover - by design
             raise KinesicsError("internal: a node's continuation edge is not a continuation")
+        if (gestures is None) != (trigger is None):
+            raise KinesicsError("gestures and their trigger come together (both or neither)")
+        if gestures is not None and gestures.n_gestures == 0:
+            gestures = trigger = None  # nothing to play
+        if gestures is not None and np.any(gestures.joints >= graph.skeleton.n_joints):
+            raise KinesicsError("gesture joints outside the skeleton")
         return cls(graph=graph, table=table, values=vals, p_t=_frozen(p), quantizer=quantizer,
                    feature_names=tuple(feature_names), prosody=prosody,
                    rule=rule if rule is not None else RatioRule(1.0),
                    blend_index=_frozen(index), blend_translations=_frozen(bt),
                    blend_rotations=_frozen(br), continuation_position=_frozen(pos),
-                   meta=dict(meta or {}))
+                   gestures=gestures, trigger=trigger, meta=dict(meta or {}))
 
     def with_values(self, values: Mapping[str, np.ndarray], p_t: np.ndarray | None = None,
                     quantizer=None, feature_names=None, rule: ChoiceRule | None = None
@@ -181,7 +194,8 @@ class RuntimeModel:
             prosody=self.prosody, rule=self.rule if rule is None else rule,
             blend_index=self.blend_index, blend_translations=self.blend_translations,
             blend_rotations=self.blend_rotations,
-            continuation_position=self.continuation_position, meta=self.meta)
+            continuation_position=self.continuation_position, gestures=self.gestures,
+            trigger=self.trigger, meta=self.meta)
 
     # ------------------------------------------------------------------ queries
     @property
@@ -248,4 +262,6 @@ class RuntimeModel:
         return {"fps": self.fps, "joints": self.skeleton.n_joints, "nodes": self.table.n_nodes,
                 "edges": self.table.n_edges, "feature_combinations": self.n_combinations,
                 "features": list(self.quantizer.selected_names_),
-                "rule": self.rule.to_dict(), **self.meta}
+                "rule": self.rule.to_dict(),
+                "gestures": 0 if self.gestures is None else self.gestures.n_gestures,
+                **self.meta}

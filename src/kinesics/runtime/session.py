@@ -71,6 +71,9 @@ class Frame:
         True at the first frame of a newly chosen clip.
     features : ndarray, shape (D,) or None
         The raw voice features of this frame, when the session computed them.
+    gesture : int
+        The recorded gesture layered on this frame (index into the runtime's gesture
+        library), or -1.
     """
 
     index: int
@@ -83,6 +86,7 @@ class Frame:
     combination: int
     decision: bool
     features: np.ndarray | None = None
+    gesture: int = -1
 
     @property
     def root_position(self) -> np.ndarray:
@@ -105,6 +109,7 @@ class FrameBlock:
     combination: np.ndarray  # (n,)
     decision: np.ndarray  # (n,) bool
     features: np.ndarray | None = None  # (n, D)
+    gesture: np.ndarray | None = None  # (n,) gesture index, -1 none
 
     def __len__(self) -> int:
         return int(self.edge.shape[0])
@@ -116,11 +121,12 @@ class FrameBlock:
 
     def frames(self) -> list[Frame]:
         """The block as :class:`Frame` objects (array views, no copies)."""
-        f = self.features
+        f, g = self.features, self.gesture
         return [Frame(self.start + i, (self.start + i) / self.fps, self.translations[i],
                       self.rotations[i], int(self.edge[i]), int(self.node[i]),
                       int(self.kind[i]), int(self.combination[i]), bool(self.decision[i]),
-                      None if f is None else f[i]) for i in range(len(self))]
+                      None if f is None else f[i], -1 if g is None else int(g[i]))
+                for i in range(len(self))]
 
     def __iter__(self) -> Iterator[Frame]:
         return iter(self.frames())
@@ -210,19 +216,24 @@ class ListenerSession:
         self._n_decisions = 0
         self._pending: np.ndarray | None = None
         self._decisions: deque[Decision] | None = deque(maxlen=keep) if keep else None
+        self._gesture_rng = np.random.default_rng([seed, 1])  # nods never shift posture choices
+        self._gesture = -1  # gesture playing, and the frame it started at
+        self._gesture_start = 0
+        self._last_nod = -10**9
 
     def snapshot(self) -> dict:
         """An opaque copy of the session's state; :meth:`restore` returns to it."""
         keep = ("_extractor", "_rng", "_player", "_node", "_combination", "_features", "_edge",
                 "_edge_node", "_clip_t", "_clip_r", "_pos", "_frame", "_n_decisions",
-                "_pending", "_decisions", "_values")
+                "_pending", "_decisions", "_values", "_gesture_rng", "_gesture",
+                "_gesture_start", "_last_nod")
         state = {}
         for k in keep:
             v = getattr(self, k)
             if k == "_player":  # the player shares the (immutable) runtime: copy its state only
                 v = (v.node, v.yaw, v.shift.copy(), v.frames_played,
                      copy.deepcopy(v.rng.bit_generator.state))
-            elif k == "_rng":
+            elif k in ("_rng", "_gesture_rng"):
                 v = copy.deepcopy(v.bit_generator.state)
             elif k in ("_clip_t", "_clip_r", "_values"):
                 pass  # never written in place: sharing them is a copy
@@ -241,8 +252,8 @@ class ListenerSession:
                 p = self._player
                 p.node, p.yaw, p.shift, p.frames_played = node, yaw, shift.copy(), played
                 p.rng.bit_generator.state = copy.deepcopy(rng_state)
-            elif k == "_rng":
-                self._rng.bit_generator.state = copy.deepcopy(v)
+            elif k in ("_rng", "_gesture_rng"):
+                getattr(self, k).bit_generator.state = copy.deepcopy(v)
             elif k in ("_clip_t", "_clip_r", "_values"):
                 setattr(self, k, v)
             else:
@@ -310,6 +321,8 @@ class ListenerSession:
         block = self._advance(combos, x)
         if len(x):
             self._features = x[-1].copy()
+            if self.runtime.trigger is not None:
+                block = self._layer_gestures(block, x)
         return block
 
     def push_combinations(self, combinations: np.ndarray) -> FrameBlock:
@@ -322,6 +335,48 @@ class ListenerSession:
         if c.size and (c.min() < 0 or c.max() >= n_f):
             raise KinesicsError(f"feature combinations must be in 0..{n_f - 1}")
         return self._advance(c.astype(np.int64), None)
+
+    # ------------------------------------------------------------------ gestures
+    def _layer_gestures(self, block: FrameBlock, x: np.ndarray) -> FrameBlock:
+        """Start nods where the trigger fires (causal: from this block's features) and play
+        every active one on top of the block's frames (``q = q_base delta``)."""
+        from kinesics.motion import quat
+
+        rt = self.runtime
+        lib, trig = rt.gestures, rt.trigger
+        start, n = block.start, len(block)
+        prob = trig.probability(x)
+        gid = np.full(n, -1, dtype=np.int64)
+        rot = block.rotations.copy()
+        i = 0
+        while i < n:
+            g = self._gesture
+            if g >= 0:  # an active gesture: play it to its end (or the block's)
+                k = start + i - self._gesture_start
+                L = int(lib.lengths[g])
+                m = min(L - k, n - i)
+                if m > 0:
+                    sl = slice(i, i + m)
+                    rot[sl][:, lib.joints] = quat.mul(rot[sl][:, lib.joints],
+                                                      lib.clips[g, k:k + m])
+                    gid[sl] = g
+                    i += m
+                if k + m >= L:
+                    self._gesture = -1
+                continue
+            fires = np.flatnonzero(prob[i:] >= trig.threshold_)
+            fires = fires[start + i + fires - self._last_nod >= trig.refractory_frames_]
+            if not len(fires):
+                break
+            i += int(fires[0])
+            self._gesture = int(self._gesture_rng.integers(lib.n_gestures))
+            self._gesture_start = start + i
+            self._last_nod = start + i
+        on = gid >= 0
+        rot[on] = quat.normalize(rot[on])
+        return FrameBlock(block.start, block.fps, block.translations, rot, block.edge,
+                          block.node, block.kind, block.combination, block.decision,
+                          block.features, gid)
 
     # ------------------------------------------------------------------ the loop
     def _choose(self, node: int, f: int) -> tuple[int, float]:

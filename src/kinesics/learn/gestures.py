@@ -1,0 +1,377 @@
+"""Brief head gestures (nods): found in the listener's own motion, learned from voice cues.
+
+A whole-body motion code does not see a nod (a head movement of half a second), and a graph
+choice made once a clip cannot time one. So nods get a path of their own, beyond the paper:
+
+1. :func:`find_nods`: nods in a capture's motion: peaks of the head's pitch relative to the
+   upper torso after a white top-hat (a brief downward excursion from a slowly varying
+   baseline), above a threshold relative to the take's own head movement.
+2. :class:`GestureLibrary`: the listener's recorded nods as *additive* clips: per frame and per
+   neck/head joint, ``delta = ref^-1 q`` where ``ref`` runs from the joint's rotation at the
+   nod's onset to the one at its end (slerp), so a clip starts and ends at the identity and
+   carries the nod alone. It is played on top of any motion: ``q = q_base delta``.
+3. :class:`NodTrigger`: when to nod, from the voice features the model sees (causal): a
+   balanced decision tree over the feature columns predicts "a nod starts about now"; it fires
+   when its probability passes a threshold chosen on the training takes for the best nod F1
+   (within +-0.5 s), and not within a refractory time of the last nod. Backchannel studies
+   find such cues in a pause after a pitch fall, the end of a voiced run or a loudness drop;
+   the tree chooses among whatever columns the features have.
+
+Everything is stored as plain arrays (no pickle): the tree as its node arrays, evaluated by
+:func:`tree_predict`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import find_peaks
+
+from kinesics.errors import KinesicsError, NotFittedError
+from kinesics.motion import quat
+from kinesics.motion.body import find_body_map, head_pitch, tophat
+from kinesics.motion.motion import Motion
+
+__all__ = ["GestureLibrary", "NodTrigger", "find_nods", "nod_onsets_f1", "tree_predict"]
+
+_DEG = np.pi / 180.0
+
+
+def find_nods(motion: Motion, *, min_peak_rad: float = 4.0 * _DEG, noise_factor: float = 4.0,
+              min_separation_s: float = 0.8, window_s: float = 1.0,
+              max_length_s: float = 1.2) -> np.ndarray:
+    """Nods in a motion: ``(K, 3)`` int frames ``(onset, peak, end)``.
+
+    A nod is a peak of the top-hat of the head pitch (relative to the upper torso, positive
+    looking down) of at least ``max(min_peak_rad, noise_factor * p75)``, where ``p75`` is the
+    75th percentile of that signal over the take (its own idle head movement; a listener who
+    nods often still spends most frames between nods); peaks closer
+    than ``min_separation_s`` count as one (the higher). Onset and end are the last frame
+    before and the first after the peak where the signal is at most 10% of the peak, searched
+    at most ``max_length_s / 2`` away.
+    """
+    sig = tophat(head_pitch(motion), motion.fps, window_s)
+    if sig.size < 3:
+        return np.zeros((0, 3), dtype=np.int64)
+    fps = motion.fps
+    height = max(float(min_peak_rad), float(noise_factor) * float(np.percentile(sig, 75)))
+    peaks, _ = find_peaks(sig, height=height,
+                          distance=max(1, int(round(min_separation_s * fps))))
+    half = max(2, int(round(0.5 * max_length_s * fps)))
+    out = []
+    for p in peaks:  # one short search each side per nod
+        lo = max(0, p - half)
+        below = np.flatnonzero(sig[lo:p + 1] <= 0.1 * sig[p])
+        a = lo + (int(below[-1]) if len(below) else int(np.argmin(sig[lo:p + 1])))
+        hi = min(len(sig), p + half + 1)
+        after = np.flatnonzero(sig[p:hi] <= 0.1 * sig[p])
+        b = p + (int(after[0]) if len(after) else int(np.argmin(sig[p:hi])))
+        if b - a >= 3:
+            out.append((a, p, b))
+    return np.array(out, dtype=np.int64).reshape(-1, 3)
+
+
+@dataclass(frozen=True, eq=False)
+class GestureLibrary:
+    """Recorded gestures as additive clips on a few joints.
+
+    Attributes
+    ----------
+    joints : ndarray of int, shape (G,)
+        The joints the clips move (neck and head).
+    clips : ndarray, shape (n, L, G, 4)
+        Delta rotations (identity-padded after each clip's length).
+    lengths : ndarray of int, shape (n,)
+        Frames of each clip.
+    """
+
+    joints: np.ndarray
+    clips: np.ndarray
+    lengths: np.ndarray
+
+    def __post_init__(self) -> None:
+        j = np.asarray(self.joints, dtype=np.int64).reshape(-1)
+        c = np.asarray(self.clips, dtype=float)
+        n = np.asarray(self.lengths, dtype=np.int64).reshape(-1)
+        if c.ndim != 4 or c.shape[2] != j.size or c.shape[3] != 4 or c.shape[0] != n.size:
+            raise KinesicsError(f"gesture clips must have shape (n, L, {j.size}, 4) for "
+                                f"{n.size} lengths, got {c.shape}")
+        if n.size and (n.min() < 1 or n.max() > c.shape[1]):
+            raise KinesicsError("gesture clip lengths outside 1..clip frames")
+        if not np.all(np.isfinite(c)):
+            raise KinesicsError("gesture clips hold NaN or infinity")
+        for name, a in (("joints", j), ("clips", c), ("lengths", n)):
+            a = a.view()
+            a.flags.writeable = False
+            object.__setattr__(self, name, a)
+
+    @property
+    def n_gestures(self) -> int:
+        return int(self.lengths.size)
+
+    @classmethod
+    def from_motions(cls, motions: Sequence[Motion], nods: Sequence[np.ndarray],
+                     max_clips: int = 48, seed: int = 0
+                     ) -> tuple[GestureLibrary, list[Motion]]:
+        """Cut every nod ``(onset, peak, end)`` of each motion into an additive clip on the
+        neck and head joints (:func:`find_body_map`); keep at most ``max_clips`` (a seeded
+        random subset).
+
+        Returns
+        -------
+        library : GestureLibrary
+        cleaned : list of Motion
+            The motions with their nods taken out (``q ref^-1 ... `` : each nod frame's neck and
+            head rotations replaced by the slerp from onset to end), for the motion graph: the
+            graph then carries posture and idle motion, and nods come from the layer alone.
+        """
+        if not motions:
+            raise KinesicsError("no motion to cut gestures from")
+        bm = find_body_map(motions[0].skeleton)
+        joints = np.array(tuple(bm.neck) + (bm.head,), dtype=np.int64)
+        cuts, cleaned = [], []
+        for m, nd in zip(motions, nods, strict=True):
+            r = np.array(m.rotations)
+            for a, _, b in np.asarray(nd, dtype=np.int64).reshape(-1, 3):
+                seg = r[a:b + 1][:, joints]  # (L, G, 4)
+                s = np.linspace(0.0, 1.0, seg.shape[0])[:, None]
+                ref = quat.slerp(np.broadcast_to(seg[0], seg.shape),
+                                 np.broadcast_to(seg[-1], seg.shape), s)
+                cuts.append(quat.normalize(quat.mul(quat.conj(ref), seg)))
+                r[a:b + 1, joints] = ref
+            cleaned.append(Motion(m.skeleton, m.translations, r, m.fps))
+        if not cuts:
+            return (cls(joints, np.zeros((0, 1, joints.size, 4)), np.zeros(0, dtype=np.int64)),
+                    cleaned)
+        if len(cuts) > max_clips:
+            rng = np.random.default_rng(seed)
+            keep = np.sort(rng.choice(len(cuts), max_clips, replace=False))
+            cuts = [cuts[i] for i in keep]
+        L = max(c.shape[0] for c in cuts)
+        clips = np.zeros((len(cuts), L, joints.size, 4))
+        clips[..., 0] = 1.0
+        for i, c in enumerate(cuts):
+            clips[i, :c.shape[0]] = c
+        return cls(joints, clips, np.array([c.shape[0] for c in cuts], dtype=np.int64)), cleaned
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {"joints": np.asarray(self.joints), "clips": np.asarray(self.clips),
+                "lengths": np.asarray(self.lengths)}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> GestureLibrary:
+        missing = [k for k in ("joints", "clips", "lengths") if k not in arrays]
+        if missing:
+            raise KinesicsError(f"gesture arrays are missing {', '.join(missing)}")
+        return cls(arrays["joints"], arrays["clips"], arrays["lengths"])
+
+
+def tree_predict(tree: dict[str, np.ndarray], x: np.ndarray) -> np.ndarray:
+    """Probability of the positive class of a fitted decision tree stored as arrays.
+
+    Parameters
+    ----------
+    tree : dict
+        ``left``, ``right`` (child node ids, -1 at leaves), ``feature``, ``threshold`` (split:
+        go left when ``x[feature] <= threshold``), ``value`` (leaf probability of class 1).
+    x : ndarray, shape (T, D)
+
+    Returns
+    -------
+    ndarray, shape (T,)
+    """
+    x = np.asarray(x, dtype=float)
+    node = np.zeros(len(x), dtype=np.int64)
+    left, right = tree["left"], tree["right"]
+    feat, thr = tree["feature"], tree["threshold"]
+    for _ in range(int(tree.get("depth", 64)) + 1):  # every sample descends one level a pass
+        inner = left[node] >= 0
+        if not inner.any():
+            break
+        n = node[inner]
+        go_left = x[np.flatnonzero(inner), feat[n]] <= thr[n]
+        node[inner] = np.where(go_left, left[n], right[n])
+    return np.asarray(tree["value"])[node]
+
+
+def nod_onsets_f1(detected: np.ndarray, truth: np.ndarray, margin_s: float = 0.5) -> float:
+    """F1 of onset times matched one-to-one within ``margin_s`` (greedy, closest first)."""
+    d = np.sort(np.asarray(detected, dtype=float))
+    g = np.sort(np.asarray(truth, dtype=float))
+    if not len(d) and not len(g):
+        return 1.0
+    if not len(d) or not len(g):
+        return 0.0
+    diff = np.abs(d[:, None] - g[None, :])
+    order = np.argsort(diff, axis=None)
+    used_d = np.zeros(len(d), bool)
+    used_g = np.zeros(len(g), bool)
+    n = 0
+    for flat in order[:np.count_nonzero(diff <= margin_s)]:
+        i, j = divmod(int(flat), len(g))
+        if not used_d[i] and not used_g[j]:
+            used_d[i] = used_g[j] = True
+            n += 1
+    p, r = n / len(d), n / len(g)
+    return 2 * p * r / (p + r) if p + r else 0.0
+
+
+def _fire(prob: np.ndarray, threshold: float, refractory: int, last: int = -10**9
+          ) -> tuple[np.ndarray, int]:
+    """Frames where the trigger fires: ``prob >= threshold`` and at least ``refractory``
+    frames after the previous firing (``last``: the frame of the one before these frames,
+    counted in the same frame numbers). Sequential by nature, O(T)."""
+    out = []
+    cand = np.flatnonzero(prob >= threshold)
+    for t in cand:  # candidates only: a handful per second at most
+        if t - last >= refractory:
+            out.append(int(t))
+            last = int(t)
+    return np.array(out, dtype=np.int64), last
+
+
+class NodTrigger:
+    """When to nod, from voice features (module notes).
+
+    Parameters
+    ----------
+    tolerance_s : float
+        Frames within this of a nod onset are the positive class.
+    max_depth : int
+        Depth of the decision tree.
+    min_leaf_s : float
+        Smallest leaf, seconds of frames (regularises the tree).
+    seed : int
+
+    Attributes
+    ----------
+    tree_ : dict of ndarray
+        The tree as arrays (:func:`tree_predict`).
+    threshold_ : float
+        Probability at which it fires.
+    refractory_frames_ : int
+        Least frames between two nods.
+    train_f1_ : float
+        Nod F1 (+-0.5 s) of the fitted trigger on its training takes.
+    """
+
+    def __init__(self, tolerance_s: float = 0.1, max_depth: int = 5, min_leaf_s: float = 1.0,
+                 seed: int = 0):
+        self.tolerance_s = tolerance_s
+        self.max_depth = max_depth
+        self.min_leaf_s = min_leaf_s
+        self.seed = seed
+
+    def fit(self, features: Sequence[np.ndarray], onsets: Sequence[np.ndarray], fps: float
+            ) -> NodTrigger:
+        """Learn from takes: ``features[k]`` ``(T_k, D)`` and the nod onset frames found in
+        take ``k``'s motion."""
+        from sklearn.tree import DecisionTreeClassifier
+
+        if not features:
+            raise KinesicsError("no takes to learn nod timing from")
+        tol = max(0, int(round(self.tolerance_s * fps)))
+        ys = []
+        for x, on in zip(features, onsets, strict=True):
+            y = np.zeros(len(x), dtype=np.int64)
+            for o in np.asarray(on, dtype=np.int64):
+                y[max(0, o - tol):o + tol + 1] = 1
+            ys.append(y)
+        X = np.concatenate(features)
+        Y = np.concatenate(ys)
+        all_on = [np.asarray(o) for o in onsets]
+        gaps = np.concatenate([np.diff(np.sort(o)) for o in all_on if len(o) > 1] or
+                              [np.zeros(0)])
+        self.refractory_frames_ = int(max(round(0.8 * fps),
+                                          np.percentile(gaps, 5) if len(gaps) else 0))
+        self.fps_ = float(fps)
+        if Y.sum() == 0 or Y.sum() == len(Y):
+            self.tree_ = {"left": np.array([-1]), "right": np.array([-1]),
+                          "feature": np.array([0]), "threshold": np.array([0.0]),
+                          "value": np.array([float(Y.mean())]), "depth": np.array(0)}
+            self.threshold_ = 2.0  # never fires
+            self.train_f1_ = float("nan")
+            return self
+        clf = DecisionTreeClassifier(max_depth=self.max_depth, class_weight="balanced",
+                                     min_samples_leaf=max(1, int(round(self.min_leaf_s * fps))),
+                                     random_state=self.seed).fit(X, Y)
+        t = clf.tree_
+        counts = t.value[:, 0, :]  # weighted class counts (or fractions) per node
+        prob = counts[:, 1] / np.maximum(counts.sum(axis=1), 1e-300)
+        self.tree_ = {"left": t.children_left.astype(np.int64),
+                      "right": t.children_right.astype(np.int64),
+                      "feature": np.maximum(t.feature, 0).astype(np.int64),
+                      "threshold": t.threshold.astype(float), "value": prob.astype(float),
+                      "depth": np.array(int(clf.get_depth()))}
+        # the firing threshold with the best pooled F1 over the training takes
+        probs = [tree_predict(self.tree_, x) for x in features]
+        cands = np.unique(np.concatenate(probs))
+        best = (-1.0, 2.0)
+        for c in cands[cands > 0]:
+            f1 = self._pooled_f1(probs, all_on, float(c), fps)
+            if f1 > best[0] + 1e-12:
+                best = (f1, float(c))
+        self.train_f1_, self.threshold_ = best
+        return self
+
+    def _pooled_f1(self, probs, onsets, threshold, fps) -> float:
+        tp = nd = nt = 0.0
+        for p, on in zip(probs, onsets, strict=True):
+            fired, _ = _fire(p, threshold, self.refractory_frames_)
+            d, g = fired / fps, np.asarray(on, dtype=float) / fps
+            f1 = nod_onsets_f1(d, g)
+            # pool by counts: F1 * (n_d + n_g) / 2 = matches
+            tp += f1 * (len(d) + len(g)) / 2
+            nd += len(d)
+            nt += len(g)
+        return 2 * tp / (nd + nt) if nd + nt else 1.0
+
+    def _check(self) -> None:
+        if not hasattr(self, "tree_"):
+            raise NotFittedError("this NodTrigger is not fitted: call fit() first")
+
+    def probability(self, features: np.ndarray) -> np.ndarray:
+        """Per-frame probability that a nod starts about now, shape ``(T,)``."""
+        self._check()
+        return tree_predict(self.tree_, features)
+
+    def fire(self, features: np.ndarray, last: int = -10**9) -> tuple[np.ndarray, int]:
+        """Frames (0-based within ``features``) where a nod starts, and the new ``last``
+        (relative to the same frame numbers)."""
+        return _fire(self.probability(features), self.threshold_, self.refractory_frames_,
+                     last)
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        self._check()
+        out = {f"tree_{k}": np.asarray(v) for k, v in self.tree_.items()}
+        out["threshold"] = np.array(self.threshold_)
+        out["refractory_frames"] = np.array(self.refractory_frames_)
+        out["fps"] = np.array(self.fps_)
+        out["train_f1"] = np.array(self.train_f1_)
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> NodTrigger:
+        need = ["tree_left", "tree_right", "tree_feature", "tree_threshold", "tree_value",
+                "threshold", "refractory_frames", "fps"]
+        missing = [k for k in need if k not in arrays]
+        if missing:
+            raise KinesicsError(f"nod trigger arrays are missing {', '.join(missing)}")
+        self = cls()
+        self.tree_ = {k: np.asarray(arrays[f"tree_{k}"]) for k in
+                      ("left", "right", "feature", "threshold", "value", "depth")
+                      if f"tree_{k}" in arrays}
+        n = len(self.tree_["left"])
+        if any(len(np.atleast_1d(self.tree_[k])) != n
+               for k in ("right", "feature", "threshold", "value")):
+            raise KinesicsError("nod trigger tree arrays have inconsistent lengths")
+        lr = np.concatenate([self.tree_["left"], self.tree_["right"]])
+        if np.any((lr < -1) | (lr >= n)):
+            raise KinesicsError("nod trigger tree points to missing nodes")
+        self.threshold_ = float(arrays["threshold"])
+        self.refractory_frames_ = int(arrays["refractory_frames"])
+        self.fps_ = float(arrays["fps"])
+        self.train_f1_ = float(arrays.get("train_f1", np.nan))
+        return self
