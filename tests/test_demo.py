@@ -29,12 +29,15 @@ def test_demo_writes_models_responses_reports_and_table(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert [r["scenario"] for r in summary["rows"]] == ["interest", "anger"]
     for r in summary["rows"]:
-        for pol in ("value", "greedy", "random"):
-            assert 0.0 <= r["posture_share"][pol] <= 1.0
-            assert 0.0 <= r["nod_f1"][pol] <= 1.0
-        # numbers in the table are the summary's
+        # the real motion is the answer realised: its posture and nods are found again
+        assert r["posture_bacc"]["real"] > 0.95 and r["nod_f1"]["real"] > 0.9
+        # numbers in the table are the summary's, in its order
         row = next(x for x in rows if x.startswith(r["scenario"]))
-        assert f"{r['posture_share']['value']:.2f}" in row
+        cells = row.replace("|", " ").split()[1:]
+        expect = [r["posture_bacc"][p] for p in ("value", "greedy", "random", "real")] + \
+            [r["nod_f1"][p] for p in ("value", "greedy", "random")] + [r["nod_f1_chance"],
+                                                                       r["nod_f1"]["real"]]
+        assert cells == [f"{x:.2f}" for x in expect]
 
 
 def test_demo_refuses_bad_settings(tmp_path, capsys):

@@ -69,6 +69,9 @@ class TrainSettings:
     code_smooth_s: float = 0.0
     code_velocity_weight: float = 1.0
     code_target: str = "response"
+    response_bins: int = 8
+    response_binning: str = "quantile"
+    response_lag_s: float | None = None
     n_levels: int = 3
     n_dims: int | None = None
     margin: float = 0.1
@@ -79,7 +82,7 @@ class TrainSettings:
     half_life_s: float | None = 10.0
     sigma: float | None = None
     weigh_transitions: bool = False
-    transition_cost: float = 0.0
+    transition_cost: float = 0.1
     transition: str = "edge"
     expectation: str = "exact"
     choice: str = "argmax"
@@ -178,6 +181,38 @@ class Feedback:
                                 f"{', '.join(LABELS)}")
 
 
+#: Lags the response lag is chosen from, seconds.
+RESPONSE_LAGS_S = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+
+
+def response_lag(feats: np.ndarray, target: np.ndarray, names, lengths: Sequence[int],
+                 fps: float, settings: TrainSettings) -> float:
+    """The lag (of :data:`RESPONSE_LAGS_S`) at which some voice dimension, at its own best
+    thresholds, carries the most information about the response codes (plug-in MI; its bias
+    is the same at every lag)."""
+    best = (-1.0, 0.0)
+    for lag_s in RESPONSE_LAGS_S:
+        q = replace(settings, n_shifts=0, chance_corrected=False).quantizer(fps)
+        q.fit(lagged_rows(feats, int(round(lag_s * fps)), lengths), target, names)
+        mi = float(np.max(q.mi_))
+        if mi > best[0] + 1e-12:
+            best = (mi, lag_s)
+    return best[1]
+
+
+def lagged_rows(x: np.ndarray, lag: int, lengths: Sequence[int]) -> np.ndarray:
+    """Rows of ``x`` delayed by ``lag`` inside each take (a take's first ``lag`` rows repeat
+    its first row): row ``t`` holds ``x[t - lag]``."""
+    out = np.empty_like(x)
+    a = 0
+    for n in lengths:  # one slice per take
+        k = min(max(int(lag), 0), n)
+        out[a:a + k] = x[a:a + 1] if n else x[a:a]
+        out[a + k:a + n] = x[a:a + n - k]
+        a += n
+    return out
+
+
 def fit_features(capture, settings: TrainSettings):
     """The capture with the voice features these settings train on: ``settings.prosody``, or
     the capture's own feature settings when that is None, with ``settings.feature_bank`` (when
@@ -269,10 +304,25 @@ class ListenerModel:
         quant = s.quantizer(fps)
         target = labels
         if s.code_target == "response":
-            resp = ResponseAxis().fit(codes, motions, [t.features.values for t in takes])
+            lens = [t.n_frames for t in takes]
+            resp = ResponseAxis(n_bins=s.response_bins, bins=s.response_binning,
+                                lag_s=s.response_lag_s if s.response_lag_s is not None
+                                else 0.5).fit(codes, motions, [t.features.values for t in takes])
             target = resp.labels_
-            say(f"response axis: voice predicts {resp.r2_:.2f} of its variance")
-        quant.fit(feats, target, feat_names, groups=groups)
+            # the listener answers the voice of a moment ago: thresholds are chosen on the
+            # features that long before the motion they tell about; unless given, the lag is
+            # the one at which the voice tells most about the response codes
+            lag_s = s.response_lag_s
+            if lag_s is None:
+                lag_s = response_lag(feats, target, feat_names, lens, fps, s)
+            self.response_lag_s_ = float(lag_s)
+            resp.lag_s = float(lag_s)
+            say(f"response axis: voice predicts {resp.r2_:.2f} of its variance; the listener "
+                f"answers {lag_s:.1f} s later")
+            quant.fit(lagged_rows(feats, int(round(lag_s * fps)), lens), target, feat_names,
+                      groups=groups)
+        else:
+            quant.fit(feats, target, feat_names, groups=groups)
         levels = quant.transform(feats)
         index = quant.encode(levels)
         timings["quantize_s"] = time.perf_counter() - t0

@@ -107,7 +107,7 @@ def test_cli_errors(capture, tmp_path, capsys):
     assert "folds" in capsys.readouterr().err
     assert main(["evaluate", str(capture), "--out", str(tmp_path / "r"),
                  "--policies", "best"]) == 2
-    assert "policy" in capsys.readouterr().err
+    assert "polic" in capsys.readouterr().err
 
 
 def test_diagnosis_ceilings_and_cli(capture, tmp_path, capsys):

@@ -169,3 +169,28 @@ def test_real_idle_motion_codes(reactidle):
     np.testing.assert_array_equal(codes, mc.labels_)
     # codes of idle motion persist over several frames (motion is smooth at 24 fps)
     assert np.mean(codes[1:] != codes[:-1]) < 0.3
+
+
+def test_response_axis_finds_the_direction_the_voice_drives():
+    """A figure leans in when a voice feature is high and slumps when it is low (0.5 s
+    later), with idle movement besides: the response axis separates the postures, and its
+    codes are equally populated bins along it."""
+    from kinesics.learn import MotionCodes
+    from kinesics.learn.codes import ResponseAxis
+    from kinesics.synth.figure import BehaviourSchedule, realise
+
+    fps, T = 30.0, 1800
+    r = np.random.default_rng(4)
+    level = np.repeat(r.integers(0, 2, T // 150), 150)  # a feature that switches every 5 s
+    feat = np.stack([level + 0.3 * r.normal(size=T), r.normal(size=T)], axis=1)
+    posture = np.where(np.r_[np.zeros(15), level[:-15]] > 0, 1, -1).astype(np.int8)
+    m = realise(BehaviourSchedule(fps, posture, np.zeros(0), np.zeros(T, dtype=bool)), seed=3)
+    codes = MotionCodes(n_codes=20, seed=0).fit([m])
+    ra = ResponseAxis(n_bins=4, lag_s=0.5).fit(codes, [m], [feat])
+    resp = ra.response(codes, m)
+    assert abs(np.corrcoef(resp, posture)[0, 1]) > 0.9
+    assert ra.r2_ > 0.5
+    np.testing.assert_allclose(np.bincount(ra.labels_) / T, 0.25, atol=0.02)
+    assert np.linalg.norm(ra.axis_) == pytest.approx(1.0)
+    with pytest.raises(KinesicsError, match="one feature array per motion"):
+        ResponseAxis().fit(codes, [m], [])

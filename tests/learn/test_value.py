@@ -185,3 +185,62 @@ def test_arrays_round_trip_and_shape_check():
         ValueFunction.from_arrays(table, bad)
     with pytest.raises(KinesicsError, match="missing P"):
         ValueFunction.from_arrays(table, {k: v for k, v in vf.to_arrays().items() if k != "P"})
+
+
+# ---------------------------------------------------------------- beyond the paper
+def test_level_given_codes_pools_over_frames_with_the_same_code():
+    from kinesics.learn.value import level_given_codes
+
+    levels = np.array([[0], [0], [1], [1], [1], [0]])
+    codes = np.array([0, 0, 0, 1, 1, 1])
+    (p,) = level_given_codes(levels, codes, np.array([2]), prior=0.0)
+    # code 0 answered levels 0, 0, 1; code 1 answered 1, 1, 0
+    np.testing.assert_allclose(p[0], [2 / 3, 1 / 3])
+    np.testing.assert_allclose(p[4], [1 / 3, 2 / 3])
+    # with a lag of one frame inside each take (two takes of 3 frames)
+    (q,) = level_given_codes(levels, codes, np.array([2]), lag_frames=1,
+                             groups=np.array([0, 0, 0, 1, 1, 1]), prior=0.0)
+    # take 0 answers levels [0, 0, 0] (frame 0 repeats), take 1 answers [1, 1, 1]
+    np.testing.assert_allclose(q[0], [1.0, 0.0])
+    np.testing.assert_allclose(q[3], [0.0, 1.0])
+    # one-hot probabilities give the paper's match values exactly
+    onehot = [np.eye(2)[LEVELS[:, 0]]]
+    start, stop = np.array([0, 3, 6, 5]), np.array([3, 6, 9, 7])
+    np.testing.assert_allclose(match_values(onehot, COMBOS, start, stop),
+                               match_values(LEVELS, COMBOS, start, stop))
+
+
+def test_discount_by_time_cost_and_unweighted_transitions():
+    t = EdgeTable(n_nodes=3, src=np.array([0, 1, 2, 1]), next_node=np.array([1, 2, 1, 1]),
+                  kind=np.array([0, 0, 1, 1], dtype=np.int8),
+                  distance=np.array([0.0, 0.0, 1.0, 2.0]),
+                  duration_frames=np.array([3, 3, 4, 4]), motion_start=np.array([0, 3, 0, 0]),
+                  motion_stop=np.array([3, 6, 3, 3]), fps=3.0)
+    idx = LEVELS[:, 0]
+    vf = ValueFunction(half_life_s=1.0, transition="persist", weigh_transitions=False,
+                       transition_cost=0.0).fit(t, LEVELS, COMBOS, idx)
+    np.testing.assert_array_equal(vf.p_t_, 1.0)
+    d = 2.0 ** (-t.duration_frames / 3.0)  # 3 frames at 3 fps: one half-life
+    assert vf._discount == pytest.approx(d)
+    # persist: V[e, f] = V0[e, f] + d_e * <V>(next, f), the same f
+    W = vf.node_values(vf.V_)[t.next_node]
+    np.testing.assert_allclose(vf.V_, vf.V0_ + d[:, None] * W, atol=1e-9)
+    # a transition cost lowers transition edges by cost * D / median(D), nothing else
+    c = ValueFunction(half_life_s=1.0, transition="persist", weigh_transitions=False,
+                      transition_cost=0.3, gamma=0.0).fit(t, LEVELS, COMBOS, idx)
+    z = ValueFunction(half_life_s=1.0, transition="persist", weigh_transitions=False,
+                      transition_cost=0.0).fit(t, LEVELS, COMBOS, idx)
+    W = c.node_values(c.V_)[t.next_node]
+    np.testing.assert_allclose(c.V_ - d[:, None] * W, z.V0_ - np.array(
+        [[0], [0], [0.3 * 1 / 1.5], [0.3 * 2 / 1.5]]), atol=1e-9)
+    with pytest.raises(KinesicsError, match="fps"):
+        ValueFunction(half_life_s=1.0).fit(toy_table(), LEVELS, COMBOS, idx)
+    with pytest.raises(KinesicsError, match="transition"):
+        ValueFunction(transition="sometimes").fit(toy_table(), LEVELS, COMBOS, idx)
+
+
+def test_unconverged_iteration_warns():
+    from kinesics.errors import KinesicsWarning
+
+    with pytest.warns(KinesicsWarning, match="without converging"):
+        ValueFunction(gamma=0.9, max_sweeps=2).fit(toy_table(), LEVELS, COMBOS, LEVELS[:, 0])

@@ -346,3 +346,43 @@ def test_generate_output_is_pinned(pinned_model, wav, tmp_path):
         got = (hashlib.sha256(out.read_bytes()).hexdigest(),
                hashlib.sha256(csv.read_bytes()).hexdigest())
         assert got == PIN[policy], policy
+
+
+# ------------------------------------------------------------------ the gesture layer
+
+
+def test_nods_are_layered_on_the_neck_and_head_only(runtime, speech):
+    """The same session without its gesture layer plays the same posture frames; with it, the
+    frames a gesture covers differ on the gesture joints alone, smoothly, and the layer starts
+    gestures only where the trigger fires."""
+    import dataclasses
+
+    from kinesics.motion import rotation_steps
+
+    assert runtime.gestures is not None and runtime.gestures.n_gestures > 0
+    bare = dataclasses.replace(runtime, gestures=None, trigger=None)
+    x, sr = speech.samples, speech.sample_rate
+    a = ListenerSession(runtime, seed=6, sample_rate=sr).push_audio_block(x)
+    b = ListenerSession(bare, seed=6, sample_rate=sr).push_audio_block(x)
+    np.testing.assert_array_equal(a.translations, b.translations)
+    np.testing.assert_array_equal(a.edge, b.edge)  # nods never change the posture choices
+    on = a.gesture >= 0
+    assert on.any() and b.gesture is None
+    joints = runtime.gestures.joints
+    others = np.setdiff1d(np.arange(runtime.skeleton.n_joints), joints)
+    np.testing.assert_array_equal(a.rotations[:, others], b.rotations[:, others])
+    np.testing.assert_array_equal(a.rotations[~on], b.rotations[~on])
+    assert not np.allclose(a.rotations[on][:, joints], b.rotations[on][:, joints])
+    starts = np.flatnonzero(on & np.r_[True, a.gesture[1:] != a.gesture[:-1]])
+    fires = runtime.trigger.probability(a.features) >= runtime.trigger.threshold_
+    assert np.all(fires[starts])
+    assert np.all(np.diff(starts) >= runtime.trigger.refractory_frames_)
+    # smooth: a layered nod turns the head no faster than the recorded motion ever does
+    src = max(np.degrees(rotation_steps(runtime.graph.frames)[:, joints]).max(), 1e-9)
+    assert np.degrees(rotation_steps(Motion(runtime.skeleton, a.translations, a.rotations,
+                                            runtime.fps))[:, joints]).max() <= 1.5 * src
+    # streaming in small blocks gives the same layered frames
+    s = ListenerSession(runtime, seed=6, sample_rate=sr)
+    parts = [s.push_audio_block(x[i:i + 700]) for i in range(0, len(x), 700)]
+    np.testing.assert_array_equal(np.concatenate([p.rotations for p in parts]), a.rotations)
+    np.testing.assert_array_equal(np.concatenate([p.gesture for p in parts]), a.gesture)

@@ -17,7 +17,9 @@ class GraphConfig:
     ----------
     blend_s : float
         Length of a transition's blend clip in seconds; ``blend_frames = max(2, round(blend_s *
-        fps))``.
+        fps))``. 0.67 s: with the shorter 0.33 s blends a responsive character's motion was
+        50 % jerkier than the real motion (the jerk of a blend falls with the square of its
+        length); at 0.67 s it is within 20 % (benchmarks/bench_listener.py).
     min_clip_s : float
         Minimum time between two nodes of one take (nodes closer than this are not created;
         the better transition wins), so every continuation clip lasts at least this long.
@@ -81,7 +83,7 @@ class GraphConfig:
         order and never grow, so the screen stays a lower bound of the exact distance).
     """
 
-    blend_s: float = 0.33
+    blend_s: float = 0.67
     min_clip_s: float = 0.5
     exclude_s: float = 2.0
     threshold_quantile: float = 0.75

@@ -402,8 +402,9 @@ class ResponseAxis:
     """
 
     def __init__(self, n_bins: int = 8, smooth_s: float = 1.0, lag_s: float = 0.5,
-                 ridge: float = 1.0):
+                 ridge: float = 1.0, bins: str = "quantile"):
         self.n_bins = n_bins
+        self.bins = bins
         self.smooth_s = smooth_s
         self.lag_s = lag_s
         self.ridge = ridge
@@ -454,8 +455,16 @@ class ResponseAxis:
             np.dot(Yhat @ axis, r) or 1.0)) / max(np.var(r), 1e-300))
         # codes of every frame (all frames of every take, lag only for the fit)
         rr = np.concatenate([(self._pose(codes, m) - mu_y) @ axis for m in motions])
-        q = np.linspace(0, 1, int(self.n_bins) + 1)[1:-1]
-        self.edges_ = np.unique(np.quantile(rr, q))
+        if self.bins == "kmeans":  # natural groups of the response (1-D k-means)
+            from sklearn.cluster import KMeans
+
+            km = KMeans(n_clusters=int(self.n_bins), n_init=4, random_state=0)
+            km.fit(rr[:: max(1, len(rr) // 20000), None])
+            c = np.sort(km.cluster_centers_[:, 0])
+            self.edges_ = 0.5 * (c[1:] + c[:-1])
+        else:
+            q = np.linspace(0, 1, int(self.n_bins) + 1)[1:-1]
+            self.edges_ = np.unique(np.quantile(rr, q))
         self.labels_ = np.searchsorted(self.edges_, rr, side="right").astype(np.int64)
         return self
 

@@ -48,9 +48,10 @@ def find_nods(motion: Motion, *, min_peak_rad: float = 4.0 * _DEG, noise_factor:
     looking down) of at least ``max(min_peak_rad, noise_factor * p75)``, where ``p75`` is the
     75th percentile of that signal over the take (its own idle head movement; a listener who
     nods often still spends most frames between nods); peaks closer
-    than ``min_separation_s`` count as one (the higher). Onset and end are the last frame
-    before and the first after the peak where the signal is at most 10% of the peak, searched
-    at most ``max_length_s / 2`` away.
+    than ``min_separation_s`` count as one (the higher). The onset is the last frame before the
+    peak where the signal is at most 10% of the peak (searched at most ``max_length_s / 2``
+    back); the end the first such frame after the last rise above 30% of the peak within
+    ``max_length_s`` of the onset (so a double nod is one gesture).
     """
     sig = tophat(head_pitch(motion), motion.fps, window_s)
     if sig.size < 3:
@@ -65,10 +66,14 @@ def find_nods(motion: Motion, *, min_peak_rad: float = 4.0 * _DEG, noise_factor:
         lo = max(0, p - half)
         below = np.flatnonzero(sig[lo:p + 1] <= 0.1 * sig[p])
         a = lo + (int(below[-1]) if len(below) else int(np.argmin(sig[lo:p + 1])))
-        hi = min(len(sig), p + half + 1)
-        after = np.flatnonzero(sig[p:hi] <= 0.1 * sig[p])
-        b = p + (int(after[0]) if len(after) else int(np.argmin(sig[p:hi])))
-        if b - a >= 3:
+        # a double nod is one gesture: its end is after the last rise above 30 % of the peak
+        # within the gesture's length from the onset
+        hi = min(len(sig), a + int(round(max_length_s * fps)) + 1)
+        high = np.flatnonzero(sig[p:hi] > 0.3 * sig[p])
+        last = p + (int(high[-1]) if len(high) else 0)
+        after = np.flatnonzero(sig[last:hi] <= 0.1 * sig[p])
+        b = last + (int(after[0]) if len(after) else int(np.argmin(sig[last:hi])))
+        if b - a >= 3 and (not out or a > out[-1][2]):
             out.append((a, p, b))
     return np.array(out, dtype=np.int64).reshape(-1, 3)
 

@@ -372,8 +372,10 @@ class ListenerSession:
             self._gesture = int(self._gesture_rng.integers(lib.n_gestures))
             self._gesture_start = start + i
             self._last_nod = start + i
-        on = gid >= 0
-        rot[on] = quat.normalize(rot[on])
+        on = np.flatnonzero(gid >= 0)
+        if len(on):
+            sel = np.ix_(on, lib.joints)
+            rot[sel] = quat.normalize(rot[sel])
         return FrameBlock(block.start, block.fps, block.translations, rot, block.edge,
                           block.node, block.kind, block.combination, block.decision,
                           block.features, gid)

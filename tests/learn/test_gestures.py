@@ -1,0 +1,137 @@
+"""Nods: found in motion, cut into additive clips, timed by voice features, stored as arrays."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kinesics.errors import KinesicsError, NotFittedError
+from kinesics.learn.gestures import (
+    GestureLibrary,
+    NodTrigger,
+    find_nods,
+    nod_onsets_f1,
+    tree_predict,
+)
+from kinesics.motion import quat
+from kinesics.motion.body import find_body_map
+from kinesics.synth.figure import BehaviourSchedule, realise
+
+FPS = 30.0
+
+
+def _nodding(seconds: float, nods, seed: int = 0):
+    T = int(seconds * FPS)
+    sched = BehaviourSchedule(FPS, np.zeros(T, dtype=np.int8), np.asarray(nods, dtype=float),
+                              np.zeros(T, dtype=bool))
+    return realise(sched, seed=seed)
+
+
+def test_find_nods_recovers_scripted_nods_and_nothing_else():
+    truth = [2.0, 6.5, 9.0, 14.2]
+    m = _nodding(18.0, truth)
+    found = find_nods(m)
+    assert found.shape == (4, 3)
+    onsets = found[:, 0] / FPS
+    np.testing.assert_allclose(onsets, truth, atol=0.15)
+    assert np.all(found[:, 0] < found[:, 1]) and np.all(found[:, 1] < found[:, 2])
+    assert np.all((found[:, 2] - found[:, 0]) / FPS < 1.2)
+    # the same figure without nods: none found
+    assert len(find_nods(_nodding(18.0, []))) == 0
+
+
+def test_library_clips_are_additive_and_the_cleaned_motion_has_no_nods():
+    truth = [2.0, 6.5, 11.0]
+    m = _nodding(15.0, truth, seed=2)
+    nods = find_nods(m)
+    lib, (clean,) = GestureLibrary.from_motions([m], [nods])
+    bm = find_body_map(m.skeleton)
+    assert list(lib.joints) == [*bm.neck, bm.head] and lib.n_gestures == 3
+    for i in range(lib.n_gestures):
+        c = lib.clips[i, :lib.lengths[i]]
+        ends = quat.angle_between(c[[0, -1]], np.array([1.0, 0, 0, 0]))
+        assert np.degrees(ends).max() < 1e-6  # identity at both ends
+        assert np.degrees(quat.angle_between(c, np.array([1.0, 0, 0, 0]))).max() > 4.0
+        np.testing.assert_array_equal(lib.clips[i, lib.lengths[i]:, :, 0], 1.0)  # padding
+    assert len(find_nods(clean)) == 0
+    others = [j for j in range(m.skeleton.n_joints) if j not in lib.joints]
+    np.testing.assert_array_equal(clean.rotations[:, others], m.rotations[:, others])
+    # re-applying the clips to the cleaned motion gives the nodding motion back
+    r = np.array(clean.rotations)
+    for (a, _, b), i in zip(nods, range(lib.n_gestures), strict=True):
+        r[a:b + 1][:, lib.joints] = quat.mul(r[a:b + 1][:, lib.joints], lib.clips[i, :b - a + 1])
+    assert np.degrees(quat.angle_between(r, m.rotations)).max() < 1e-6
+    again = GestureLibrary.from_arrays(lib.to_arrays())
+    np.testing.assert_array_equal(again.clips, lib.clips)
+    with pytest.raises(KinesicsError, match="shape"):
+        GestureLibrary(lib.joints, lib.clips[:, :, :1], lib.lengths)
+    with pytest.raises(KinesicsError, match="missing"):
+        GestureLibrary.from_arrays({"joints": lib.joints})
+
+
+def test_tree_predict_equals_the_fitted_tree(rng):
+    from sklearn.tree import DecisionTreeClassifier
+
+    x = rng.normal(size=(600, 3))
+    y = ((x[:, 0] > 0.3) & (x[:, 2] < 0.5)).astype(int)
+    clf = DecisionTreeClassifier(max_depth=4, random_state=0).fit(x, y)
+    t = clf.tree_
+    counts = t.value[:, 0, :]
+    tree = {"left": t.children_left, "right": t.children_right,
+            "feature": np.maximum(t.feature, 0), "threshold": t.threshold,
+            "value": counts[:, 1] / counts.sum(axis=1), "depth": np.array(clf.get_depth())}
+    xt = rng.normal(size=(300, 3))
+    np.testing.assert_allclose(tree_predict(tree, xt), clf.predict_proba(xt)[:, 1])
+
+
+def test_trigger_learns_a_planted_cue_and_round_trips(rng):
+    """Column 0 is 'seconds since the voice stopped' (0 while speaking), column 1 'the pitch
+    fell'; the listener nods 0.5 s into pauses that follow a fall. The trigger finds that on
+    new takes, never fires twice within its refractory time, and survives to_arrays."""
+    def take(seed):
+        r = np.random.default_rng(seed)
+        T = 1800
+        since = np.zeros(T)
+        fell = np.zeros(T)
+        onsets = []
+        t = 30
+        while t < T - 200:
+            speak = int(r.integers(45, 120))
+            pause = int(r.integers(30, 60))
+            f = r.random() < 0.6
+            a = t + speak
+            since[a:a + pause] = np.arange(pause) / FPS
+            fell[t:a + pause] = float(f)
+            if f:
+                onsets.append(a + 15)
+            t = a + pause
+        x = np.stack([since, fell, r.normal(size=T)], axis=1)
+        return x, np.array(onsets)
+
+    train = [take(s) for s in range(4)]
+    trig = NodTrigger().fit([x for x, _ in train], [o for _, o in train], FPS)
+    assert trig.train_f1_ > 0.9
+    x, truth = take(11)
+    fired, _ = trig.fire(x)
+    assert nod_onsets_f1(fired / FPS, truth / FPS) > 0.9
+    assert np.all(np.diff(fired) >= trig.refractory_frames_)
+    again = NodTrigger.from_arrays(trig.to_arrays())
+    np.testing.assert_array_equal(again.fire(x)[0], fired)
+    with pytest.raises(NotFittedError):
+        NodTrigger().probability(x)
+    bad = trig.to_arrays()
+    bad["tree_left"] = bad["tree_left"] + 1000
+    with pytest.raises(KinesicsError, match="missing nodes"):
+        NodTrigger.from_arrays(bad)
+
+
+def test_a_trigger_without_nods_never_fires():
+    x = np.zeros((300, 2))
+    trig = NodTrigger().fit([x], [np.zeros(0, dtype=int)], FPS)
+    assert len(trig.fire(x)[0]) == 0
+
+
+def test_onset_f1_by_hand():
+    assert nod_onsets_f1([1.0, 3.0], [1.2, 3.6]) == pytest.approx(0.5)  # 3.6 is 0.6 away
+    assert nod_onsets_f1([], []) == 1.0 and nod_onsets_f1([1.0], []) == 0.0
+    assert nod_onsets_f1([1.0, 1.1], [1.05]) == pytest.approx(2 / 3)  # one-to-one
