@@ -204,7 +204,12 @@ def main(argv=None) -> int:
     ap.add_argument("--folds", type=int, default=None, help="default: leave one take out")
     ap.add_argument("--paper", action="store_true", help="also evaluate the paper's settings")
     ap.add_argument("--json", default=None, help="write every figure to this file")
+    ap.add_argument("--summary-of", default=None, metavar="DIR",
+                    help="only print the summary of the reports an earlier run left in DIR")
     args = ap.parse_args(argv)
+    if args.summary_of:
+        summary_from_reports(args.summary_of)
+        return 0
 
     from kinesics.evaluation import evaluate_capture, write_report
     from kinesics.evaluation.diagnose import format_diagnosis
@@ -281,33 +286,51 @@ def _spread(values):
     return f"{v.mean():.2f}+-{v.std():.2f}"
 
 
+def _pooled(rep, row):
+    v = rep.get("pooled", {}).get(row, {}).get("posture_bacc")
+    return float("nan") if v is None else float(v)
+
+
 def _print_summary(results) -> None:
-    """One row per listener and settings: mean +- std over captures (each a mean over
-    leave-one-voice-out folds and controller seeds)."""
-    print("\n== summary: balanced accuracy of the posture (mean +- std over captures)")
+    """One row per listener and settings: mean +- std over captures. Posture balanced
+    accuracy pooled over every held-out frame of every fold (each capture: 7 voices left out
+    in turn, several controller seeds); lag, nod F1 and naturalness are means over folds."""
+    print("\n== summary (mean +- std over captures)")
     head = (f"{'listener':<16}{'settings':<9}{'value':>11}{'greedy':>11}{'random':>11}"
             f"{'ceiling':>11}{'all feat.':>11}{'retention':>11}{'lag s':>11}{'nod F1':>11}"
-            f"{'nod rnd':>11}")
+            f"{'nod rnd':>11}{'jerk x':>11}{'speed x':>11}")
     print(head)
     for key, reps in results.items():
         name, variant = key.split("|")
-        d = [r.get("diagnosis", {}).get("figures", {}) for r in reps]
+        d = [r.get("diagnosis", {}).get("pooled", {}) for r in reps]
 
         def dg(k, d=d):
-            return [(x.get(k) or {}).get("mean") for x in d]
+            return [x[k] for x in d if k in x]
 
         print(f"{name:<16}{variant:<9}"
-              f"{_spread([_mean(r, 'value', 'posture_bacc') for r in reps]):>11}"
-              f"{_spread([_mean(r, 'greedy', 'posture_bacc') for r in reps]):>11}"
-              f"{_spread([_mean(r, 'random', 'posture_bacc') for r in reps]):>11}"
-              f"{_spread([x for x in dg('feature_ceiling') if x is not None]):>11}"
-              f"{_spread([x for x in dg('all_features_ceiling') if x is not None]):>11}"
-              f"{_spread([x for x in dg('retention') if x is not None]):>11}"
+              f"{_spread([_pooled(r, 'value') for r in reps]):>11}"
+              f"{_spread([_pooled(r, 'greedy') for r in reps]):>11}"
+              f"{_spread([_pooled(r, 'random') for r in reps]):>11}"
+              f"{_spread(dg('feature_ceiling')):>11}"
+              f"{_spread(dg('all_features_ceiling')):>11}"
+              f"{_spread(dg('retention')):>11}"
               f"{_spread([_mean(r, 'value', 'lag_s') for r in reps]):>11}"
               f"{_spread([_mean(r, 'value', 'nod_f1') for r in reps]):>11}"
-              f"{_spread([_mean(r, 'value', 'nod_f1_chance') for r in reps]):>11}")
+              f"{_spread([_mean(r, 'value', 'nod_f1_chance') for r in reps]):>11}"
+              f"{_spread([_mean(r, 'value', 'jerk_ratio') for r in reps]):>11}"
+              f"{_spread([_mean(r, 'value', 'speed_ratio') for r in reps]):>11}")
     print("bars (realistic listeners, default settings): value >= 0.85 and >= random + 0.30; "
-          "retention >= 0.9; lag <= 1.0 s; nod F1 >= 0.6")
+          "retention >= 0.9; lag <= 1.0 s; nod F1 >= 0.6; jerk and speed within 20 %")
+
+
+def summary_from_reports(folder) -> None:
+    """Print the summary again from the report.json files a run left in ``folder``."""
+    results: dict[str, list] = {}
+    for f in sorted(Path(folder).glob("*_report/report.json")):
+        stem = f.parent.name[:-len("_report")]
+        name, cs, variant = stem.rsplit("_", 2)
+        results.setdefault(f"{name}|{variant}", []).append(json.loads(f.read_text()))
+    _print_summary(results)
 
 
 if __name__ == "__main__":

@@ -83,6 +83,7 @@ class TrainSettings:
     sigma: float | None = None
     weigh_transitions: bool = False
     transition_cost: float = 0.1
+    refine_rate: float | None = 0.5
     transition: str = "edge"
     expectation: str = "exact"
     choice: str = "argmax"
@@ -112,7 +113,8 @@ class TrainSettings:
         base = {"chance_corrected": False, "choice": "ratio", "choice_power": 1.0,
                 "transition": "one_step", "expectation": "paper", "gamma": 0.2,
                 "half_life_s": None, "weigh_transitions": True, "gestures": False,
-                "n_levels": 2, "code_target": "kmeans", "feature_bank": "paper"}
+                "n_levels": 2, "code_target": "kmeans", "feature_bank": "paper",
+                "refine_rate": None}
         base.update(overrides)
         return cls(**base)
 
@@ -164,7 +166,8 @@ class TrainSettings:
                              expectation=self.expectation, choice_power=self.choice_power,
                              choice=self.choice_rule(), half_life_s=self.half_life_s,
                              weigh_transitions=self.weigh_transitions,
-                             transition_cost=self.transition_cost)
+                             transition_cost=self.transition_cost,
+                             refine_rate=self.refine_rate)
 
 
 @dataclass(frozen=True)
@@ -340,6 +343,14 @@ class ListenerModel:
             lag = int(round(resp.lag_s * fps))
             v0_levels = level_given_codes(levels, target, quant.n_levels_, lag, groups)
         vf.fit(table, v0_levels, quant.combinations_, index, groups)
+        # each edge's motion as a histogram of the codes its frames have (refinement spreads a
+        # label to edges of alike motion)
+        K = int(np.max(target)) + 1
+        hist = np.zeros((table.n_edges, K))
+        for k in range(K):  # one running count per code: memory O(frames)
+            c = np.concatenate([[0], np.cumsum(target == k)])
+            hist[:, k] = c[table.motion_stop] - c[table.motion_start]
+        vf.set_edge_codes(hist)
         timings["value_s"] = time.perf_counter() - t0
         say(f"value: {vf.sweeps_} sweeps over {table.n_edges} edges x "
             f"{quant.n_combinations_} feature combinations")
@@ -462,10 +473,10 @@ class ListenerModel:
 
     def _rebuild(self) -> int:
         vf = self.value_
-        V0 = vf.V0_base_.copy()
-        for f, a in zip(self.feedback_, self.active_, strict=True):
-            if a:
-                V0[f.edge, f.combination] = LABELS[f.label]
+        act = [f for f, a in zip(self.feedback_, self.active_, strict=True) if a]
+        V0 = vf.apply(vf.V0_base_, np.array([f.edge for f in act], dtype=np.int64),
+                      np.array([f.combination for f in act], dtype=np.int64),
+                      np.array([LABELS[f.label] for f in act]))
         vf.V0_ = V0
         vf.V_, vf.sweeps_ = vf.solve(V0, warm=vf.V_)
         return vf.sweeps_
@@ -523,7 +534,8 @@ class ListenerModel:
                                            **{k: getattr(vf, k) for k in
                                               ("gamma", "transition", "expectation",
                                                "choice_power", "choice", "half_life_s",
-                                               "weigh_transitions", "transition_cost")})
+                                               "weigh_transitions", "transition_cost",
+                                               "refine_rate")})
             if vf.n_combinations_ != quant.n_combinations_:
                 raise ModelFileError(f"{path}: damaged model: the value table has "
                                      f"{vf.n_combinations_} feature combinations, the "

@@ -33,7 +33,7 @@ def test_track_basics():
     assert t.select(["c", "pitch_a"]).names == ("c", "pitch_a")
     v[0, 0] = 99  # the track holds its own copy
     assert t.values[0, 0] == 0
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         t.values[0, 0] = 1
     j = FeatureTrack.concatenate([t[:2], t[2:]])
     np.testing.assert_array_equal(j.values, t.values)

@@ -53,7 +53,7 @@ def test_names_of_the_rich_bank():
     assert feature_names(ProsodyConfig(bank="paper")) == FEATURE_NAMES
     assert feature_names() == feature_names(ProsodyConfig()) == feature_names(RICH)
     names = feature_names(RICH)
-    assert names[:5] == FEATURE_NAMES and len(set(names)) == len(names) == 47
+    assert names[:5] == FEATURE_NAMES and len(set(names)) == len(names) == 52
     assert names[5:15] == tuple(f"{n}_{t}" for t in ("2s", "4s") for n in FEATURE_NAMES)
     assert names[15:18] == ("intensity_voiced_mean", "intensity_voiced_var", "pitch_range")
     for n in ("intensity_voiced_mean_4s", "pitch_range_2s", "pitch_speech_mean_1s",
@@ -62,7 +62,7 @@ def test_names_of_the_rich_bank():
         assert n in names
     n_int = 5 * len(RICH.integrate_s)
     assert names[-n_int - len(EVENT_NAMES):-n_int] == EVENT_NAMES
-    assert names[-n_int:] == tuple(f"{p}{n}_avg{t}" for t in ("2s", "4s") for p, n in
+    assert names[-n_int:] == tuple(f"{p}{n}_avg{t}" for t in ("2s", "4s", "8s") for p, n in
                                    (("", "pitch_mean"), ("log_", "pitch_var"),
                                     ("", "intensity_mean"), ("log_", "intensity_var"),
                                     ("", "voiced_share")))
@@ -116,7 +116,7 @@ def test_describe_latency_is_the_same_for_both_banks():
     for key in ("hop_s", "lookahead_s", "latency_min_s", "latency_max_s", "frame_step_s",
                 "window_frames"):
         assert paper[key] == rich[key]
-    assert paper["n_features"] == 5 and rich["n_features"] == 47
+    assert paper["n_features"] == 5 and rich["n_features"] == 52
     assert paper["bank"] == "paper" and rich["bank"] == "rich"
     # a stream keeps the look-back (30 s)
     assert rich["memory_s"] == pytest.approx(30.0)

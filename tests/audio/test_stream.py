@@ -219,3 +219,50 @@ def test_rich_long_stream_memory_stays_bounded_and_values_equal_batch(rng):
     streamed = FeatureTrack.concatenate(parts)
     batch = extract_features(Audio(np.tile(block, 240), sr), 30.0, cfg)
     np.testing.assert_array_equal(streamed.values, batch.values)
+
+
+@pytest.mark.parametrize(("fps", "cfg"), [(30.0, ProsodyConfig()),
+                                          (7.0, ProsodyConfig(bank="paper", semitones=True)),
+                                          (120.0, ProsodyConfig(long_window_s=3.0))])
+def test_a_file_streamed_in_blocks_gives_the_batch_values(tmp_path, fps, cfg):
+    """What `kinesics features` writes (memory flat in the file's length) equals the batch
+    extractor bit for bit, raw pitch and intensity included."""
+    import soundfile as sf
+
+    from kinesics.audio import features_and_frames, read_audio
+    from kinesics.audio.stream import stream_file_features
+
+    sr = 16000
+    t = np.arange(int(7.3 * sr)) / sr
+    noise = 0.01 * np.random.default_rng(1).standard_normal(t.size)
+    x = 0.3 * np.sin(2 * np.pi * (150 + 30 * np.sin(2 * np.pi * 0.5 * t)) * t) \
+        * (np.sin(2 * np.pi * 0.7 * t) > 0) + noise
+    path = tmp_path / "a.wav"
+    sf.write(str(path), x, sr, subtype="FLOAT")
+    track, pitch, inten = features_and_frames(read_audio(path), fps, cfg)
+    parts = list(stream_file_features(path, fps, cfg, block_s=0.37, keep_raw=True))
+    assert len(parts) > 10
+    np.testing.assert_array_equal(np.concatenate([p[0].values for p in parts]), track.values)
+    np.testing.assert_array_equal(np.concatenate([p[1] for p in parts]), pitch)
+    np.testing.assert_array_equal(np.concatenate([p[2] for p in parts]), inten)
+    starts = [p[0].start_s for p in parts]
+    assert np.all(np.diff(starts) > 0)
+
+
+def test_streamed_file_errors_name_the_file(tmp_path):
+    import soundfile as sf
+
+    from kinesics.audio.stream import stream_file_features
+    from kinesics.errors import AudioError
+
+    path = tmp_path / "nan.wav"
+    x = np.zeros(16000 * 8)
+    x[16000 * 6 + 5] = np.nan
+    sf.write(str(path), x, 16000, subtype="FLOAT")
+    with pytest.raises(AudioError, match=r"nan\.wav: a non-finite sample \(NaN or infinity\) at "
+                                         r"6\.000 s \(sample 96005\)"):
+        list(stream_file_features(path, 30.0, block_s=1.0))
+    sf.write(str(tmp_path / "short.wav"), np.zeros(800), 16000)
+    with pytest.raises(AudioError, match=r"short\.wav: the audio lasts 0\.050 s, shorter than "
+                                         r"the 1 s feature window"):
+        list(stream_file_features(tmp_path / "short.wav", 30.0))

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -176,12 +175,9 @@ def read_audio(path: str | os.PathLike, channel: int | None = None, *,
     """
     import soundfile as sf
 
-    p = Path(path)
-    name = str(p)
-    if not p.exists():
-        raise AudioError(f"{name}: no such file")
-    if not p.is_file():
-        raise AudioError(f"{name}: not a file")
+    from kinesics.fileio import check_input_file
+
+    name = str(check_input_file(path, AudioError, "WAV, FLAC or OGG audio file"))
     try:
         data, sr = sf.read(name, dtype="float64", always_2d=True)
     except (sf.LibsndfileError, RuntimeError, TypeError, ValueError, OSError) as exc:

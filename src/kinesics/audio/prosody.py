@@ -129,6 +129,7 @@ import functools
 import heapq
 import math
 from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 
@@ -253,7 +254,27 @@ class ProsodyConfig:
     lookback_s : float
         How far the look-back columns (speech windows, pause, run, final slope) search, which
         also caps ``pause_s`` and ``voiced_run_s``; it bounds what a stream keeps.
+
+    Notes
+    -----
+    Every field is checked on construction: its type (``semitones`` must be a bool, not the
+    string ``"false"``), and every number lies in its range of :attr:`LIMITS` (seconds, Hz and
+    dB; windows at most 10 minutes, so that what a stream keeps stays bounded).
     """
+
+    #: Inclusive range of every numeric field (and of each entry of the window tuples).
+    LIMITS: ClassVar[dict[str, tuple[float, float]]] = {
+        "pitch_floor_hz": (20.0, 1000.0), "pitch_ceiling_hz": (40.0, 5000.0),
+        "time_step_s": (0.001, 0.1), "intensity_floor_db": (-100.0, 150.0),
+        "window_s": (0.01, 600.0), "pitch_reference_hz": (20.0, 5000.0),
+        "hop_s": (0.01, 5.0), "context_s": (0.0, 10.0), "analysis_rate_hz": (1000.0, 768000.0),
+        "long_window_s": (0.01, 600.0), "windows_s": (0.01, 600.0),
+        "speech_windows_s": (0.01, 600.0), "slope_windows_s": (0.002, 600.0),
+        "final_slope_s": (0.002, 600.0), "run_gap_s": (0.001, 600.0),
+        "drop_recent_s": (0.01, 600.0), "drop_before_s": (0.01, 600.0),
+        "lookback_s": (0.01, 600.0), "integrate_s": (0.01, 600.0),
+        "integrate_min_voiced": (0.0, 1.0),
+    }
 
     pitch_floor_hz: float = 75.0
     pitch_ceiling_hz: float = 600.0
@@ -275,10 +296,15 @@ class ProsodyConfig:
     drop_recent_s: float = 0.25
     drop_before_s: float = 1.0
     lookback_s: float = 30.0
-    integrate_s: tuple[float, ...] = (2.0, 4.0)
+    integrate_s: tuple[float, ...] = (2.0, 4.0, 8.0)
     integrate_min_voiced: float = 0.2
 
     def __post_init__(self) -> None:
+        for name in ("semitones",):
+            if not isinstance(getattr(self, name), bool):
+                raise AudioError(f"ProsodyConfig.{name} must be true or false, got "
+                                 f"{getattr(self, name)!r}")
+
         def positive(name: str) -> None:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
@@ -345,6 +371,14 @@ class ProsodyConfig:
             raise AudioError(f"ProsodyConfig.lookback_s ({self.lookback_s:g} s) must be at least "
                              f"the longest speech window ({longest:g} s) and run_gap_s "
                              f"({self.run_gap_s:g} s)")
+        for name, (lo, hi) in self.LIMITS.items():
+            v = getattr(self, name)
+            for w in (v if isinstance(v, tuple | list) else (v,)):
+                if w is None or isinstance(w, bool) or not isinstance(w, int | float):
+                    continue  # checked above
+                if not (math.isfinite(w) and lo <= w <= hi):
+                    raise AudioError(f"ProsodyConfig.{name} must be from {lo:g} to {hi:g}, got "
+                                     f"{w!r}")
 
 
 def integrator_for(config: ProsodyConfig, fps: float) -> FeatureIntegrator:

@@ -30,6 +30,10 @@ class StreamingExtractor:
         Defaults to ``ProsodyConfig()``.
     channel : int or None
         For multi-channel blocks ``(n, C)``: ``None`` mixes down, an index picks a channel.
+    keep_raw : bool
+        Also keep the raw Praat pitch and intensity for :meth:`raw` (the values
+        :func:`~kinesics.audio.prosody_frames` gives, which sit on the audio's own time axis and
+        so arrive up to a hop plus the look-ahead after their frame).
 
     Notes
     -----
@@ -47,13 +51,18 @@ class StreamingExtractor:
     """
 
     def __init__(self, sample_rate: float, fps: float, config: ProsodyConfig | None = None,
-                 channel: int | None = None):
+                 channel: int | None = None, keep_raw: bool = False):
         self.config = config or ProsodyConfig()
         self.fps = _check_fps(fps)
         self._plan = _plan_for(_check_rate(sample_rate, None), self.config)
         self.sample_rate = self._plan.sample_rate
         self.channel = channel
-        self._seg = _Segments(self._plan)
+        self._seg = _Segments(self._plan, keep_raw=keep_raw)
+        self._keep_raw = keep_raw
+        self._raw_p = np.zeros(0)  # raw pitch of analysis frames _raw_base, _raw_base + 1, ...
+        self._raw_i = np.zeros(0)
+        self._raw_base = 0
+        self._ended = False
         self._buf = np.zeros(max(4096, 2 * self._plan.length * self._plan.q))
         self._buf_start = 0  # absolute index of _buf[0]
         self._buf_len = 0  # valid samples in _buf
@@ -93,6 +102,8 @@ class StreamingExtractor:
         FeatureTrack
             The new frames only, ``start_s`` = time of the first of them.
         """
+        if self._ended:
+            raise AudioError("this stream has ended (end() was called): make a new extractor")
         x = mixdown(np.asarray(block, dtype=np.float64).reshape(-1) if np.ndim(block) == 0
                     else block, self.channel)
         check_finite(x, self.sample_rate)
@@ -112,6 +123,59 @@ class StreamingExtractor:
         self._drop_old_samples()
         return self._emit()
 
+    def end(self) -> None:
+        """Declare the end of the stream: with ``keep_raw``, analyse the zero-padded segments
+        past the end that the raw values of the last frames need (as the batch extractor
+        does), so that :meth:`raw` can give every frame. Pushing afterwards is an error."""
+        if self._ended:
+            return
+        self._ended = True
+        if not self._keep_raw:
+            return
+        plan, seg = self._plan, self._seg
+        k_max = max(int(plan.complete_segments(self._received)),
+                    int(np.ceil(self._received / self.sample_rate / plan.hop_time + 1e-9)) + 1)
+        while seg.k < k_max:
+            seg.analyse(self._slice(*plan.input_range(seg.k + 1)))
+
+    def raw(self, first: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+        """Raw pitch (Hz, NaN where unvoiced) and intensity (dB) at frames ``first`` to
+        ``stop - 1``, as far as the audio analysed so far has them (all of them after
+        :meth:`end`): each is the analysis frame centred nearest to the frame's time, as in
+        :func:`~kinesics.audio.prosody_frames`.
+
+        Call with increasing ``first``: raw values before the last frame returned are dropped.
+
+        Returns
+        -------
+        pitch_hz, intensity_db : ndarray, shape (n,)
+            ``n <= stop - first``: the frames from ``first`` on whose values exist.
+        """
+        if not self._keep_raw:
+            raise AudioError("raw values need StreamingExtractor(keep_raw=True)")
+        seg, p = self._seg, self._plan
+        if seg.raw_pitch:
+            self._raw_p = np.concatenate([self._raw_p, *seg.raw_pitch])
+            self._raw_i = np.concatenate([self._raw_i, *seg.raw_intensity])
+            seg.raw_pitch.clear()
+            seg.raw_intensity.clear()
+        j = np.rint((np.arange(first, stop) / self.fps - p.first_centre) / p.dt).astype(np.int64)
+        total = self._raw_base + self._raw_p.size
+        if self._ended:
+            j = np.clip(j, 0, total - 1)
+            n = j.size
+        else:
+            j = np.maximum(j, 0)
+            n = int(np.searchsorted(j, total))  # j is non-decreasing
+        j = j[:n] - self._raw_base
+        out = self._raw_p[j], self._raw_i[j]
+        if n:
+            drop = int(j[-1])
+            if drop > 0:
+                self._raw_p, self._raw_i = self._raw_p[drop:], self._raw_i[drop:]
+                self._raw_base += drop
+        return out
+
     def flush(self) -> FeatureTrack:
         """Frames still pending at the end of the stream.
 
@@ -127,10 +191,10 @@ class StreamingExtractor:
             raise AudioError("internal error: streaming buffer dropped needed samples")
         out = np.zeros(stop - start)
         lo = max(start, self._buf_start)
-        hi = stop
+        hi = min(stop, self._buf_start + self._buf_len)  # zeros past the end of the stream
         if hi > lo:
             a = lo - self._buf_start
-            out[lo - start:] = self._buf[a:a + hi - lo]
+            out[lo - start:hi - start] = self._buf[a:a + hi - lo]
         return out
 
     def _drop_old_samples(self) -> None:
@@ -156,3 +220,114 @@ class StreamingExtractor:
         self._next_frame = t
         self._seg.trim(int(kf[-1]))
         return FeatureTrack(values, feature_names(self.config), self.fps, first / self.fps)
+
+
+def open_audio_stream(path, channel: int | None = None):
+    """Check an audio file for streaming and return its ``soundfile`` info.
+
+    Raises
+    ------
+    AudioError
+        Not a readable regular file (the reason in words), not audio libsndfile can read, no
+        samples, or a channel it does not have; the message names the file.
+    """
+    import soundfile as sf
+
+    from kinesics.fileio import check_input_file
+
+    name = str(check_input_file(path, AudioError, "WAV, FLAC or OGG audio file"))
+    try:
+        info = sf.info(name)
+    except (sf.LibsndfileError, RuntimeError, TypeError, ValueError, OSError) as exc:
+        raise AudioError(f"{name}: cannot read it as audio ({exc}); expected a WAV, FLAC or OGG "
+                         "file that libsndfile can open") from None
+    if int(info.frames) <= 0:
+        raise AudioError(f"{name}: the file holds no audio samples (0 s)")
+    if channel is not None and not 0 <= channel < info.channels:
+        raise AudioError(f"{name}: channel {channel} does not exist; the file has "
+                         f"{info.channels} channel(s) (0..{info.channels - 1})")
+    return info
+
+
+def stream_file_features(path, fps: float, config: ProsodyConfig | None = None,
+                         channel: int | None = None, block_s: float = 5.0,
+                         keep_raw: bool = False):
+    """The features of an audio file, read and analysed block by block (memory flat in the
+    file's length), with values identical to :func:`~kinesics.audio.features_and_frames`.
+
+    Parameters
+    ----------
+    path : path
+    fps : float
+    config : ProsodyConfig, optional
+    channel : int, optional
+    block_s : float
+        Seconds of audio read at a time.
+    keep_raw : bool
+        Also give the raw pitch and intensity of every frame.
+
+    Yields
+    ------
+    track : FeatureTrack
+        The next frames (``start_s`` = time of the first).
+    pitch_hz, intensity_db : ndarray, shape (n,), or None
+        Their raw values (with ``keep_raw``).
+
+    Raises
+    ------
+    AudioError
+        See :func:`open_audio_stream`; audio shorter than the feature window; NaN or
+        infinite samples (the message names the file and the time).
+    """
+    import soundfile as sf
+
+    config = config or ProsodyConfig()
+    info = open_audio_stream(path, channel)
+    name = str(path)
+    sr = float(info.samplerate)
+    if info.frames / sr + 1e-9 < config.window_s:
+        raise AudioError(f"{name}: the audio lasts {info.frames / sr:.3f} s, shorter than the "
+                         f"{config.window_s:g} s feature window; use a longer recording or a "
+                         "shorter window")
+    ex = StreamingExtractor(sr, fps, config, channel, keep_raw=keep_raw)
+    names = feature_names(config)
+    held: list[FeatureTrack] = []  # frames waiting for their raw values
+    done = 0
+
+    def ready(final: bool):
+        nonlocal held, done
+        if not held:
+            return
+        track = FeatureTrack.concatenate(held) if len(held) > 1 else held[0]
+        if not keep_raw:
+            held = []
+            done += track.n_frames
+            yield track, None, None
+            return
+        p, i = ex.raw(done, done + track.n_frames)
+        n = p.size
+        if n:
+            yield track[:n], p, i
+            done += n
+        held = [track[n:]] if n < track.n_frames else []
+        if final and held:  # pragma: no cover - end() makes every raw value available
+            raise AudioError(f"{name}: internal error: raw values missing at the end")
+
+    try:
+        for block in sf.blocks(name, blocksize=max(1, int(round(block_s * sr))),
+                               dtype="float64", always_2d=True):
+            try:
+                track = ex.push(block)
+            except AudioError as exc:  # NaN samples: name the file and the time
+                first = ex.n_samples + int(np.argmax(~np.isfinite(block).all(axis=1)))
+                raise AudioError(f"{name}: a non-finite sample (NaN or infinity) at "
+                                 f"{first / sr:.3f} s (sample {first}); repair or re-export "
+                                 f"the audio ({str(exc).split(':')[0]})") from None
+            if track.n_frames:
+                held.append(track)
+                yield from ready(False)
+    except sf.LibsndfileError as exc:
+        raise AudioError(f"{name}: cannot read it as audio ({exc})") from None
+    ex.end()
+    held.append(FeatureTrack(np.zeros((0, len(names))), names, ex.fps, ex.n_frames / ex.fps))
+    yield from ready(True)

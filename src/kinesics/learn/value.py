@@ -332,6 +332,9 @@ class ValueFunction:
         median transition distance, so that the character jumps through a blend when that
         serves what the voice calls for, not for a marginally better clip of the same posture,
         and prefers close jumps (blends are less natural than recorded motion).
+    refine_rate : float or None
+        How refinement feedback changes ``V0`` (:meth:`apply`): None, the paper's override of
+        one entry; a rate in (0, 1], a move towards the label spread over similar motion.
     half_life_s : float or None
         Beyond the paper: discount the future by time played rather than by decision: an edge
         of ``d`` frames discounts what follows it by ``2 ** (-d / (fps * half_life_s))``
@@ -354,8 +357,10 @@ class ValueFunction:
                  transition: str = "edge", expectation: str = "exact",
                  choice_power: float = 1.0, choice=None, tol: float = 1e-9,
                  max_sweeps: int = 1000, prior: float = 0.5, half_life_s: float | None = None,
-                 weigh_transitions: bool = True, transition_cost: float = 0.0):
+                 weigh_transitions: bool = True, transition_cost: float = 0.0,
+                 refine_rate: float | None = None):
         self.gamma = gamma
+        self.refine_rate = refine_rate
         self.transition_cost = transition_cost
         self.weigh_transitions = weigh_transitions
         self.half_life_s = half_life_s
@@ -461,8 +466,11 @@ class ValueFunction:
         """The solved state as plain arrays (``V0`` before and after refinement, ``V``, ``P``,
         and ``sigma`` / ``sweeps``); the edge table is rebuilt from the graph on load."""
         self._require()
-        return {"V0_base": self.V0_base_, "V0": self.V0_, "V": self.V_, "P": self.P_,
-                "sigma": np.array(self.sigma_), "sweeps": np.array(self.sweeps_)}
+        out = {"V0_base": self.V0_base_, "V0": self.V0_, "V": self.V_, "P": self.P_,
+               "sigma": np.array(self.sigma_), "sweeps": np.array(self.sweeps_)}
+        if hasattr(self, "edge_codes_"):
+            out["edge_codes"] = self.edge_codes_
+        return out
 
     @classmethod
     def from_arrays(cls, table: EdgeTable, arrays: dict[str, np.ndarray],
@@ -498,6 +506,8 @@ class ValueFunction:
         self.V0_ = np.array(arrays["V0"], dtype=float)
         self.V_ = V.copy()
         self.sweeps_ = int(arrays["sweeps"])
+        if "edge_codes" in arrays:
+            self.set_edge_codes(arrays["edge_codes"])
         return self
 
     def _require(self) -> None:
@@ -569,8 +579,44 @@ class ValueFunction:
         return V, self.max_sweeps
 
     # ------------------------------------------------------------------ refinement
+    def set_edge_codes(self, edge_codes: np.ndarray) -> None:
+        """Describe each edge's motion by the share of its frames in each motion code, shape
+        ``(E, K)`` (rows sum to 1): refinement then spreads a label to edges of similar motion
+        (see :meth:`refine`)."""
+        h = np.asarray(edge_codes, dtype=float)
+        if h.ndim != 2 or h.shape[0] != self.V0_.shape[0] or not np.all(np.isfinite(h)):
+            raise KinesicsError(f"edge codes must be finite with shape ({self.V0_.shape[0]}, K),"
+                                f" got {h.shape}")
+        n = np.linalg.norm(h, axis=1, keepdims=True)
+        self.edge_codes_ = h / np.where(n > 0, n, 1.0)
+
+    def apply(self, V0: np.ndarray, edges: np.ndarray, combos: np.ndarray,
+              labels: np.ndarray) -> np.ndarray:
+        """``V0`` with feedback items applied in order (a new array).
+
+        With ``refine_rate is None`` (the paper) an item sets ``V0[edge, combo] = label``.
+        Otherwise (beyond the paper) it moves ``V0[:, combo]`` towards the label, for every
+        edge in proportion to how alike its motion is to the pressed edge's (cosine of their
+        motion-code histograms, :meth:`set_edge_codes`; the pressed edge itself fully):
+        ``V0[e, f] += refine_rate * sim(e, edge) * (label - V0[e, f])``. A press then says
+        "this kind of motion suits (or does not suit) this voice", not "this one clip".
+        """
+        V0 = np.array(V0, dtype=float)
+        rate = self.refine_rate
+        H = getattr(self, "edge_codes_", None)
+        for e, f, lab in zip(np.asarray(edges), np.asarray(combos), np.asarray(labels),
+                             strict=True):
+            if rate is None or H is None:
+                V0[e, f] = lab
+                continue
+            sim = H @ H[e]
+            sim[e] = 1.0
+            V0[:, f] += float(rate) * sim * (float(lab) - V0[:, f])
+        return V0
+
     def refine(self, edges: np.ndarray, combos: np.ndarray, labels: np.ndarray) -> int:
-        """Set ``V0[edge, combo] = label`` (1, 0 or -1) for each item and re-solve, warm-started.
+        """Apply feedback items (labels 1, 0 or -1; see :meth:`apply`) and re-solve,
+        warm-started.
 
         Returns the sweeps used.
         """
@@ -583,8 +629,7 @@ class ValueFunction:
             raise KinesicsError(f"feedback names an edge outside 0..{E - 1}")
         if len(combos) and (combos.min() < 0 or combos.max() >= n_f):
             raise KinesicsError(f"feedback names a feature combination outside 0..{n_f - 1}")
-        V0 = self.V0_.copy()
-        V0[edges, combos] = labels
+        V0 = self.apply(self.V0_, edges, combos, labels)
         self.V0_ = V0
         self.V_, sweeps = self.solve(V0, warm=self.V_)
         self.sweeps_ = sweeps
