@@ -9,8 +9,9 @@ last value through longer silences. Variances are averaged as logarithms (``log1
 variance, floored at 1e-6), as a percept of a scale. ``voiced_share`` itself is averaged over
 all frames (how much of the time the speaker talks).
 
-Columns, per ``W`` in ``ProsodyConfig.integrate_s`` (2, 4 and 8 s by default; suffix ``_avg2s`` etc.;
-an 8 s window lifted a listener who follows how much the speaker talks from 0.65 to 0.73):
+Columns, per ``W`` in ``ProsodyConfig.integrate_s`` (2, 4 and 8 s by default; suffix
+``_avg2s`` etc.; the 8 s window lifted a listener who follows how much the speaker talks from
+0.65 to 0.73 balanced accuracy):
 ``pitch_mean_avgW``, ``log_pitch_var_avgW``, ``intensity_mean_avgW``,
 ``log_intensity_var_avgW``, ``voiced_share_avgW``. Before the first voiced frame they read as
 the statistic of silence (pitch mean :func:`~kinesics.audio.prosody.no_pitch_value`, log
