@@ -83,7 +83,7 @@ class TrainSettings:
     sigma: float | None = None
     weigh_transitions: bool = False
     transition_cost: float = 0.1
-    refine_rate: float | None = 0.5
+    refine_rate: float | None = None
     transition: str = "edge"
     expectation: str = "exact"
     choice: str = "argmax"
