@@ -4,6 +4,7 @@ refinement history, the train/generate/info/refine commands, and a known-answer 
 from __future__ import annotations
 
 import json
+import re
 import zipfile
 
 import numpy as np
@@ -33,7 +34,7 @@ def test_summary_and_not_fitted(interest_model):
     assert s["feature_combinations"] == model.quantizer_.n_combinations_
     assert len(s["takes"]) == 3 and s["sweeps"] >= 1
     json.dumps(s)  # JSON-serialisable
-    with pytest.raises(NotFittedError):
+    with pytest.raises(NotFittedError, match="not fitted: call fit"):
         ListenerModel().summary()
     with pytest.raises(KinesicsError, match="unknown training setting"):
         ListenerModel(no_such_thing=1)
@@ -67,9 +68,9 @@ def test_damaged_and_foreign_files_are_refused(interest_model, tmp_path):
     text = tmp_path / "motion.bvh"
     text.write_text("HIERARCHY\nROOT a\n")
     for bad in (cut, junk, empty, text, tmp_path / "missing.kin"):
-        with pytest.raises(ModelFileError) as err:
+        with pytest.raises(ModelFileError, match=re.escape(str(bad))) as err:
             ListenerModel.load(bad)
-        assert "pickle" not in str(err.value) and str(bad) in str(err.value)
+        assert "pickle" not in str(err.value)
     # a graph file is not a model file
     other = tmp_path / "graph.kin"
     meta, arrays, _ = load_archive(path, "model", (1,))
@@ -98,7 +99,7 @@ def test_damaged_and_foreign_files_are_refused(interest_model, tmp_path):
     raw = bytearray(data)
     raw[len(raw) // 3: len(raw) // 3 + 64] = bytes(64)
     flipped.write_bytes(bytes(raw))
-    with pytest.raises(ModelFileError):
+    with pytest.raises(ModelFileError, match=re.escape(str(flipped)) + ": .*damaged"):
         ListenerModel.load(flipped)
     assert zipfile.is_zipfile(path)  # the model file itself is untouched
 
@@ -188,7 +189,8 @@ def test_refine_history_undo_and_file(interest_model, tmp_path):
     assert back.value_.V0_[1, 1] == V0_before[1, 1]
     back.undo(1)
     np.testing.assert_allclose(back.value_.V0_, V0_before)
-    np.testing.assert_allclose(back.value_.V_, V_before, atol=1e-7)
+    # V* is solved to the solver's tolerance (1e-6 a sweep) from another starting point
+    np.testing.assert_allclose(back.value_.V_, V_before, atol=1e-4)
     assert len(back.feedback_) == 3  # history is append-only
     with pytest.raises(KinesicsError, match="undo"):
         back.undo(1)

@@ -17,6 +17,10 @@ from tests.graph.synthetic import idle_take
 
 NAMES = ["a", "b", "far"]
 
+#: These synthetic takes are tens of seconds long: the mechanics are tested with the 0.33 s
+#: blends they were made for (a take loses about two blends at its ends whatever is done).
+SHORT = GraphConfig(blend_s=0.33)
+
 
 def shares(g: MotionGraph) -> dict[str, float]:
     """Each take's share of frames between its first and last node (independent code)."""
@@ -50,7 +54,7 @@ def lean_takes():
 
 @pytest.fixture(scope="module")
 def lean_graph(lean_takes):
-    return build_graph(lean_takes, names=NAMES)
+    return build_graph(lean_takes, names=NAMES, config=SHORT)
 
 
 def test_far_take_is_joined_to_the_graph(lean_graph):
@@ -71,7 +75,8 @@ def test_far_take_is_joined_to_the_graph(lean_graph):
 
 
 def test_without_the_coverage_pass_the_far_take_is_lost(lean_takes, lean_graph):
-    g = build_graph(lean_takes, names=NAMES, config=GraphConfig(coverage_quantile=None))
+    g = build_graph(lean_takes, names=NAMES,
+                    config=GraphConfig(coverage_quantile=None, blend_s=SHORT.blend_s))
     assert g.stats["takes_coverage"]["far"] == 0.0
     assert "coverage pass is off" in g.stats["takes_uncovered"]["far"]
     assert g.stats["coverage_transitions"] == 0
@@ -110,7 +115,7 @@ def test_clips_between_decisions(lean_graph):
 
 def test_a_take_whose_only_ways_pop_says_so():
     takes = [idle_take(60.0, seed=1), idle_take(60.0, seed=2), idle_take(20.0, seed=3, lean=1.0)]
-    g = build_graph(takes, names=NAMES)
+    g = build_graph(takes, names=NAMES, config=SHORT)
     assert g.stats["takes_coverage"]["far"] == 0.0
     why = g.stats["takes_uncovered"]["far"]
     assert "start: 20.0 s not playable" in why and "end: 20.0 s not playable" in why
@@ -121,7 +126,7 @@ def test_a_take_whose_only_ways_pop_says_so():
 def test_a_take_with_no_partner_below_the_bound_says_so():
     # 4 s of 124: too few of the frames to move the bound (a quantile of all frames)
     takes = [idle_take(60.0, seed=1), idle_take(60.0, seed=2), idle_take(4.0, seed=3, lean=0.3)]
-    g = build_graph(takes, names=NAMES)
+    g = build_graph(takes, names=NAMES, config=SHORT)
     assert g.stats["takes_coverage"]["far"] == 0.0
     assert "has a partner in the graph below the coverage bound" in \
         g.stats["takes_uncovered"]["far"]

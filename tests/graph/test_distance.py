@@ -41,7 +41,8 @@ def brute_minima(f, thr, thr_same):
 @pytest.fixture(scope="module")
 def feats():
     takes = [sine_take(9.0, seed=s) for s in (0, 1, 2)]
-    return compute_features(takes, GraphConfig(dtype="float64", exclude_s=1.0, screen_rank_tol=0.0))
+    return compute_features(takes, GraphConfig(dtype="float64", exclude_s=1.0, screen_rank_tol=0.0,
+                                               blend_s=0.33))
 
 
 @pytest.mark.parametrize("block", [7, 64, 100, 1000])

@@ -218,7 +218,7 @@ def test_discount_by_time_cost_and_unweighted_transitions():
                   motion_stop=np.array([3, 6, 3, 3]), fps=3.0)
     idx = LEVELS[:, 0]
     vf = ValueFunction(half_life_s=1.0, transition="persist", weigh_transitions=False,
-                       transition_cost=0.0).fit(t, LEVELS, COMBOS, idx)
+                       transition_cost=0.0, tol=1e-12).fit(t, LEVELS, COMBOS, idx)
     np.testing.assert_array_equal(vf.p_t_, 1.0)
     d = 2.0 ** (-t.duration_frames / 3.0)  # 3 frames at 3 fps: one half-life
     assert vf._discount == pytest.approx(d)
@@ -227,7 +227,7 @@ def test_discount_by_time_cost_and_unweighted_transitions():
     np.testing.assert_allclose(vf.V_, vf.V0_ + d[:, None] * W, atol=1e-9)
     # a transition cost lowers transition edges by cost * D / median(D), nothing else
     c = ValueFunction(half_life_s=1.0, transition="persist", weigh_transitions=False,
-                      transition_cost=0.3, gamma=0.0).fit(t, LEVELS, COMBOS, idx)
+                      transition_cost=0.3, gamma=0.0, tol=1e-12).fit(t, LEVELS, COMBOS, idx)
     z = ValueFunction(half_life_s=1.0, transition="persist", weigh_transitions=False,
                       transition_cost=0.0).fit(t, LEVELS, COMBOS, idx)
     W = c.node_values(c.V_)[t.next_node]

@@ -349,13 +349,15 @@ class ValueFunction:
         anything with ``p_best(best_score, cont_value) -> probability`` (vectorised). The
         expectation ``<V*>`` uses it, so the look-ahead plans with the rule that plays.
     tol : float
-        Stop when the largest change of a sweep is below ``tol``.
+        Stop when the largest change of a sweep is below ``tol`` (values are shares of matching
+        features, summed over a look-ahead of seconds: 1e-6 is far below any difference a choice
+        turns on, and with a 10 s half-life it takes a third of the sweeps 1e-9 would).
     max_sweeps : int
     """
 
     def __init__(self, gamma: float = 0.2, sigma: float | None = None,
                  transition: str = "edge", expectation: str = "exact",
-                 choice_power: float = 1.0, choice=None, tol: float = 1e-9,
+                 choice_power: float = 1.0, choice=None, tol: float = 1e-6,
                  max_sweeps: int = 1000, prior: float = 0.5, half_life_s: float | None = None,
                  weigh_transitions: bool = True, transition_cost: float = 0.0,
                  refine_rate: float | None = None):
