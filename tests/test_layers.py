@@ -9,8 +9,8 @@ from pathlib import Path
 SRC = Path(__file__).resolve().parents[1] / "src" / "kinesics"
 
 #: Layers from the bottom up; a module may import its own layer and those below it.
-LAYERS = ["", "motion", "audio", "capture", "graph", "learn", "runtime", "model", "synth",
-          "evaluation", "serve", "cli", "__main__"]
+LAYERS = ["", "motion", "audio", "capture", "graph", "learn", "runtime", "modelcheck", "model",
+          "synth", "evaluation", "serve", "cli", "__main__"]
 #: Root modules everything may use.
 SHARED = {"errors", "fileio", "", "__init__", "__version__"}
 

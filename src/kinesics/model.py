@@ -39,6 +39,7 @@ from kinesics.learn.value import (
     edge_table_from_graph,
     level_given_codes,
 )
+from kinesics.modelcheck import check_model_archive
 from kinesics.runtime import ArgmaxRule, ListenerSession, RatioRule, RuntimeModel
 
 MODEL_KIND = "model"
@@ -518,6 +519,8 @@ class ListenerModel:
     def load(cls, path: str | os.PathLike) -> ListenerModel:
         """Read a model file; refuses damaged, truncated, foreign or unknown-version files."""
         meta, arrays, _ = load_archive(path, MODEL_KIND, (MODEL_VERSION,))
+        # every field and array, its type, shape, range and cross-references, before use
+        check_model_archive(path, meta, arrays, TrainSettings)
         require(arrays, path, ["value.V0_base", "value.V0", "value.V", "value.P",
                                "value.sigma", "value.sweeps",
                                "value.train_index", "feedback.edge", "feedback.combination",

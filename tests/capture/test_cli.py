@@ -52,8 +52,13 @@ def test_sync_command_writes_a_loadable_aligned_take(raw_take, tmp_path, capsys)
     assert rc == 0
     rep = json.loads(capsys.readouterr().out)
     assert abs(rep["offset_s"] - 0.7) < 1 / 30
-    assert abs(rep["drift_ppm"] - 300.0) * 1e-6 * tk.motion.duration_s < 1 / 30
-    assert rep["residual_s"] == 0.0
+    # 300 ppm over the 16 s between the cues is 5 ms: less than two standard deviations of a
+    # two-event drift at 30 fps, so drift is not fitted, and the report says so
+    span = rep["motion_events_s"][1] - rep["motion_events_s"][0]
+    assert 300.0 < 2 * rep["drift_sigma_ppm"] and not rep["drift_fitted"]
+    assert rep["drift_ppm"] == 0.0 and any("not distinguishable" in w for w in rep["notes"])
+    # the alignment is then off at the ends by about half the drift over the span, no more
+    assert max(map(abs, rep["residuals_s"])) < 300e-6 * span / 2 + 3 * max(rep["event_sigma_s"])
     m = read_bvh(out / "t1.bvh")
     x, sr = sf.read(out / "t1.wav", dtype="float64")
     assert m.n_frames == rep["n_frames"] and x.size == rep["n_samples"] and sr == SR
@@ -66,7 +71,8 @@ def test_sync_command_writes_a_loadable_aligned_take(raw_take, tmp_path, capsys)
     rc = main(["sync", str(d / "t1.bvh"), str(d / "t1.wav"), "--out", str(out), "--name", "x",
                "--trim-start", "1.0"])
     text = capsys.readouterr().out
-    assert rc == 0 and "offset +0.7" in text and "ppm" in text and "residual" in text
+    assert rc == 0 and "offset +0.7" in text and "drift not fitted" in text
+    assert "alignment error at the events" in text
     assert read_bvh(out / "x.bvh").n_frames == pytest.approx(m.n_frames - 30, abs=1)
 
 

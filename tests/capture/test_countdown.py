@@ -34,7 +34,7 @@ def test_layout_and_speech_copied(stimulus):
     assert meta["end_cue_s"] == pytest.approx(tones[5] + 1.0, abs=1 / sr)
     assert tones[3] == pytest.approx(meta["speech_end_s"] + 1.0, abs=1 / sr)
     assert x.size / sr == pytest.approx(meta["end_cue_s"] + 2.0, abs=2 / sr)
-    assert np.max(np.abs(x)) <= 1.0
+    assert np.max(np.abs(x)) == pytest.approx(0.8, abs=1e-3)  # the cue's level, unclipped
     # the cue itself sits at the recorded onset
     c = int(round(meta["start_cue_s"] * sr))
     np.testing.assert_allclose(x[c:c + 50], 0.8 * cue_waveform(sr)[:50], atol=1e-12)

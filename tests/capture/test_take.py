@@ -18,6 +18,7 @@ from kinesics.capture import (
 )
 from kinesics.errors import CaptureError, KinesicsError, SkeletonMismatchError
 from kinesics.motion import Motion
+from kinesics.motion.bvh import write_bvh
 from tests.capture.synthetic import NAMES, fake_speech, listener_motion, skeleton
 
 
@@ -90,7 +91,7 @@ def test_short_audio_within_tolerance_is_padded(tmp_path, motion, speech):
 
 def test_durations_that_disagree_name_both_numbers(tmp_path, motion, speech):
     save_take(tmp_path, "late", motion, speech[: 4 * SR], SR)
-    with pytest.raises(CaptureError) as ei:
+    with pytest.raises(CaptureError, match="take 'late': motion lasts") as ei:
         loaded(tmp_path)
     msg = str(ei.value)
     assert "'late'" in msg and "6.000 s" in msg and "4.000 s" in msg and "180 frames" in msg
@@ -208,11 +209,24 @@ def test_toml_syntax_error_has_file_and_line(folder):
     ("[takes.a]\nofset_s = 1.0\n", r"capture\.toml:2: unknown key 'ofset_s' in \[takes\.a\]"),
     ("[takes.a]\noffset_s = \"1\"\n", r"capture\.toml:2: \[takes\.a\] offset_s must be a finite"),
     ("[takes.a]\ndrift = 1.0\ndrift_ppm = 3.0\n", r"both drift and drift_ppm"),
-    ("[takes.a]\ndrift = -1.0\n", r"drift must be a positive clock ratio"),
+    ("[takes.a]\ndrift = -1.0\n", r"capture\.toml:2: \[takes\.a\] drift must be from 0\.9 to "
+                                  r"1\.1, got -1\.0"),
+    ("[takes.a]\ndrift_ppm = 1e9\n", r"capture\.toml:2: \[takes\.a\] drift_ppm must be from"),
     ("[takes.a]\nchannel = 1.5\n", r"channel must be an integer"),
-    ("[takes.a]\nchannel = -1\n", r"channel must be >= 0"),
+    ("[takes.a]\nchannel = -1\n", r"capture\.toml:2: \[takes\.a\] channel must be from 0 to "
+                                   r"1023, got -1"),
     ("[capture]\ncolour = 1\n", r"capture\.toml:2: unknown key 'colour' in \[capture\]"),
-    ("[capture]\nduration_tolerance_s = -1\n", r"must be >= 0"),
+    ("[capture]\nduration_tolerance_s = -1\n", r"capture\.toml:2: \[capture\] "
+                                              r"duration_tolerance_s must be from 0 to 3600"),
+    ("[prosody]\nsemitones = \"false\"\n", r"capture\.toml:2: \[prosody\] semitones must be "
+                                          r"true or false, got 'false'"),
+    ("[prosody]\nwindow_s = 1.0\nlong_window_s = 1e9\n",
+     r"capture\.toml:3: bad \[prosody\] settings: ProsodyConfig\.long_window_s must be from "
+     r"0\.01 to 600"),
+    ("[prosody]\nwindows_s = [2.0, \"4\"]\n", r"capture\.toml:2: \[prosody\] windows_s must be "
+                                            r"a list of finite numbers"),
+    ("[prosody]\npitch_floor = 50\n", r"capture\.toml:2: unknown key 'pitch_floor' in "
+                                    r"\[prosody\]"),
     ("[other]\nx = 1\n", r"capture\.toml:1: unknown table or key 'other'"),
     ("takes = 3\n", r"capture\.toml:1: 'takes' must be a table"),
     ("x = 3\n", r"capture\.toml:1: unknown table or key 'x'"),
@@ -293,3 +307,23 @@ def test_loading_reads_takes_and_features_are_a_stage_of_their_own(folder, monke
         cap.subset(["zz"])
     with pytest.raises(KinesicsError, match="ProsodyConfig"):
         cap.with_features({"window_s": 0.5})
+
+
+def test_a_capture_toml_that_is_not_a_file_is_refused(folder):
+    (folder / "capture.toml").mkdir()
+    with pytest.raises(CaptureError, match=r"capture\.toml: is a folder, not a file; expected a "
+                                           r"capture\.toml settings file"):
+        load_capture(folder)
+
+
+def test_a_take_without_frames_is_named_as_such(folder, motion):
+    write_bvh(motion[:0], folder / "a.bvh")
+    with pytest.raises(CaptureError, match=r"a\.bvh: take 'a' has no motion frames \(its Frames: "
+                                           r"is 0\)"):
+        load_capture(folder)
+
+
+def test_prosody_settings_keep_their_types(folder):
+    (folder / "capture.toml").write_text("[prosody]\nsemitones = true\nlong_window_s = 3\n")
+    cap = load_capture(folder)
+    assert cap.prosody.semitones is True and cap.prosody.long_window_s == 3.0

@@ -23,7 +23,7 @@ def test_graph_has_nodes_and_both_edge_kinds(graph):
     assert st["nodes"] == graph.n_nodes
     assert st["transition_edges"] == int((graph.edge_kind == TRANSITION).sum())
     assert st["continuation_edges"] == int((graph.edge_kind == CONTINUATION).sum())
-    assert 0 < st["share_kept"] <= 1
+    assert st["seconds_of_motion"] == pytest.approx(st["frames"] / graph.fps)
     assert st["frames"] == graph.frames.n_frames
 
 
@@ -136,12 +136,12 @@ def test_different_fps_and_bad_input_are_refused(takes):
     slow = takes[1].resample(12.0)
     with pytest.raises(GraphError, match="fps"):
         build_graph([takes[0], slow])
-    with pytest.raises(GraphError):
+    with pytest.raises(GraphError, match="needs at least one motion"):
         build_graph([])
     with pytest.raises(GraphError, match="names"):
         build_graph(takes, names=["x"])
     short = sine_take(1.0, seed=0)
-    with pytest.raises(GraphError):
+    with pytest.raises(GraphError, match=r"lasts 24 frames \(1 s\), not longer than the exclusion"):
         build_graph([short])
 
 

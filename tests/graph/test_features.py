@@ -93,9 +93,9 @@ def test_joint_weight_override_by_name_and_unknown_name():
 
 
 def test_config_rejects_bad_values():
-    with pytest.raises(GraphError):
+    with pytest.raises(GraphError, match="blend_s must be a positive number, got 0"):
         GraphConfig(blend_s=0)
-    with pytest.raises(GraphError):
+    with pytest.raises(GraphError, match=r"threshold_quantile must be in \(0, 1\], got 1.5"):
         GraphConfig(threshold_quantile=1.5)
-    with pytest.raises(GraphError):
+    with pytest.raises(GraphError, match="block_size must be a positive integer, got 0"):
         GraphConfig(block_size=0)

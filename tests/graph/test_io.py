@@ -38,7 +38,8 @@ def test_truncated_file_is_refused(graph, tmp_path):
 def test_random_bytes_are_refused(tmp_path, rng):
     path = tmp_path / "noise.kgraph"
     path.write_bytes(rng.integers(0, 256, 5000, dtype=np.uint8).tobytes())
-    with pytest.raises(ModelFileError):
+    with pytest.raises(ModelFileError, match=r"noise\.kgraph: not a kinesics graph file \(it is "
+                                             r"not a kinesics archive"):
         MotionGraph.load(path)
 
 
@@ -69,7 +70,7 @@ def test_inconsistent_arrays_are_refused(graph, tmp_path):
         MotionGraph.load(path)
     del arrays["node_frame"]
     save_archive(path, "graph", 1, header["meta"], arrays)
-    with pytest.raises(ModelFileError, match="missing node_frame"):
+    with pytest.raises(ModelFileError, match=r"field node_frame: .*the array is missing"):
         MotionGraph.load(path)
 
 

@@ -57,7 +57,7 @@ def test_player_plays_edges_from_its_node(graph):
     wrong = next(x for x in range(graph.n_edges) if graph.edge_src[x] != p.node)
     with pytest.raises(GraphError, match="does not leave"):
         p.play(wrong)
-    with pytest.raises(GraphError):
+    with pytest.raises(GraphError, match=r"start node \d+ is not a node of the graph"):
         Player(graph, graph.n_nodes)
 
 
@@ -74,5 +74,5 @@ def test_player_aligns_transition_destination(graph):
 
 
 def test_walk_needs_a_frame(graph):
-    with pytest.raises(GraphError):
+    with pytest.raises(GraphError, match="a walk needs at least 1 frame, got 0"):
         random_walk(graph, 0)

@@ -323,9 +323,19 @@ ERRORS = {
     "infinite value": (TINY_TEXT.replace(ROW1, ROW1.replace("5.0", "-inf", 1)), 34,
                        "value 3 .*finite number, found '-inf'"),
     "Frame Time zero": (TINY_TEXT.replace("Frame Time: 0.5", "Frame Time: 0"), 32,
-                        r"Frame Time must be > 0"),
+                        r"Frame Time: expected seconds per frame from 1e-05 to 3600.*found 0$"),
     "Frame Time negative": (TINY_TEXT.replace("Frame Time: 0.5", "Frame Time: -0.04"), 32,
-                            r"Frame Time must be > 0"),
+                            r"Frame Time: expected .*found -0.04$"),
+    "Frame Time denormal": (TINY_TEXT.replace("Frame Time: 0.5", "Frame Time: 1e-320"), 32,
+                            r"Frame Time: expected .*found 1e-320$"),
+    "seven channels": (TINY_TEXT.replace("CHANNELS 1 Xrotation",
+                                         "CHANNELS 7 Xrotation Yrotation Zrotation Xposition "
+                                         "Yposition Zposition Xrotation"), 23,
+                       r"a joint has 0 to 6 channels, found a count of 7 for joint 'leg'"),
+    "huge offset": (TINY_TEXT.replace("OFFSET 1.0 0.0 0.0", "OFFSET 1e308 0.0 0.0"), 12,
+                    r"OFFSET: expected a number of magnitude at most 1e\+09, found '1e308'"),
+    "huge value": (TINY_TEXT.replace(ROW1, ROW1.replace("5.0", "2e9", 1)), 34,
+                   r"value 3 .*magnitude at most 1e\+09, found '2e9'"),
     "Frame Time NaN": (TINY_TEXT.replace("Frame Time: 0.5", "Frame Time: nan"), 32,
                        "finite number"),
     "Frame Time missing": (TINY_TEXT.replace("Frame Time: 0.5\n", ""), 32,
@@ -428,7 +438,8 @@ def test_failed_write_leaves_target_untouched_and_no_temp_file(tmp_path: Path,
             yield HalfThenFail()
 
     monkeypatch.setattr(bvh_mod, "atomic_write", failing)
-    with pytest.raises(OSError, match="No space"):
+    with pytest.raises(KinesicsError, match=r"cannot write .*out\.bvh: No space left on device "
+                                            r"\(the disk is full"):
         write_bvh(m, target)
     assert target.read_text() == "previous content"
     assert sorted(os.listdir(tmp_path)) == ["out.bvh"]

@@ -183,7 +183,7 @@ def test_slice_index_and_concatenate() -> None:
     assert one.n_frames == 1
     np.testing.assert_array_equal(one.rotations[0], m.rotations[11])
     np.testing.assert_array_equal(m[3].rotations[0], m.rotations[3])
-    with pytest.raises(IndexError):
+    with pytest.raises(IndexError, match="frame 12 out of range"):
         m[12]
     picked = m[np.array([0, 2, 4])]
     np.testing.assert_array_equal(picked.root_pos, m.root_pos[[0, 2, 4]])
@@ -201,7 +201,7 @@ def test_concatenate_takes_the_first_skeleton_and_refuses_mismatches() -> None:
                        m.skeleton.channels)
     with pytest.raises(SkeletonMismatchError, match="'b' vs 'c'"):
         concatenate([m, Motion(renamed, m.translations, m.rotations, m.fps)])
-    with pytest.raises(KinesicsError):
+    with pytest.raises(KinesicsError, match="nothing to concatenate"):
         concatenate([])
 
 
@@ -231,13 +231,13 @@ def test_with_skeleton_keeps_animated_translations_and_takes_new_offsets() -> No
 # ------------------------------------------------------------------ immutability / checks
 def test_motion_and_skeleton_are_frozen() -> None:
     m = constant_rate(3, 30.0, [0, 0, 1], 1.0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         m.rotations[0, 0, 0] = 2.0
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         m.translations[0, 0, 0] = 2.0
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         m.skeleton.offsets[0, 0] = 1.0
-    with pytest.raises(dataclasses.FrozenInstanceError):
+    with pytest.raises(dataclasses.FrozenInstanceError, match="cannot assign to field 'fps'"):
         m.fps = 10.0  # type: ignore[misc]
     # construction copies: changing the source array later does not change the motion
     r = np.array(m.rotations)

@@ -72,11 +72,11 @@ def test_posture_nan_holds_state_and_smoothing_is_causal():
 
 
 def test_posture_bad_input():
-    with pytest.raises(KinesicsError):
+    with pytest.raises(KinesicsError, match="low <= high, got low=5.0, high=1.0"):
         posture_states(np.zeros(5), 10.0, low=5.0, high=1.0)
-    with pytest.raises(KinesicsError):
+    with pytest.raises(KinesicsError, match="high_state and low_state must differ"):
         posture_states(np.zeros(5), 10.0, low=1.0, high=2.0, high_state=1, low_state=1)
-    with pytest.raises(KinesicsError):
+    with pytest.raises(KinesicsError, match="fps must be a positive number, got 0.0"):
         posture_states(np.zeros(5), 0.0, low=1.0, high=2.0)
 
 

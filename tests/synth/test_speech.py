@@ -173,7 +173,7 @@ def test_bad_input_raises():
         synthesize("neutral", 0.3)
     with pytest.raises(KinesicsError, match="positive"):
         synthesize("neutral", -1.0)
-    with pytest.raises(KinesicsError):
+    with pytest.raises(KinesicsError, match="needs at least one"):
         synthesize_script([])
 
 

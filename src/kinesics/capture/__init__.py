@@ -9,6 +9,8 @@
 
 from kinesics.capture.countdown import cue_waveform, make_stimulus
 from kinesics.capture.sync import (
+    ClockFit,
+    MotionEvent,
     MotionEventConfig,
     SyncFit,
     SyncReport,
@@ -17,8 +19,12 @@ from kinesics.capture.sync import (
     detect_motion_events,
     find_audio_cues,
     find_motion_events,
+    fit_clock,
     fit_sync,
+    joint_speed,
+    motion_event_candidates,
     motion_speed,
+    pair_events,
     resample_clock,
 )
 from kinesics.capture.take import (
@@ -35,6 +41,8 @@ from kinesics.capture.take import (
 
 __all__ = [
     "Capture",
+    "ClockFit",
+    "MotionEvent",
     "MotionEventConfig",
     "SyncFit",
     "SyncReport",
@@ -45,7 +53,11 @@ __all__ = [
     "detect_motion_events",
     "find_audio_cues",
     "find_motion_events",
+    "fit_clock",
     "fit_sync",
+    "joint_speed",
+    "motion_event_candidates",
+    "pair_events",
     "load_capture",
     "make_stimulus",
     "motion_speed",

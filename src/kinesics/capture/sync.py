@@ -12,16 +12,28 @@ Events
 ------
 * Audio: the stimulus's sharp cue (:func:`kinesics.capture.countdown.cue_waveform`), found by a
   normalised matched filter, which speech and noise do not imitate; the event time is the cue's
-  onset.
-* Motion: the actor holds a still posture (through the countdown) and then moves sharply out of
-  it. The detector works on the overall joint speed (root-relative joint positions, scaled by
-  ``Skeleton.size()``, mean over joints) with thresholds relative to the take's own median speed;
-  the event time is the onset of the move: its rising edge (through 20 % and 50 % of the way
-  from the hold's level to the move's peak, interpolated between frames) extended back down to
-  the hold's level.
+  onset (to well under a millisecond, :data:`AUDIO_SIGMA_S`).
+* Motion: the actor holds still through the countdown and at the cue turns one joint sharply
+  by about 20 degrees (a head nod or turn, an arm raise: :class:`MotionEventConfig` states the
+  protocol). Every hold-then-move of the take is a candidate (:func:`motion_event_candidates`:
+  the fastest joint's angular speed, so one joint's move is not averaged away); its onset is
+  timed between frames by fitting a smooth profile to the moving joint's angle from the held
+  pose, with a standard error.
+* Pairing: the motion's candidates are paired with the two cues by their separation
+  (:func:`pair_events`), so a natural move elsewhere is never taken for a sync move.
+
+Fit
+---
+Two events fix an offset; whether they can also tell a clock drift depends on their timing
+uncertainty over their distance (:func:`fit_clock`): drift is fitted only when its estimate is
+beyond two standard deviations, and events that disagree by more than the largest plausible
+drift and their uncertainty allow (an actor reacting 150 ms later at one cue) are refused
+rather than fitted as a drift. The report states the offset's and drift's uncertainty and the
+alignment error left at each event.
 
 The actor's reaction time becomes part of the fitted offset unless it is given
-(``reaction_s``); it is the same at both ends, so it does not bias the drift.
+(``reaction_s``); a constant reaction does not bias the drift, a different one is what the
+disagreement check catches.
 """
 
 from __future__ import annotations
@@ -35,7 +47,7 @@ from scipy import ndimage, signal
 from kinesics.audio.features import n_samples_for_frames
 from kinesics.capture.countdown import CUE_F0_HZ, CUE_F1_HZ, _check_rate, cue_waveform
 from kinesics.errors import CaptureError
-from kinesics.motion import Motion
+from kinesics.motion import Motion, quat
 
 # ---------------------------------------------------------------------------- audio helpers
 
@@ -287,135 +299,290 @@ def motion_speed(motion: Motion, smooth_s: float = 0.0) -> tuple[np.ndarray, np.
     return (np.arange(F - 1) + 0.5) / motion.fps, speed
 
 
+def joint_speed(motion: Motion, smooth_s: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """Angular speed of the fastest joint, degrees per second.
+
+    Every joint's local rotation counts (the root's too), so a move of one joint (a head nod,
+    an arm raise, a turn of the body) stands out whole instead of being averaged with the
+    joints that stay still.
+
+    Parameters
+    ----------
+    motion : Motion
+    smooth_s : float
+        Each joint's per-frame angular speed is averaged over a centred window of about this
+        length (s) before the maximum over joints is taken (removes capture jitter).
+
+    Returns
+    -------
+    times_s : ndarray, shape (F - 1,)
+        Mid-frame times ``(k + 0.5) / fps``.
+    speed : ndarray, shape (F - 1,)
+        ``max_j`` of joint ``j``'s smoothed angular speed, deg/s.
+    """
+    F = motion.n_frames
+    if F < 2:
+        return np.zeros(0), np.zeros(0)
+    r = motion.rotations
+    w = np.degrees(quat.angle_between(r[:-1], r[1:])) * motion.fps  # (F-1, J)
+    n = 2 * int(round(smooth_s * motion.fps / 2)) + 1
+    if n > 1:
+        w = ndimage.uniform_filter1d(w, n, axis=0, mode="nearest")
+    return (np.arange(F - 1) + 0.5) / motion.fps, w.max(axis=1)
+
+
 @dataclass(frozen=True)
 class MotionEventConfig:
-    """Thresholds of the motion sync-event detector (all relative, no units of length).
+    """The sync move the actor makes, and how the detector recognises it.
+
+    The protocol (README, ``kinesics sync --help``): hold still for at least ``hold_s``
+    through the countdown, then at the cue turn one joint sharply by about 20 degrees (a head
+    nod or turn, an arm raise, a turn of the body) within about 0.3 s. Thresholds on speed
+    are relative to the take's own motion; sizes are angles, so nothing depends on the file's
+    length unit.
 
     Parameters
     ----------
     hold_s : float
-        The still posture must last at least this long before the move (s).
+        The protocol's hold (s): a move after a shorter hold is still found and can be paired
+        with the audio cues, with a warning.
+    min_hold_s : float
+        Shortest hold (s) before a move counts as a candidate at all.
     hold_share : float
-        Share of the hold window that must be below the still level (tolerates blips).
+        Share of the hold that must be below the still level (tolerates blips).
     still_factor, still_fraction : float
-        Still level = the larger of ``still_factor`` x the take's median (smoothed) speed and
-        ``still_fraction`` x the move's peak speed: a hold is still compared with the take's
-        typical motion or, for a very quiet actor whose hold is as still as their listening,
-        compared with the sync move itself.
+        Still level = the larger of ``still_factor`` x the take's median joint speed
+        (:func:`joint_speed`) and ``still_fraction`` x the move's peak speed.
     move_factor : float
-        The move's (smoothed) speed must reach ``move_factor`` x the median speed.
+        The move's speed must reach ``move_factor`` x the take's median joint speed, and at
+        least ``move_min_deg_s``.
+    move_min_deg_s : float
+        Least peak angular speed of the move (deg/s).
+    min_angle_deg : float
+        Least rotation of the moving joint(s) away from the held pose within
+        ``move_window_s`` (degrees; the protocol asks for about 20).
+    move_window_s : float
+        Time after the hold in which the move reaches its size (s).
     rise_s : float
         The speed must go from the still level to the move level within this time (s).
     strength_fraction : float
-        :func:`detect_motion_events` considers only events whose peak speed reaches this
-        fraction of the strongest event in the same half of the take, so that a small fidget
-        after a quiet moment before the countdown is not taken for the sync move.
+        :func:`detect_motion_events` (without audio) considers only events at least this
+        fraction as large (in degrees) as the largest one in the same half of the take.
     smooth_s : float
-        Velocity smoothing for the still/move decision (:func:`motion_speed`).
-    onset_smooth_s : float
-        The lighter smoothing of the speed the onset is timed on (only acts from about 60 fps
-        up, where per-frame jitter would otherwise move the level crossings).
-    onset_levels : tuple of float
-        The onset is found by extending the rising edge, through the points where the
-        per-frame speed crosses these two fractions of the way from the hold's median level to
-        the move's peak, back down to the hold's level (robust to jitter, unbiased for a move
-        whose speed rises linearly).
+        Smoothing of the joint speeds (:func:`joint_speed`).
+    timing_floor_frames, timing_floor_s : float
+        Least timing uncertainty of an onset: the larger of this many frames and seconds.
+        Measured: on a clean move the sub-frame fit's error over where the move falls between
+        frames stays within 0.05 frames; on real idle motion (ReActIdle) with a 20-degree move
+        inserted, the idle motion that follows the move moves the onset by about 5 ms (sd) at
+        24 fps.
     """
 
     hold_s: float = 1.5
+    min_hold_s: float = 0.5
     hold_share: float = 0.9
     still_factor: float = 1.0
-    still_fraction: float = 0.1
+    still_fraction: float = 0.05
     move_factor: float = 3.0
+    move_min_deg_s: float = 30.0
+    min_angle_deg: float = 10.0
+    move_window_s: float = 0.6
     rise_s: float = 0.3
     strength_fraction: float = 0.5
     smooth_s: float = 0.1
-    onset_smooth_s: float = 0.025
-    onset_levels: tuple[float, float] = (0.2, 0.5)
+    timing_floor_frames: float = 0.05
+    timing_floor_s: float = 0.005
 
 
-def _crossing(t: np.ndarray, s: np.ndarray, i: int, level: float) -> float:
-    """Time where ``s`` rises through ``level`` between samples ``i`` and ``i + 1``."""
-    ds = s[i + 1] - s[i]
-    frac = float(np.clip((level - s[i]) / ds, 0.0, 1.0)) if ds > 0 else 0.0
-    return float(t[i] + frac * (t[i + 1] - t[i]))
+@dataclass(frozen=True)
+class MotionEvent:
+    """A hold followed by a sharp move, found in a take's motion.
+
+    Attributes
+    ----------
+    time_s : float
+        Onset of the move (s from motion frame 0), between frames: the start of a smooth
+        profile (:func:`_profile`) fitted to the moving joints' angle from the held pose.
+    sigma_s : float
+        Its timing uncertainty (s): the fit's standard error, at least the config's floors
+        (``timing_floor_frames``, ``timing_floor_s``).
+    hold_s : float
+        How long the figure held still before it (s).
+    angle_deg : float
+        How far the moving joint(s) turned within ``move_window_s`` (degrees).
+    joint : str
+        The joint that turned most.
+    peak_deg_s : float
+        Peak angular speed of the move (deg/s).
+    """
+
+    time_s: float
+    sigma_s: float
+    hold_s: float
+    angle_deg: float
+    joint: str
+    peak_deg_s: float
+
+    def describe(self) -> str:
+        """``"42.310 s (hold 2.3 s, neck 21 deg)"``."""
+        return (f"{self.time_s:.3f} s (hold {self.hold_s:.1f} s, {self.joint} "
+                f"{self.angle_deg:.0f} deg)")
+
+
+def _profile(u: np.ndarray, p: float) -> np.ndarray:
+    """The move's shape: the regularised incomplete beta function ``I_u(p, p)`` on ``[0, 1]``
+    (0 before, 1 after). ``p = 2`` is the smoothstep ``3u^2 - 2u^3``, ``p = 3`` the
+    minimum-jerk profile ``10u^3 - 15u^4 + 6u^5`` of a human reaching move."""
+    from scipy.special import betainc
+
+    return betainc(p, p, np.clip(u, 0.0, 1.0))
+
+
+def _fit_onset(t: np.ndarray, theta: np.ndarray, t_guess: float, t_peak: float,
+               fps: float) -> tuple[float, float]:
+    """Onset ``t0`` (s) and its standard error of the curve ``b + A S((t - t0) / T; p)``
+    (:func:`_profile`) fitted by least squares to ``theta`` (degrees) at frame times ``t``.
+
+    Variable projection: ``b`` and ``A`` are solved linearly for every ``(t0, T, p)``; the shape
+    ``p`` is free (1.2 to 6), so a smoothstep and a minimum-jerk move are both timed without
+    bias. The samples are the poses themselves (no differentiation), so the onset comes out
+    between frames.
+    """
+    from scipy.optimize import least_squares
+
+    def residual(q: np.ndarray) -> np.ndarray:
+        X = np.stack([np.ones_like(t), _profile((t - q[0]) / q[1], q[2])], axis=1)
+        coef, *_ = np.linalg.lstsq(X, theta, rcond=None)
+        return X @ coef - theta
+
+    T0 = max(2.0 / fps, t_peak - t_guess)
+    lo = np.array([t_guess - 0.5, 1.0 / fps, 1.2])
+    hi = np.array([t_peak, 3.0, 6.0])
+    best = None
+    for p0 in (2.0, 3.0):  # two starts: the shape's likelihood surface can have two valleys
+        q0 = np.clip([t_guess, T0, p0], lo + 1e-9, hi - 1e-9)
+        res = least_squares(residual, q0, bounds=(lo, hi), x_scale=[1.0 / fps, T0, 1.0])
+        if best is None or res.cost < best.cost:
+            best = res
+    dof = max(1, t.size - 5)
+    sigma2 = 2.0 * float(best.cost) / dof
+    try:
+        cov = np.linalg.pinv(best.jac.T @ best.jac) * sigma2
+        se = float(np.sqrt(max(cov[0, 0], 0.0)))
+    except np.linalg.LinAlgError:  # pragma: no cover - degenerate fit
+        se = 1.0 / fps
+    return float(best.x[0]), se
 
 
 def motion_event_candidates(motion: Motion, config: MotionEventConfig | None = None
-                            ) -> tuple[np.ndarray, np.ndarray]:
-    """Every hold-then-sharp-move event of a take, with its strength.
+                            ) -> list[MotionEvent]:
+    """Every hold-then-sharp-move event of a take (after a hold of at least ``min_hold_s``).
 
     Returns
     -------
-    times_s : ndarray, shape (K,)
-        Onset times of the moves in seconds from motion frame 0, ascending.
-    peaks : ndarray, shape (K,)
-        Peak smoothed speed of each move, in multiples of the take's median speed.
+    list of MotionEvent
+        Ascending in time.
     """
     cfg = config or MotionEventConfig()
-    lo_f, hi_f = cfg.onset_levels
-    if not 0 < lo_f < hi_f < 1:
-        raise CaptureError(f"onset_levels must be two fractions 0 < a < b < 1, got "
-                           f"{cfg.onset_levels}")
-    t, raw = motion_speed(motion, cfg.onset_smooth_s)
-    _, s = motion_speed(motion, cfg.smooth_s)
-    none = (np.zeros(0), np.zeros(0))
+    fps = motion.fps
+    t, s = joint_speed(motion, cfg.smooth_s)
     if s.size < 3:
-        return none
+        return []
     scale = float(np.median(s))
     if scale <= 0:
         scale = float(np.mean(s))
-    if scale <= 0:
-        return none
-    fps = motion.fps
-    M = s.size
-    high = s >= cfg.move_factor * scale
-    n_hold = max(1, int(round(cfg.hold_s * fps)))
+    move_level = max(cfg.move_factor * scale, cfg.move_min_deg_s)
+    high = s >= move_level
     n_rise = max(1, int(round(cfg.rise_s * fps)))
-    n_smooth = int(round(cfg.smooth_s * fps / 2)) + 1
+    n_min_hold = max(1, int(round(cfg.min_hold_s * fps)))
+    n_window = max(2, int(round(cfg.move_window_s * fps)))
+    n_max_hold = int(round(30.0 * fps))
     ups = np.flatnonzero(high[1:] & ~high[:-1]) + 1
-    events: dict[float, float] = {}
+    r = motion.rotations
+    F = motion.n_frames
+    frame_t = np.arange(F) / fps
+    names = motion.skeleton.names
+    events: list[MotionEvent] = []
     for h in ups:
-        peak_s = float(s[h:h + n_rise + 1].max())
-        still_level = max(cfg.still_factor * scale, cfg.still_fraction * peak_s)
+        peak = float(s[h:h + n_rise + 1].max())
+        still_level = max(cfg.still_factor * scale, cfg.still_fraction * peak)
         before = np.flatnonzero(s[max(0, h - n_rise - 1):h] <= still_level)
         if before.size == 0:
             continue  # no still moment just before the rise: not sharp out of a hold
-        o = max(0, h - n_rise - 1) + int(before[-1])  # last still sample before the rise
-        lo = o + 1 - n_hold
-        if lo < 0 or np.count_nonzero(s[lo:o + 1] <= still_level) < cfg.hold_share * n_hold:
+        o = max(0, h - n_rise - 1) + int(before[-1])  # last still speed sample before the rise
+        # the longest window ending at o that is still for at least hold_share of it (blips
+        # above the still level allowed) and holds no move (nothing at the move level)
+        back = s[max(0, o + 1 - n_max_hold):o + 1][::-1]
+        moved = np.flatnonzero(back >= move_level)
+        if moved.size:
+            back = back[:moved[0]]
+        share = np.cumsum(back <= still_level) / np.arange(1, back.size + 1)
+        ok = np.flatnonzero(share >= cfg.hold_share)
+        n_hold = int(ok[-1]) + 1 if ok.size else 0
+        if n_hold < n_min_hold:
             continue
-        base = float(np.median(raw[lo:o + 1]))
-        r0, r1 = max(lo, o - n_smooth), min(M, h + n_rise + n_smooth)
-        seg = raw[r0:r1]
-        peak = float(seg.max())
-        l_lo = base + lo_f * (peak - base)
-        l_hi = base + hi_f * (peak - base)
-        i_hi = int(np.argmax(seg >= l_hi))  # first sample at or above the upper level
-        if i_hi == 0:
+        # the held pose: mean rotation of each joint over the hold's last second (frames
+        # o - n + 1 .. o: speed sample k lies between frames k and k + 1)
+        a = max(0, o + 1 - min(n_hold, int(round(fps))))
+        held = r[a:o + 1]
+        ref = held[-1]
+        held = np.where((np.sum(held * ref, axis=-1) < 0)[..., None], -held, held)
+        q_hold = quat.normalize(held.mean(axis=0))
+        b = min(F, o + 1 + n_window)
+        theta = np.degrees(quat.angle_between(r[a:b], q_hold[None]))  # (n, J)
+        after = theta[o + 1 - a:]
+        if after.size == 0:
             continue
-        below = np.flatnonzero(seg[:i_hi] < l_lo)
-        if below.size == 0:
+        peak_j = after.max(axis=0)
+        main = int(np.argmax(peak_j))
+        if peak_j[main] < cfg.min_angle_deg:
             continue
-        i_lo = int(below[-1])
-        t_lo = _crossing(t[r0:r1], seg, i_lo, l_lo)
-        t_hi = _crossing(t[r0:r1], seg, i_hi - 1, l_hi)
-        onset = t_lo - (t_hi - t_lo) * lo_f / (hi_f - lo_f)
-        events[onset] = max(events.get(onset, 0.0), peak_s / scale)
-    times = np.array(sorted(events))
-    return times, np.array([events[x] for x in times])
+        # the fit covers the main joint's first pulse of motion: from the hold to where its
+        # per-frame step falls below 30 % of its largest (idle motion that follows the sync
+        # move is left out)
+        th = theta[:, main]
+        k0 = o + 1 - a  # first frame after the hold, in theta's rows
+        step = np.diff(th[k0:])
+        if step.size < 2:
+            continue
+        top = int(np.argmax(step))
+        low = np.flatnonzero(step[top:] < 0.3 * step[top])
+        k_end = k0 + top + (int(low[0]) if low.size else step.size - top)
+        sel = slice(max(0, k0 - int(round(0.3 * fps))), k_end + 1)
+        t_sel, th_sel = frame_t[a:b][sel], th[sel]
+        if t_sel.size < 5:
+            continue
+        t0, se = _fit_onset(t_sel, th_sel, float(t[o]), float(frame_t[a + k_end]), fps)
+        sigma = max(se, cfg.timing_floor_frames / fps, cfg.timing_floor_s)
+        if events and abs(events[-1].time_s - t0) < 0.5 * cfg.min_hold_s:
+            continue  # the same move seen twice
+        events.append(MotionEvent(t0, sigma, n_hold / fps, float(peak_j[main]), names[main],
+                                  peak))
+    return events
 
 
 def find_motion_events(motion: Motion, config: MotionEventConfig | None = None) -> np.ndarray:
-    """Onset times ``(K,)`` (s, ascending) of every hold-then-sharp-move event of a take."""
-    return motion_event_candidates(motion, config)[0]
+    """Onset times ``(K,)`` (s, ascending) of the hold-then-sharp-move events of a take whose
+    hold lasts at least ``hold_s``."""
+    cfg = config or MotionEventConfig()
+    return np.array([e.time_s for e in motion_event_candidates(motion, cfg)
+                     if e.hold_s >= cfg.hold_s])
+
+
+def _protocol(cfg: MotionEventConfig) -> str:
+    return (f"the actor holds still for >= {cfg.hold_s:g} s through the countdown and at the "
+            f"cue turns one joint sharply by about 20 degrees (a head nod or turn, an arm "
+            f"raise; at least {cfg.min_angle_deg:g} degrees within {cfg.move_window_s:g} s)")
 
 
 def detect_motion_events(motion: Motion,
                          config: MotionEventConfig | None = None) -> tuple[float, float]:
-    """Start and end sync events of a take's motion: the first hold-then-sharp-move in the
-    first half of the take and the last one in the second half (among the events at least
-    ``strength_fraction`` as strong as the strongest one of that half).
+    """Start and end sync events of a take's motion alone (no audio to pair them with): the
+    first protocol event in the first half of the take and the last one in the second half
+    (among those at least ``strength_fraction`` as large as the largest of that half).
+
+    :func:`align_take` does better: it pairs the motion's events with the audio cues by their
+    separation (:func:`pair_events`).
 
     Returns
     -------
@@ -425,30 +592,32 @@ def detect_motion_events(motion: Motion,
     Raises
     ------
     CaptureError
-        None found at the start or at the end; the message names the end and the stream.
+        None found at the start or at the end; the message names the end and the stream and
+        lists what was found.
     """
     cfg = config or MotionEventConfig()
-    ev, peaks = motion_event_candidates(motion, cfg)
+    cands = motion_event_candidates(motion, cfg)
+    ev = [e for e in cands if e.hold_s >= cfg.hold_s]
     half = motion.duration_s / 2
-    _, s = motion_speed(motion, cfg.smooth_s)
-    med = float(np.median(s)) if s.size else 0.0
-    mx = float(s.max()) if s.size else 0.0
     out = []
-    for end, sel in (("start", ev < half), ("end", ev >= half)):
-        if not np.any(sel):
+    for end in ("start", "end"):
+        sel = [e for e in ev if (e.time_s < half) == (end == "start")]
+        if not sel:
             raise CaptureError(
                 f"no sync event found in the motion at the {end} of the take "
                 f"({'first' if end == 'start' else 'second'} half of {motion.duration_s:.2f} s; "
-                f"events found at: {', '.join(f'{e:.2f} s' for e in ev) or 'none'}). Expected "
-                f"the actor to hold still for >= {cfg.hold_s} s and then move sharply (speed "
-                f">= {cfg.move_factor} x median within {cfg.rise_s} s); the take's median speed "
-                f"is {med:.4g} and its peak {mx:.4g} figure sizes/s ({mx / med if med else 0:.1f}"
-                " x median). Check the take or adjust MotionEventConfig."
-            )
-        e, p = ev[sel], peaks[sel]
-        e = e[p >= cfg.strength_fraction * p.max()]
-        out.append(float(e[0] if end == "start" else e[-1]))
+                f"moves after a hold found at: {_list(cands)}). Expected: {_protocol(cfg)}.")
+        big = max(e.angle_deg for e in sel)
+        sel = [e for e in sel if e.angle_deg >= cfg.strength_fraction * big]
+        out.append(sel[0].time_s if end == "start" else sel[-1].time_s)
     return out[0], out[1]
+
+
+def _list(events: list[MotionEvent], limit: int = 8) -> str:
+    if not events:
+        return "none"
+    more = f" and {len(events) - limit} more" if len(events) > limit else ""
+    return ", ".join(e.describe() for e in events[:limit]) + more
 
 
 # ---------------------------------------------------------------------------- fit and align
@@ -466,7 +635,8 @@ class SyncFit(NamedTuple):
 
 
 def fit_sync(audio_events: Any, motion_events: Any, *, max_drift: float = 0.01) -> SyncFit:
-    """Offset and clock ratio from paired events.
+    """Offset and clock ratio from paired events by least squares (no identifiability check:
+    :func:`fit_clock` decides whether drift can be fitted at all).
 
     Parameters
     ----------
@@ -505,13 +675,220 @@ def fit_sync(audio_events: Any, motion_events: Any, *, max_drift: float = 0.01) 
     return SyncFit(float(offset), float((drift - 1.0) * 1e6), residual)
 
 
+#: Timing uncertainty of an audio cue's onset (s): the matched filter's peak, interpolated
+#: between samples, moves by well under this in noise down to 0 dB.
+AUDIO_SIGMA_S = 0.0005
+#: Clock drift the fit accepts at most (ppm): beyond it the two events disagree, which is a
+#: different reaction at the two cues or a wrong event, not drift.
+MAX_DRIFT_PPM = 1000.0
+#: Clock drift that is ordinary between two devices (ppm); a fitted drift beyond it is kept
+#: but warned about.
+USUAL_DRIFT_PPM = 200.0
+
+
+@dataclass(frozen=True)
+class ClockFit:
+    """The clock relation from two or more paired events, with its uncertainty.
+
+    Attributes
+    ----------
+    offset_s, drift_ppm : float
+        ``audio_time = offset_s + (1 + drift_ppm 1e-6) * motion_time``.
+    offset_sigma_s, drift_sigma_ppm : float
+        One standard deviation of each, from the events' timing uncertainties.
+    drift_fitted : bool
+        False when the drift was not identifiable (its estimate within two standard
+        deviations of 0) or ``drift="none"``: then ``drift_ppm`` is 0 and the offset is the
+        weighted mean of the events' offsets.
+    drift_estimate_ppm : float
+        The two-point (least-squares) drift, fitted or not.
+    disagreement_s : float
+        Last event's offset minus the first one's (what a drift would have to explain).
+    residuals_s : tuple of float
+        Per event, audio time minus the fitted clock (the alignment error there).
+    warnings : tuple of str
+        What to check (a large drift, events that disagree with ``drift="none"``).
+    notes : tuple of str
+        What was decided and why (drift not identifiable).
+    """
+
+    offset_s: float
+    drift_ppm: float
+    offset_sigma_s: float
+    drift_sigma_ppm: float
+    drift_fitted: bool
+    drift_estimate_ppm: float
+    disagreement_s: float
+    residuals_s: tuple[float, ...]
+    warnings: tuple[str, ...] = ()
+    notes: tuple[str, ...] = ()
+
+
+def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: str = "auto",
+              max_drift_ppm: float = MAX_DRIFT_PPM, usual_drift_ppm: float = USUAL_DRIFT_PPM
+              ) -> ClockFit:
+    """Offset, and drift where the events can tell it, with uncertainties.
+
+    Parameters
+    ----------
+    audio_events, motion_events : array-like, shape (K,)
+        Paired event times (s), K >= 2, each in its stream's clock.
+    sigmas_s : array-like, shape (K,)
+        Timing uncertainty of each pair (audio and motion together, s).
+    drift : {"auto", "fit", "none"}
+        ``"auto"``: fit drift when it is identifiable (estimate beyond two standard
+        deviations); ``"fit"``: always; ``"none"``: never (offset only).
+    max_drift_ppm : float
+        With ``"auto"`` and ``"fit"``, events whose disagreement needs a larger drift (beyond
+        three standard deviations) are refused.
+    usual_drift_ppm : float
+        A fitted drift beyond this is kept with a warning.
+
+    Raises
+    ------
+    CaptureError
+        The events disagree by more than ``max_drift_ppm`` and their precision explain; the
+        message says by how much and what to do.
+    """
+    if drift not in ("auto", "fit", "none"):
+        raise CaptureError(f"drift must be 'auto', 'fit' or 'none', got {drift!r}")
+    a = np.asarray(audio_events, dtype=float).reshape(-1)
+    m = np.asarray(motion_events, dtype=float).reshape(-1)
+    sig = np.broadcast_to(np.asarray(sigmas_s, dtype=float), a.shape).copy()
+    fit_sync(a, m, max_drift=1.0)  # validates the events; the ratio is judged below
+    sig = np.maximum(sig, 1e-6)
+    w = 1.0 / sig ** 2
+    # weighted least squares of a = o + (1 + d) m
+    A = np.stack([np.ones_like(m), m], axis=1)
+    cov = np.linalg.inv(A.T @ (A * w[:, None]))
+    coef = cov @ (A.T @ (w * a))
+    d_hat = (coef[1] - 1.0) * 1e6
+    d_sig = float(np.sqrt(cov[1, 1])) * 1e6
+    span = float(m[-1] - m[0])
+    offs = a - m
+    disagreement = float(offs[-1] - offs[0])
+    pair_sigma = float(np.sqrt(sig[0] ** 2 + sig[-1] ** 2))
+    warnings: list[str] = []
+    notes: list[str] = []
+    explainable = max_drift_ppm * 1e-6 * abs(span) + 3.0 * pair_sigma
+    if drift != "none" and abs(disagreement) > explainable:
+        raise CaptureError(
+            f"the sync events disagree: the end move comes {-1000 * disagreement:+.0f} ms later "
+            f"after its cue than the start move after the start cue ({span:.1f} s apart), which "
+            f"would need a clock drift of {d_hat:+.0f} ppm; clocks drift at most "
+            f"{max_drift_ppm:g} ppm "
+            f"({1000 * max_drift_ppm * 1e-6 * abs(span):.0f} ms here) and the events are "
+            f"timed to +-{1000 * pair_sigma:.0f} ms. Most likely the actor reacted later at "
+            f"one cue than at the other (or a wrong move was taken). Align by the offset alone "
+            f"with '--drift none' (then the ends are off by up to "
+            f"{500 * abs(disagreement):.0f} ms), or record the take again")
+    identifiable = bool(abs(d_hat) > 2.0 * d_sig)
+    fitted = bool(drift == "fit" or (drift == "auto" and identifiable))
+    if fitted:
+        offset, d, o_sig = float(coef[0]), float(d_hat), float(np.sqrt(cov[0, 0]))
+        if abs(d) > usual_drift_ppm:
+            warnings.append(
+                f"fitted clock drift {d:+.0f} +- {d_sig:.0f} ppm is larger than usual between "
+                f"two devices (<= {usual_drift_ppm:g} ppm): if the clocks are good, the actor "
+                f"reacted {1000 * abs(disagreement):.0f} ms "
+                f"{'later' if disagreement < 0 else 'earlier'} at the end cue than at the "
+                "start cue; check with '--drift none'")
+    else:
+        offset = float(np.sum(w * offs) / np.sum(w))
+        o_sig = float(1.0 / np.sqrt(np.sum(w)))
+        d = 0.0
+        if drift == "auto":
+            notes.append(
+                f"clock drift not fitted: the two events give {d_hat:+.0f} +- {d_sig:.0f} ppm, "
+                f"not distinguishable from 0 (the offset is their weighted mean; at the events "
+                f"the alignment is off by {', '.join(f'{1000 * x:+.1f}' for x in offs - offset)}"
+                " ms)")
+        elif abs(disagreement) > 3.0 * pair_sigma:
+            warnings.append(
+                f"drift not fitted (--drift none): the events disagree by "
+                f"{1000 * disagreement:+.0f} ms, so the alignment is off by up to "
+                f"{1000 * np.max(np.abs(offs - offset)):.0f} ms at the ends")
+    res = a - (offset + (1 + d * 1e-6) * m)
+    return ClockFit(offset, d, o_sig, d_sig, fitted, float(d_hat), disagreement,
+                    tuple(float(x) for x in res), tuple(warnings), tuple(notes))
+
+
+def pair_events(audio_cues_s: tuple[float, float], events: list[MotionEvent],
+                config: MotionEventConfig | None = None, *,
+                max_drift_ppm: float = MAX_DRIFT_PPM, tolerance_s: float = 0.5
+                ) -> tuple[MotionEvent, MotionEvent, list[str]]:
+    """The motion events that answer the start and the end cue.
+
+    Any pair of candidate moves whose separation matches the cues' separation (within the
+    largest drift plus ``tolerance_s`` for different reactions) can be the sync pair; among
+    those, pairs whose holds follow the protocol (``hold_s``) come first, then the closest
+    separation, then the largest moves. So a natural move elsewhere in the take is not taken
+    for a sync move, and a sync move after a short hold is still found (with a warning).
+
+    Returns
+    -------
+    start, end : MotionEvent
+    warnings : list of str
+
+    Raises
+    ------
+    CaptureError
+        No pair fits; the message lists the cues and the moves found and says what the
+        protocol asks for.
+    """
+    cfg = config or MotionEventConfig()
+    a0, a1 = audio_cues_s
+    gap = a1 - a0
+    drift_allow = max_drift_ppm * 1e-6 * abs(gap)
+    allow = drift_allow + tolerance_s
+    best, key = None, None
+    for i, e0 in enumerate(events):
+        for e1 in events[i + 1:]:
+            miss = (e1.time_s - e0.time_s) - gap
+            if abs(miss) > allow:
+                continue
+            # protocol holds first; then separations a drift explains (in 50 ms steps beyond
+            # that); then the larger moves
+            k = (-(e0.hold_s >= cfg.hold_s) - (e1.hold_s >= cfg.hold_s),
+                 int(max(0.0, abs(miss) - drift_allow) / 0.05),
+                 -min(e0.angle_deg, e1.angle_deg))
+            if key is None or k < key:
+                best, key = (e0, e1), k
+    if best is None:
+        protocol = [e for e in events if e.hold_s >= cfg.hold_s]
+        hint = ""
+        if len(protocol) >= 2:
+            sep = protocol[-1].time_s - protocol[0].time_s
+            hint = (f" The protocol moves found are {sep:.2f} s apart, the cues {gap:.2f} s"
+                    f" (a clock ratio of {sep / gap if gap else float('nan'):.4f}, not a drift):"
+                    " a sync move is missing or was too small, too slow or after too short a "
+                    "hold.")
+        raise CaptureError(
+            f"no pair of sync moves in the motion matches the cues: the audio cues are "
+            f"{gap:.3f} s apart (at {a0:.3f} s and {a1:.3f} s), and no two moves in the motion "
+            f"are {gap:.3f} +- {allow:.2f} s apart. Moves after a hold found: {_list(events)}."
+            f"{hint} Expected: {_protocol(cfg)}.")
+    warnings = []
+    for which, e in zip(("start", "end"), best, strict=True):
+        if e.hold_s < cfg.hold_s:
+            warnings.append(f"the {which} sync move at {e.time_s:.3f} s follows a hold of only "
+                            f"{e.hold_s:.1f} s (the protocol asks for {cfg.hold_s:g} s); it was "
+                            "taken because its separation from the other move matches the cues")
+    return best[0], best[1], warnings
+
+
 @dataclass(frozen=True)
 class SyncReport:
     """What :func:`align_take` found and did.
 
     Times: ``*_events_s`` in each stream's own clock; ``start_frame``/``end_frame`` the kept
     motion frames ``[start_frame, end_frame)`` of the input (end exclusive); ``audio_start_s``
-    the input audio time of output sample 0.
+    the input audio time of output sample 0. ``event_sigma_s`` is each event pair's timing
+    uncertainty (audio and motion), ``offset_sigma_s``/``drift_sigma_ppm`` the fit's,
+    ``drift_fitted`` whether drift was fitted (:func:`fit_clock`), ``disagreement_s`` the end
+    event's offset minus the start event's, ``residuals_s`` the alignment error at each event,
+    ``moves`` what the actor moved (joint, degrees, hold seconds), ``warnings`` what to check,
+    ``notes`` what was decided and why.
     """
 
     offset_s: float
@@ -528,28 +905,44 @@ class SyncReport:
     n_samples: int
     audio_start_s: float
     duration_s: float
+    event_sigma_s: tuple[float, ...] = ()
+    offset_sigma_s: float = 0.0
+    drift_sigma_ppm: float = 0.0
+    drift_fitted: bool = True
+    disagreement_s: float = 0.0
+    residuals_s: tuple[float, ...] = ()
+    moves: tuple[dict, ...] = ()
+    warnings: tuple[str, ...] = ()
+    notes: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable dict."""
-        d = asdict(self)
-        d["audio_events_s"] = list(self.audio_events_s)
-        d["motion_events_s"] = list(self.motion_events_s)
-        return d
+        from kinesics.fileio import clean_json
+
+        return clean_json(asdict(self))
 
 
 def align_take(motion: Motion, audio: Any, sample_rate: float | None = None, *,
                trim_start_s: float = 0.0, trim_end_s: float = 0.0, reaction_s: float = 0.0,
                cue_threshold: float = 0.5, motion_config: MotionEventConfig | None = None,
-               max_drift: float = 0.01) -> tuple[Motion, np.ndarray, SyncReport]:
+               drift: str = "auto", max_drift_ppm: float = MAX_DRIFT_PPM
+               ) -> tuple[Motion, np.ndarray, SyncReport]:
     """Find the sync events in both streams, fit the clocks, and cut one aligned take.
+
+    The audio cues are found first (:func:`detect_audio_cues`); the motion's moves after a
+    hold (:func:`motion_event_candidates`, timed between frames) are then paired with them by
+    their separation (:func:`pair_events`), and the clocks fitted with uncertainties
+    (:func:`fit_clock`: drift only where identifiable, refused where the events disagree).
 
     The aligned take keeps what lies between the two cues: motion frames from the one holding
     the start cue (frame ``k`` holds the times ``[k / fps, (k + 1) / fps)``; the cue time is
     moved later by ``trim_start_s``) to the one holding the end cue (moved earlier by
     ``trim_end_s``), both included. So the start cue's onset is inside the aligned audio's first
-    frame. The kept span therefore still holds the actor's sync move after the
-    start cue and the closing countdown's hold; trim them with ``trim_start_s``/``trim_end_s``
-    (the stimulus meta of :func:`make_stimulus` gives the speech's place relative to the cues).
+    frame. The kept span therefore still holds the actor's sync move after the start cue and
+    the closing countdown's hold; trim them with ``trim_start_s``/``trim_end_s``: with the
+    stimulus of :func:`~kinesics.capture.countdown.make_stimulus` at its defaults the speech
+    starts ``settle_s`` = 2 s after the start cue and ends ``gap_s + count * interval_s`` = 4 s
+    before the end cue, so ``trim_start_s=2, trim_end_s=4`` keeps exactly the speech.
     The audio is resampled onto the motion clock (drift undone) at its own nominal rate, so that
     output sample ``n`` is heard at output frame ``n * fps / sample_rate``; its length is the
     fewest samples that give exactly ``n_frames`` feature frames.
@@ -568,8 +961,10 @@ def align_take(motion: Motion, audio: Any, sample_rate: float | None = None, *,
     cue_threshold : float
         See :func:`find_audio_cues`.
     motion_config : MotionEventConfig, optional
-    max_drift : float
-        See :func:`fit_sync`.
+    drift : {"auto", "fit", "none"}
+        See :func:`fit_clock`.
+    max_drift_ppm : float
+        See :func:`fit_clock`.
 
     Returns
     -------
@@ -579,14 +974,18 @@ def align_take(motion: Motion, audio: Any, sample_rate: float | None = None, *,
         Audio on the motion's clock, starting with the motion.
     report : SyncReport
     """
+    cfg = motion_config or MotionEventConfig()
     x, sr = samples_of(audio, sample_rate)
     a0, a1 = detect_audio_cues(audio, sample_rate, threshold=cue_threshold)
-    m0, m1 = detect_motion_events(motion, motion_config)
+    cands = motion_event_candidates(motion, cfg)
+    e0, e1, warn = pair_events((a0, a1), cands, cfg, max_drift_ppm=max_drift_ppm)
+    m0, m1 = e0.time_s, e1.time_s
     mev = np.array([m0, m1]) - reaction_s
-    fit = fit_sync([a0, a1], mev, max_drift=max_drift)
-    # the cues on the motion clock, from the fit (equal to mev with two events)
-    drift = clock_ratio(fit.drift_ppm)
-    c0, c1 = ((np.array([a0, a1]) - fit.offset_s) / drift)
+    sig = np.sqrt(np.array([e0.sigma_s, e1.sigma_s]) ** 2 + AUDIO_SIGMA_S ** 2)
+    clock = fit_clock([a0, a1], mev, sig, drift=drift, max_drift_ppm=max_drift_ppm)
+    # the cues on the motion clock, from the fit
+    drift_ratio = clock_ratio(clock.drift_ppm)
+    c0, c1 = ((np.array([a0, a1]) - clock.offset_s) / drift_ratio)
     fps = motion.fps
     k0 = max(0, int(np.floor((c0 + trim_start_s) * fps + 1e-9)))
     k1 = min(motion.n_frames, int(np.floor((c1 - trim_end_s) * fps + 1e-9)) + 1)
@@ -598,12 +997,19 @@ def align_take(motion: Motion, audio: Any, sample_rate: float | None = None, *,
     out_motion = motion[k0:k1]
     n_out = n_samples_for_frames(k1 - k0, fps, sr)
     start_s = k0 / fps
-    y = resample_clock(x, sr, fit.offset_s, fit.drift_ppm, n_out, start_s=start_s)
+    y = resample_clock(x, sr, clock.offset_s, clock.drift_ppm, n_out, start_s=start_s)
+    res = np.asarray(clock.residuals_s)
     report = SyncReport(
-        offset_s=fit.offset_s, drift_ppm=fit.drift_ppm,
-        residual_s=fit.residual_s, audio_events_s=(a0, a1), motion_events_s=(m0, m1),
-        reaction_s=float(reaction_s), start_frame=k0, end_frame=k1, n_frames=k1 - k0,
-        fps=fps, sample_rate=sr, n_samples=n_out,
-        audio_start_s=fit.offset_s + drift * start_s, duration_s=(k1 - k0) / fps,
+        offset_s=clock.offset_s, drift_ppm=clock.drift_ppm,
+        residual_s=float(np.sqrt(np.mean(res * res))), audio_events_s=(a0, a1),
+        motion_events_s=(m0, m1), reaction_s=float(reaction_s), start_frame=k0, end_frame=k1,
+        n_frames=k1 - k0, fps=fps, sample_rate=sr, n_samples=n_out,
+        audio_start_s=clock.offset_s + drift_ratio * start_s, duration_s=(k1 - k0) / fps,
+        event_sigma_s=tuple(float(v) for v in sig), offset_sigma_s=clock.offset_sigma_s,
+        drift_sigma_ppm=clock.drift_sigma_ppm, drift_fitted=clock.drift_fitted,
+        disagreement_s=clock.disagreement_s, residuals_s=clock.residuals_s,
+        moves=tuple({"joint": e.joint, "angle_deg": e.angle_deg, "hold_s": e.hold_s,
+                     "peak_deg_s": e.peak_deg_s} for e in (e0, e1)),
+        warnings=tuple(warn) + clock.warnings, notes=clock.notes,
     )
     return out_motion, y, report

@@ -56,6 +56,7 @@ import math
 import os
 import re
 import tomllib
+import typing
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -68,7 +69,7 @@ from kinesics.audio import Audio, FeatureTrack, ProsodyConfig, extract_features,
 from kinesics.audio.features import n_samples_for_frames
 from kinesics.capture.sync import resample_clock
 from kinesics.errors import CaptureError, KinesicsError, SkeletonMismatchError
-from kinesics.fileio import atomic_write
+from kinesics.fileio import atomic_write, check_input_file, type_problem
 from kinesics.motion import Motion
 from kinesics.motion.bvh import read_bvh, write_bvh
 
@@ -81,6 +82,10 @@ _CAPTURE_KEYS = {"notes": str, "channel": int, "duration_tolerance_s": float,
                  "duration_tolerance_frac": float, "name": str}
 _TAKE_KEYS = {"offset_s": float, "drift": float, "drift_ppm": float, "channel": int,
               "notes": str}
+#: Inclusive range of every number of capture.toml's [capture] and [takes.NAME] tables.
+LIMITS = {"channel": (0, 1023), "duration_tolerance_s": (0.0, 3600.0),
+          "duration_tolerance_frac": (0.0, 1.0), "offset_s": (-86400.0, 86400.0),
+          "drift": (0.9, 1.1), "drift_ppm": (-1e5, 1e5)}
 _TOP_KEYS = ("capture", "prosody", "takes", "meta")
 
 
@@ -265,7 +270,35 @@ def _check_value(value: Any, typ: type, path: Path, text: str, table: str, key: 
         kind = {str: "a string", int: "an integer", float: "a finite number"}[typ]
         raise CaptureError(f"{_where(path, text, table, key)}: [{table}] {key} must be {kind}, "
                            f"got {value!r}")
+    if key in LIMITS:
+        lo, hi = LIMITS[key]
+        if not lo <= value <= hi:
+            raise CaptureError(f"{_where(path, text, table, key)}: [{table}] {key} must be from "
+                               f"{lo:g} to {hi:g}, got {value!r}")
     return float(value) if typ is float else value
+
+
+def _check_prosody(table: dict[str, Any], path: Path, text: str) -> dict[str, Any]:
+    """The [prosody] table checked against :class:`ProsodyConfig`'s own fields, types and
+    ranges, each problem named by file:line."""
+    names = {f.name for f in fields(ProsodyConfig)}
+    hints = typing.get_type_hints(ProsodyConfig)
+    for k, v in table.items():
+        if k not in names:
+            raise CaptureError(f"{_where(path, text, 'prosody', k)}: unknown key {k!r} in "
+                               f"[prosody]; ProsodyConfig fields are: {', '.join(sorted(names))}")
+        problem = type_problem(v, hints[k])
+        if problem is not None:
+            raise CaptureError(f"{_where(path, text, 'prosody', k)}: [prosody] {k} must be "
+                               f"{problem}, got {v!r}")
+    try:
+        ProsodyConfig(**table)
+    except (KinesicsError, TypeError, ValueError) as exc:
+        m = re.search(r"ProsodyConfig\.(\w+)", str(exc))
+        key = m.group(1) if m and m.group(1) in table else None
+        where = _where(path, text, "prosody", key) if key else _where(path, text, "prosody")
+        raise CaptureError(f"{where}: bad [prosody] settings: {exc}") from None
+    return dict(table)
 
 
 def read_capture_toml(path: str | os.PathLike) -> dict[str, Any]:
@@ -283,11 +316,15 @@ def read_capture_toml(path: str | os.PathLike) -> dict[str, Any]:
         Unreadable TOML (file:line from the parser), unknown tables or keys, values of the
         wrong type, ``drift`` together with ``drift_ppm``, a non-positive drift.
     """
-    path = Path(path)
+    path = check_input_file(path, CaptureError, "capture.toml settings file")
     try:
         text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CaptureError(f"{path}: cannot read capture settings ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise CaptureError(f"{path}: capture settings must be UTF-8 text: byte "
+                           f"{exc.start} is not ({exc.reason})") from None
+    except OSError as exc:
+        raise CaptureError(f"{path}: cannot read capture settings ({exc.strerror or exc})"
+                           ) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -315,13 +352,6 @@ def read_capture_toml(path: str | os.PathLike) -> dict[str, Any]:
                                f"[capture]; known keys: {', '.join(sorted(_CAPTURE_KEYS))} "
                                "(put free-form data under [meta])")
         cap[k] = _check_value(v, _CAPTURE_KEYS[k], path, text, "capture", k)
-    for k in ("duration_tolerance_s", "duration_tolerance_frac"):
-        if k in cap and cap[k] < 0:
-            raise CaptureError(f"{_where(path, text, 'capture', k)}: [capture] {k} must be "
-                               f">= 0, got {cap[k]}")
-    if "channel" in cap and cap["channel"] < 0:
-        raise CaptureError(f"{_where(path, text, 'capture', 'channel')}: [capture] channel "
-                           f"must be >= 0, got {cap['channel']}")
     cap.setdefault("duration_tolerance_s", DEFAULT_TOLERANCE_S)
     cap.setdefault("duration_tolerance_frac", DEFAULT_TOLERANCE_FRAC)
     cap.setdefault("channel", None)
@@ -357,7 +387,8 @@ def read_capture_toml(path: str | os.PathLike) -> dict[str, Any]:
         takes[name] = {"offset_s": t.get("offset_s", 0.0), "drift_ppm": ppm,
                        "channel": t.get("channel", cap["channel"]),
                        "notes": t.get("notes", ""), "line": _line_of(text, table)}
-    return {"capture": cap, "prosody": dict(data.get("prosody", {})), "takes": takes,
+    prosody = _check_prosody(dict(data.get("prosody", {})), path, text)
+    return {"capture": cap, "prosody": prosody, "takes": takes,
             "meta": dict(data.get("meta", {})), "text": text}
 
 
@@ -627,7 +658,7 @@ def load_capture(path: str | os.PathLike, config: ProsodyConfig | None = None,
         raise CaptureError(f"capture folder {folder} does not exist or is not a folder")
     bvhs, audios = _scan(folder)
     toml_path = folder / TOML_NAME
-    settings = read_capture_toml(toml_path) if toml_path.is_file() else {
+    settings = read_capture_toml(toml_path) if os.path.lexists(toml_path) else {
         "capture": {"duration_tolerance_s": DEFAULT_TOLERANCE_S,
                     "duration_tolerance_frac": DEFAULT_TOLERANCE_FRAC, "channel": None,
                     "notes": ""}, "prosody": {}, "takes": {}, "meta": {}, "text": ""}
@@ -674,6 +705,10 @@ def load_capture(path: str | os.PathLike, config: ProsodyConfig | None = None,
     out, per_take = [], {}
     for name in selected:
         motion = motions[name]
+        if motion.n_frames == 0:
+            raise CaptureError(f"{bvhs[name]}: take {name!r} has no motion frames (its Frames: "
+                               "is 0); a take needs motion as long as its audio: re-export it "
+                               "or remove the take")
         ts = settings["takes"].get(name, {})
         offset = float(ts.get("offset_s", 0.0))
         drift_ppm = float(ts.get("drift_ppm", 0.0))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import time
@@ -11,8 +10,12 @@ from pathlib import Path
 
 import numpy as np
 
-from kinesics.cli import progress
+from kinesics.cli import add_number, check_outputs, progress
+from kinesics.cli.bvh import FPS_RANGE
 from kinesics.errors import KinesicsError
+
+#: Image formats of ``--plot`` (by the file name's suffix).
+PLOT_FORMATS = ("png", "pdf", "svg")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -29,20 +32,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "(latency is printed).")
     p.add_argument("audio", metavar="AUDIO.wav", help="WAV, FLAC or OGG speech recording")
     p.add_argument("--out", required=True, metavar="F.csv", help="CSV file to write")
-    p.add_argument("--fps", type=float, default=30.0, metavar="FPS",
-                   help="frames per second of the output (default 30; any positive number)")
-    p.add_argument("--channel", type=int, default=None, metavar="N",
-                   help="use channel N (0-based) of a multi-channel file (default: mix down)")
-    p.add_argument("--window", type=float, default=None, metavar="S",
-                   help="length of the statistics window in seconds (default 1)")
+    add_number(p, "--fps", lo=FPS_RANGE[0], hi=FPS_RANGE[1], default=30.0, metavar="FPS",
+               help="frames per second of the output (default 30)")
+    add_number(p, "--channel", kind=int, lo=0, hi=1023, default=None, metavar="N",
+               help="use channel N (0-based) of a multi-channel file (default: mix down)")
+    add_number(p, "--window", lo=0.01, hi=600.0, default=None, metavar="S",
+               help="length of the statistics window in seconds (default 1)")
     p.add_argument("--semitones", action="store_true",
                    help="pitch statistics in semitones relative to the running median F0")
-    p.add_argument("--pitch-floor", type=float, default=None, metavar="HZ",
-                   help="lowest F0 considered (default 75)")
-    p.add_argument("--pitch-ceiling", type=float, default=None, metavar="HZ",
-                   help="highest F0 considered (default 600)")
+    add_number(p, "--pitch-floor", lo=20.0, hi=1000.0, default=None, metavar="HZ",
+               help="lowest F0 considered (default 75)")
+    add_number(p, "--pitch-ceiling", lo=40.0, hi=5000.0, default=None, metavar="HZ",
+               help="highest F0 considered (default 600; above the floor)")
     p.add_argument("--plot", default=None, metavar="F.png",
-                   help="also draw the features over time to this image (PNG, PDF or SVG)")
+                   help="also draw the features over time to this image (.png, .pdf or .svg); "
+                        "the CSV and the image are written together or not at all")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=features_command)
 
@@ -57,11 +61,23 @@ def _config(args: argparse.Namespace):
         kw["pitch_floor_hz"] = args.pitch_floor
     if args.pitch_ceiling is not None:
         kw["pitch_ceiling_hz"] = args.pitch_ceiling
-    return ProsodyConfig(**kw)
+    try:
+        return ProsodyConfig(**kw)
+    except KinesicsError as exc:  # e.g. a ceiling below the floor: say it with the options
+        msg = str(exc).replace("ProsodyConfig.pitch_ceiling_hz", "--pitch-ceiling").replace(
+            "pitch_floor_hz", "--pitch-floor").replace("ProsodyConfig.window_s", "--window")
+        raise KinesicsError(msg) from None
 
 
 def _fmt(v: float) -> str:
     return "" if not math.isfinite(v) else f"{v:.6g}"
+
+
+def _csv_rows(times: np.ndarray, track, pitch_hz: np.ndarray, intensity_db: np.ndarray) -> str:
+    return "".join(
+        ",".join([f"{times[i]:.6f}", _fmt(pitch_hz[i]), _fmt(intensity_db[i]),
+                  *(_fmt(v) for v in track.values[i])]) + "\r\n"
+        for i in range(track.n_frames))
 
 
 def write_features_csv(path: str | Path, track, pitch_hz: np.ndarray,
@@ -69,13 +85,9 @@ def write_features_csv(path: str | Path, track, pitch_hz: np.ndarray,
     """Write ``time_s, pitch_hz, intensity_db`` and the track's columns, atomically."""
     from kinesics.fileio import atomic_write
 
-    times = track.times_s()
     with atomic_write(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["time_s", "pitch_hz", "intensity_db", *track.names])
-        for i in range(track.n_frames):
-            w.writerow([f"{times[i]:.6f}", _fmt(pitch_hz[i]), _fmt(intensity_db[i]),
-                        *(_fmt(v) for v in track.values[i])])
+        fh.write(",".join(["time_s", "pitch_hz", "intensity_db", *track.names]) + "\r\n")
+        fh.write(_csv_rows(track.times_s(), track, pitch_hz, intensity_db))
 
 
 def plot_features(path: str | Path, track, pitch_hz: np.ndarray, intensity_db: np.ndarray,
@@ -127,32 +139,65 @@ def plot_features(path: str | Path, track, pitch_hz: np.ndarray, intensity_db: n
 
 
 def features_command(args: argparse.Namespace) -> int:
-    """``kinesics features AUDIO.wav --out F.csv [--plot F.png] ...``."""
-    from kinesics.audio import describe_latency, features_and_frames, read_audio
+    """``kinesics features AUDIO.wav --out F.csv [--plot F.png] ...``.
 
-    if not math.isfinite(args.fps) or args.fps <= 0:
-        raise KinesicsError(f"--fps must be a positive number, got {args.fps}")
+    The audio is read and analysed in blocks and the CSV written as the frames come (memory
+    flat in the audio's length: what grows is 8 bytes per frame for the summary, 40 with
+    ``--plot``). CSV and plot are committed together (:func:`kinesics.fileio.output_group`).
+    """
+    from kinesics.audio import FeatureTrack, describe_latency
+    from kinesics.audio.stream import open_audio_stream, stream_file_features
+    from kinesics.fileio import atomic_write
+
+    if args.plot is not None:
+        fmt = Path(args.plot).suffix.lstrip(".").lower()
+        if fmt not in PLOT_FORMATS:
+            raise KinesicsError(f"--plot {args.plot}: expected a file name ending in "
+                                f"{', '.join('.' + f for f in PLOT_FORMATS)}, found "
+                                f"{'.' + fmt if fmt else 'no suffix'}")
+    check_outputs(args.out, args.plot)
     config = _config(args)
     t0 = time.perf_counter()
-    audio = read_audio(args.audio, channel=args.channel)
-    progress(f"read {args.audio}: {audio.duration_s:.2f} s at {audio.sample_rate:g} Hz")
-    track, pitch_hz, intensity_db = features_and_frames(audio, args.fps, config)
+    info = open_audio_stream(args.audio, args.channel)
+    sr = float(info.samplerate)
+    duration = info.frames / sr
+    progress(f"read {args.audio}: {duration:.2f} s at {sr:g} Hz (streamed)")
+    plot_cols = ("pitch_mean", "pitch_var", "intensity_mean", "intensity_var", "voiced_share")
+    pitch_parts, inten_parts, plot_parts = [], [], []
+    n = 0
+    with atomic_write(args.out, "w", newline="") as fh:
+        names = None
+        for track, p, i in stream_file_features(args.audio, args.fps, config, args.channel,
+                                                keep_raw=True):
+            if names is None:
+                names = track.names
+                fh.write(",".join(["time_s", "pitch_hz", "intensity_db", *names]) + "\r\n")
+            fh.write(_csv_rows(track.times_s(), track, p, i))
+            pitch_parts.append(p.astype(np.float32))
+            inten_parts.append(i.astype(np.float32))
+            if args.plot:
+                plot_parts.append(track.select(plot_cols).values)
+            n += track.n_frames
+    pitch_hz = np.concatenate(pitch_parts).astype(float)
+    intensity_db = np.concatenate(inten_parts).astype(float)
     elapsed = time.perf_counter() - t0
-    write_features_csv(args.out, track, pitch_hz, intensity_db)
     if args.plot:
+        track = FeatureTrack(np.concatenate(plot_parts), plot_cols, args.fps)
         plot_features(args.plot, track, pitch_hz, intensity_db, title=Path(args.audio).name,
                       semitones=config.semitones)
-    lat = describe_latency(audio.sample_rate, config)
+    lat = describe_latency(sr, config)
     voiced = ~np.isnan(pitch_hz)
+    from kinesics.audio import feature_names
+
     summary = {
         "audio": str(args.audio),
         "out": str(args.out),
         "plot": args.plot,
-        "duration_s": audio.duration_s,
-        "sample_rate": audio.sample_rate,
-        "fps": track.fps,
-        "frames": track.n_frames,
-        "columns": ["time_s", "pitch_hz", "intensity_db", *track.names],
+        "duration_s": duration,
+        "sample_rate": sr,
+        "fps": float(args.fps),
+        "frames": n,
+        "columns": ["time_s", "pitch_hz", "intensity_db", *feature_names(config)],
         "voiced_share": float(voiced.mean()) if len(voiced) else 0.0,
         "median_pitch_hz": float(np.median(pitch_hz[voiced])) if voiced.any() else None,
         "median_intensity_db": float(np.median(intensity_db)) if len(intensity_db) else None,
@@ -165,8 +210,8 @@ def features_command(args: argparse.Namespace) -> int:
         print(json.dumps(summary))
     else:
         med = summary["median_pitch_hz"]
-        print(f"{args.out}: {track.n_frames} frames at {track.fps:g} fps over "
-              f"{audio.duration_s:.2f} s; voiced {100 * summary['voiced_share']:.0f}%, median F0 "
+        print(f"{args.out}: {n} frames at {args.fps:g} fps over "
+              f"{duration:.2f} s; voiced {100 * summary['voiced_share']:.0f}%, median F0 "
               f"{'-' if med is None else f'{med:.1f} Hz'}, median intensity "
               f"{summary['median_intensity_db']:.1f} dB; statistics lag "
               f"{lat['latency_min_s']:.2f}-{lat['latency_max_s']:.2f} s"

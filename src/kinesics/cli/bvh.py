@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
 
-from kinesics.cli import progress
-from kinesics.errors import KinesicsError
+from kinesics.cli import add_number, check_outputs, progress
+
+#: Frame rates ``bvh convert --fps`` accepts (and ``features --fps``): 1 to 1000 per second.
+FPS_RANGE = (1.0, 1000.0)
+#: Frames resampled and written at a time (memory stays flat in the take's length).
+CHUNK_FRAMES = 4096
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -26,10 +29,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "linear for translations) to F frames per second over the same duration.")
     c.add_argument("input", metavar="IN.bvh")
     c.add_argument("--out", required=True, metavar="OUT.bvh", help="file to write")
-    c.add_argument("--fps", type=float, default=None, metavar="F",
-                   help="resample to F frames per second (default: keep the file's rate)")
-    c.add_argument("--precision", type=int, default=6, metavar="N",
-                   help="decimals of the written numbers (default 6)")
+    add_number(c, "--fps", lo=FPS_RANGE[0], hi=FPS_RANGE[1], default=None, metavar="F",
+               help="resample to F frames per second (default: keep the file's rate and "
+                    "write every channel value as the file has it)")
+    add_number(c, "--precision", kind=int, lo=0, hi=17, default=6, metavar="N",
+               help="decimals of the written numbers (default 6)")
     c.add_argument("--json", action="store_true", help="print the result as one JSON object")
     c.set_defaults(func=convert_command)
 
@@ -96,24 +100,39 @@ def info_command(args: argparse.Namespace) -> int:
 
 
 def convert_command(args: argparse.Namespace) -> int:
-    """``kinesics bvh convert IN.bvh --out OUT.bvh [--fps F]``."""
-    from kinesics.motion.bvh import read_bvh, write_bvh
+    """``kinesics bvh convert IN.bvh --out OUT.bvh [--fps F]``.
 
-    if args.fps is not None and not (math.isfinite(args.fps) and args.fps > 0):
-        raise KinesicsError(f"--fps must be a positive number, got {args.fps}")
+    Without ``--fps`` every channel value is written as the file holds it (the same Euler
+    angles, also outside the principal range or on the other branch). With ``--fps`` the take
+    is resampled and written in chunks of :data:`CHUNK_FRAMES` frames (memory stays flat).
+    """
+    import numpy as np
+
+    from kinesics.motion.bvh import BVHWriter, read_bvh, write_bvh
+
+    check_outputs(args.out)
     t0 = time.perf_counter()
     m = read_bvh(args.input)
     progress(f"read {args.input}: {m.n_frames} frames at {m.fps:.6g} fps")
     src_frames, src_fps = m.n_frames, m.fps
+    fps, n = m.fps, m.n_frames
     if args.fps is not None and args.fps != m.fps:
-        m = m.resample(args.fps)
-        progress(f"resampled to {m.n_frames} frames at {m.fps:.6g} fps")
-    write_bvh(m, args.out, precision=args.precision)
+        if m.n_frames == 0:
+            from kinesics.errors import BVHError
+
+            raise BVHError("cannot resample a take of 0 frames", args.input)
+        fps = float(args.fps)
+        n = max(1, int(round(m.n_frames * fps / m.fps)))
+        with BVHWriter(args.out, m.skeleton, n, fps, precision=args.precision) as w:
+            for a in range(0, n, CHUNK_FRAMES):
+                w.write(m.sample(np.arange(a, min(n, a + CHUNK_FRAMES)) / fps, fps))
+        progress(f"resampled to {n} frames at {fps:.6g} fps")
+    else:
+        write_bvh(m, args.out, precision=args.precision)
     d = {"input": args.input, "out": args.out, "input_frames": src_frames, "input_fps": src_fps,
-         "frames": m.n_frames, "fps": m.fps, "duration_s": m.duration_s,
-         "seconds": time.perf_counter() - t0}
+         "frames": n, "fps": fps, "duration_s": n / fps, "seconds": time.perf_counter() - t0}
     if args.json:
         print(json.dumps(d))
     else:
-        print(f"wrote {args.out}: {m.n_frames} frames at {m.fps:.6g} fps ({m.duration_s:.3f} s)")
+        print(f"wrote {args.out}: {n} frames at {fps:.6g} fps ({n / fps:.3f} s)")
     return 0

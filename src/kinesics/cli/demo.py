@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from kinesics.cli import progress
+from kinesics.cli import add_number, add_seed, check_output_folder, progress
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -19,16 +19,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "answer and print one table. Needs no data.")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="folder for every file the demo writes (created; replaced per run)")
-    p.add_argument("--seconds", type=float, default=60.0,
-                   help="length of each synthetic take in seconds (default 60)")
-    p.add_argument("--seed", type=int, default=0, help="seed of everything (default 0)")
+    add_number(p, "--seconds", lo=10.0, hi=3600.0, default=60.0,
+               help="length of each synthetic take in seconds (default 60)")
+    add_seed(p, "seed of everything")
     p.add_argument("--scenarios", default=None,
                    help="comma-separated subset of interest,exercise,anger (default all)")
-    p.add_argument("--train-takes", type=int, default=3, help="training takes (default 3)")
-    p.add_argument("--test-takes", type=int, default=2, help="new-speech takes (default 2)")
-    p.add_argument("--seeds", type=int, default=3, help="controller seeds per policy")
+    add_number(p, "--train-takes", kind=int, lo=1, hi=20, default=3,
+               help="training takes (default 3)")
+    add_number(p, "--test-takes", kind=int, lo=1, hi=20, default=2,
+               help="new-speech takes (default 2)")
+    add_number(p, "--seeds", kind=int, lo=1, hi=100, default=3,
+               help="controller seeds per policy (default 3)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
-    p.set_defaults(func=demo_command)
+    # the demo writes captures and reads them back: its files are committed one by one
+    p.set_defaults(func=demo_command, group_outputs=False)
 
 
 def demo_command(args: argparse.Namespace) -> int:
@@ -36,6 +40,7 @@ def demo_command(args: argparse.Namespace) -> int:
     from kinesics.evaluation.demo import format_demo_table, run_demo
     from kinesics.fileio import clean_json
 
+    check_output_folder(args.out)
     scen = None if args.scenarios is None else [s.strip() for s in args.scenarios.split(",")
                                                 if s.strip()]
     res = run_demo(args.out, seconds=args.seconds, seed=args.seed, scenarios=scen,

@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 
-from kinesics.cli import progress
+from kinesics.cli import add_number, add_seed, check_output_folder, progress
+
+POLICIES = ("value", "greedy", "random")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -22,11 +24,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("capture", metavar="CAPTURE_DIR", help="capture folder")
     p.add_argument("--out", required=True, metavar="REPORT_DIR",
                    help="folder for report.json and report.html (created if missing)")
-    p.add_argument("--folds", type=int, default=None,
-                   help="folds over takes (default: leave one take out, at most 5)")
-    p.add_argument("--seed", type=int, default=0, help="seed of folds, model and controllers")
-    p.add_argument("--seeds", type=int, default=3,
-                   help="controller seeds per policy and held-out take (default 3)")
+    add_number(p, "--folds", kind=int, lo=2, hi=100, default=None,
+               help="folds over takes (default: leave one take out, at most 5)")
+    add_seed(p, "seed of folds, model and controllers")
+    add_number(p, "--seeds", kind=int, lo=1, hi=100, default=3,
+               help="controller seeds per policy and held-out take (default 3)")
     p.add_argument("--policies", default="value,greedy,random",
                    help="comma-separated policies (default value,greedy,random)")
     p.add_argument("--diagnose", action="store_true",
@@ -39,11 +41,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def evaluate_command(args: argparse.Namespace) -> int:
     """``kinesics evaluate``."""
+    from kinesics.errors import KinesicsError
     from kinesics.evaluation import evaluate_capture
     from kinesics.evaluation.report import format_table, write_report
     from kinesics.fileio import clean_json
 
     pols = [x.strip() for x in args.policies.split(",") if x.strip()]
+    bad = [x for x in pols if x not in POLICIES]
+    if bad or not pols:
+        raise KinesicsError(f"--policies: expected a comma-separated list of "
+                            f"{', '.join(POLICIES)}, got {args.policies!r}")
+    check_output_folder(args.out)
     rep = evaluate_capture(args.capture, folds=args.folds, seed=args.seed, policies=pols,
                            progress=progress, n_seeds=args.seeds, diagnose=args.diagnose)
     paths = write_report(rep, args.out)

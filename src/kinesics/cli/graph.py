@@ -7,8 +7,10 @@ import json
 import time
 from pathlib import Path
 
-from kinesics.cli import progress
-from kinesics.errors import KinesicsError
+from kinesics.cli import add_number, add_seed, check_outputs, progress
+
+#: Longest walk ``graph walk --seconds`` writes: a day.
+MAX_WALK_S = 86400.0
 
 _SUMMARY = ("frames", "takes", "nodes", "continuation_edges", "transition_edges", "share_kept",
             "seconds", "threshold", "threshold_within_take", "max_offset_difference",
@@ -26,13 +28,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     b = gsub.add_parser("build", help="build a graph from BVH takes")
     b.add_argument("inputs", nargs="+", metavar="IN.bvh")
     b.add_argument("--out", required=True, metavar="GRAPH", help="graph file to write")
-    b.add_argument("--blend-s", type=float, default=None, help="blend length in seconds")
-    b.add_argument("--min-clip-s", type=float, default=None,
-                   help="minimum time between nodes of a take")
-    b.add_argument("--exclude-s", type=float, default=None,
-                   help="no transitions within a take closer than this")
-    b.add_argument("--threshold-quantile", type=float, default=None,
-                   help="quantile of nearest-neighbour distances used as threshold")
+    add_number(b, "--blend-s", lo=0.0, hi=5.0, lo_open=True, default=None,
+               help="blend length in seconds (default 0.33)")
+    add_number(b, "--min-clip-s", lo=0.0, hi=60.0, default=None,
+               help="minimum time between nodes of a take, seconds (default 0.5)")
+    add_number(b, "--exclude-s", lo=0.0, hi=600.0, default=None,
+               help="no transitions within a take closer than this, seconds (default 2)")
+    add_number(b, "--threshold-quantile", lo=0.0, hi=1.0, lo_open=True, default=None,
+               help="quantile of nearest-neighbour distances used as threshold (default 0.75)")
     b.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     b.set_defaults(func=cmd_build)
 
@@ -43,8 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     w = gsub.add_parser("walk", help="write a seeded random walk of a graph as BVH")
     w.add_argument("graph", metavar="GRAPH")
-    w.add_argument("--seconds", type=float, required=True)
-    w.add_argument("--seed", type=int, default=0)
+    add_number(w, "--seconds", lo=0.0, hi=MAX_WALK_S, lo_open=True, required=True,
+               help="length of the walk in seconds (written chunk by chunk)")
+    add_seed(w, "seed of the walk")
     w.add_argument("--out", required=True, metavar="OUT.bvh")
     w.add_argument("--json", action="store_true")
     w.set_defaults(func=cmd_walk)
@@ -70,10 +74,18 @@ def cmd_build(args: argparse.Namespace) -> int:
     from kinesics.graph import GraphConfig, build_graph
     from kinesics.motion.bvh import read_bvh
 
+    check_outputs(args.out)
     t0 = time.perf_counter()
     opts = {"blend_s": args.blend_s, "min_clip_s": args.min_clip_s,
             "exclude_s": args.exclude_s, "threshold_quantile": args.threshold_quantile}
-    config = GraphConfig(**{k: v for k, v in opts.items() if v is not None})
+    opts = {k: v for k, v in opts.items() if v is not None}
+    d = GraphConfig()
+    # options that other settings must follow: keep the defaults consistent with them
+    if "threshold_quantile" in opts and d.coverage_quantile is not None:
+        opts["coverage_quantile"] = max(d.coverage_quantile, opts["threshold_quantile"])
+    if "min_clip_s" in opts:
+        opts["max_clip_s"] = max(d.max_clip_s, opts["min_clip_s"])
+    config = GraphConfig(**opts)
     motions = []
     for n, path in enumerate(args.inputs, 1):
         if len(args.inputs) > 3:
@@ -109,15 +121,24 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 def cmd_walk(args: argparse.Namespace) -> int:
     """``kinesics graph walk``."""
-    from kinesics.graph import MotionGraph, random_walk
-    from kinesics.motion.bvh import write_bvh
+    import numpy as np
 
-    if not args.seconds > 0:
-        raise KinesicsError(f"--seconds must be positive, got {args.seconds}")
+    from kinesics.graph import MotionGraph, iter_walk
+    from kinesics.motion import Motion
+    from kinesics.motion.bvh import BVHWriter
+
+    check_outputs(args.out)
     g = MotionGraph.load(args.graph)
     n = max(1, int(round(args.seconds * g.fps)))
-    m = random_walk(g, n, seed=args.seed)
-    write_bvh(m, args.out)
-    _print({"out": str(args.out), "frames": m.n_frames, "seconds": m.duration_s,
-            "seed": args.seed}, args.json)
+    with BVHWriter(args.out, g.skeleton, n, g.fps) as w:
+        ts, rs, held = [], [], 0
+        for t, r, _ in iter_walk(g, n, seed=args.seed):
+            ts.append(t)
+            rs.append(r)
+            held += t.shape[0]
+            if held >= 4096 or w.written + held == n:  # write in chunks of ~4096 frames
+                w.write(Motion(g.skeleton, np.concatenate(ts), np.concatenate(rs), g.fps))
+                ts, rs, held = [], [], 0
+    _print({"out": str(args.out), "frames": n, "seconds": n / g.fps, "seed": args.seed},
+           args.json)
     return 0

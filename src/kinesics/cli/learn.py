@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from kinesics.cli import progress
+from kinesics.cli import add_number, add_seed, progress
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -24,24 +24,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "the dimensions and thresholds the selection rule picks.")
     p.add_argument("capture", metavar="CAPTURE_DIR", help="capture folder (NAME.bvh + NAME.wav)")
     d = TrainSettings()
-    p.add_argument("--codes", type=int, default=d.n_codes,
-                   help=f"motion codes (default {d.n_codes}, as 'kinesics train')")
-    p.add_argument("--levels", type=int, default=d.n_levels,
-                   help=f"levels per audio dimension (default {d.n_levels})")
-    p.add_argument("--margin", type=float, default=d.margin,
+    add_number(p, "--codes", kind=int, lo=2, hi=1000, default=d.n_codes,
+               help=f"motion codes (default {d.n_codes}, as 'kinesics train')")
+    add_number(p, "--levels", kind=int, lo=2, hi=10, default=d.n_levels,
+               help=f"levels per audio dimension (default {d.n_levels})")
+    add_number(p, "--margin", lo=0.0, hi=1.0, default=d.margin,
                    help="paper's rule: keep the best single dimension if its MI is at least "
                         f"(1 - margin) x the best pitch + intensity pair's (default {d.margin})")
     p.add_argument("--raw-mi", dest="chance_corrected", action="store_false",
                    help="apply the paper's rule to the raw MI, as printed (default: to MI minus "
                         "its chance mean, as 'kinesics train' does; that removes the plug-in "
                         "bias that favours the pair)")
-    p.add_argument("--dims", type=int, default=d.n_dims,
-                   help="instead select this many dimensions greedily by joint MI")
-    p.add_argument("--shifts", type=int, default=d.n_shifts,
-                   help=f"random circular shifts for the chance baseline (default {d.n_shifts})")
-    p.add_argument("--min-shift-s", type=float, default=d.min_shift_s,
-                   help=f"smallest shift in seconds (default {d.min_shift_s:g})")
-    p.add_argument("--seed", type=int, default=d.seed, help="seed of k-means and the shifts")
+    add_number(p, "--dims", kind=int, lo=1, hi=20, default=d.n_dims,
+               help="instead select this many dimensions greedily by joint MI")
+    add_number(p, "--shifts", kind=int, lo=0, hi=10000, default=d.n_shifts,
+               help=f"random circular shifts for the chance baseline (default {d.n_shifts})")
+    add_number(p, "--min-shift-s", lo=0.0, hi=3600.0, default=d.min_shift_s,
+               help=f"smallest shift in seconds (default {d.min_shift_s:g})")
+    add_seed(p, "seed of k-means and the shifts", default=d.seed)
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=quantize_command)
 

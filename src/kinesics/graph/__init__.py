@@ -14,7 +14,7 @@ from kinesics.graph.features import (
     exact_distance,
 )
 from kinesics.graph.graph import CONTINUATION, TRANSITION, MotionGraph
-from kinesics.graph.walk import Player, random_walk, random_walk_edges
+from kinesics.graph.walk import Player, iter_walk, random_walk, random_walk_edges
 
 __all__ = [
     "CONTINUATION",
@@ -29,6 +29,7 @@ __all__ = [
     "default_joint_weights",
     "distance_block",
     "exact_distance",
+    "iter_walk",
     "minima_block",
     "nearest_neighbours",
     "random_walk",

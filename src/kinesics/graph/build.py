@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -40,6 +41,50 @@ def _prepare(motions: Sequence[Motion], names: Sequence[str] | None,
         max_off = max(max_off, sk.max_offset_difference(m.skeleton))
         takes.append(m if m.skeleton is sk else m.with_skeleton(sk))
     return takes, names, sk, max_off
+
+
+def check_buildable(takes: Sequence[Motion], names: Sequence[str], config: GraphConfig) -> None:
+    """Refuse, before any work that grows with frames or joints, takes that cannot make a
+    graph: a take without frames, a take shorter than a blend, a single take shorter than
+    the exclusion window (no frame has a partner), and frame features too big for memory.
+
+    Costs O(takes + joints): no frame data is touched.
+
+    Raises
+    ------
+    GraphError
+        Naming the take and what it would need.
+    """
+    fps = takes[0].fps
+    k = config.blend_frames(fps)
+    for name, m in zip(names, takes, strict=True):
+        if m.n_frames == 0:
+            raise GraphError(f"take {name!r} has no frames (its Frames: is 0); a motion graph "
+                             "needs motion: remove the take or re-export it")
+        if m.n_frames < k + 1:
+            raise GraphError(
+                f"take {name!r} has {m.n_frames} frame(s), fewer than the {k + 1} a transition "
+                f"needs (a blend of {k} frames, blend_s {config.blend_s:g} s at {fps:g} fps, "
+                "and a frame to leave from); give longer takes or a shorter blend_s")
+    F = sum(m.n_frames for m in takes)
+    excl = int(np.ceil(config.exclude_s * fps - 1e-9))
+    if len(takes) == 1 and F <= excl:
+        raise GraphError(
+            f"take {names[0]!r} lasts {F} frames ({F / fps:.3g} s), not longer than the "
+            f"exclusion window ({config.exclude_s:g} s = {excl} frames): no frame has a "
+            "possible transition partner; give a longer take, more takes or a lower exclude_s")
+    J = takes[0].n_joints
+    columns = 10 * J + 3 * J + 4 + 6 * J  # rotation embedding, velocities, translations
+    need = 3 * 8 * F * columns  # the embedding, its projection and the vector terms, float64
+    try:
+        ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        ram = 0
+    if ram and need > ram // 2:
+        raise GraphError(
+            f"the frame features of {F} frames of a {J}-joint skeleton would need about "
+            f"{need / 1e9:.1f} GB, more than half this machine's memory ({ram / 1e9:.1f} GB); "
+            "use fewer frames (shorter or fewer takes) or a skeleton with fewer joints")
 
 
 def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
@@ -124,6 +169,7 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
     config = config or GraphConfig()
     say = progress or (lambda msg: None)
     takes, names, sk, max_off = _prepare(motions, names, skeleton)
+    check_buildable(takes, names, config)
     fps = takes[0].fps
     frames = concatenate(takes) if len(takes) > 1 else takes[0]
     F = frames.n_frames

@@ -226,15 +226,7 @@ def compute_features(takes: Sequence[Motion], config: GraphConfig | None = None)
         np.multiply(q[..., u] * q[..., v], scale, out=emb[:, c:10 * jw.shape[0]:10])
     emb[:, 10 * jw.shape[0]:] = vec
     emb -= emb.mean(axis=0)
-    # Orthogonal projection onto the directions the frames actually span (eigenvalues of the
-    # scatter matrix above rank_tol of the largest): pairwise distances are unchanged up to that
-    # tolerance and never increased, and the matrix products get much cheaper.
-    ev, V = np.linalg.eigh(emb.T @ emb)
-    top = ev[-1] if ev.size and ev[-1] > 0 else 1.0
-    P = V[:, ev > config.screen_rank_tol * top]
-    if P.shape[1] == 0:
-        P = V[:, -1:]
-    Z = emb @ P
+    Z = _principal_coordinates(emb, config.screen_rank_tol)
     del emb
     norm = np.einsum("ij,ij->i", Z, Z)
     dtype = np.dtype(config.dtype)
@@ -249,6 +241,31 @@ def compute_features(takes: Sequence[Motion], config: GraphConfig | None = None)
     excl = int(np.ceil(config.exclude_s * fps - 1e-9))
     return FrameFeatures(rotations=rot, weights=w, vectors=vec, left=left, right=right,
                          take=take, take_offsets=offsets, exclude_frames=excl)
+
+
+def _principal_coordinates(emb: np.ndarray, rank_tol: float) -> np.ndarray:
+    """Coordinates ``(F, r)`` of the centred rows of ``emb (F, K)`` on the directions they
+    span (singular values squared above ``rank_tol`` of the largest).
+
+    An orthogonal projection: pairwise distances are unchanged up to that tolerance and never
+    increased, and the matrix products of the screen get much cheaper. Computed from the
+    smaller of the two scatter matrices, ``K x K`` or ``F x F`` (the same nonzero spectrum), so
+    the cost is ``min(F, K)^2 max(F, K)``: a deep skeleton with few frames stays cheap.
+    """
+    F, K = emb.shape
+    if F < K:
+        ev, U = np.linalg.eigh(emb @ emb.T)
+        top = ev[-1] if ev.size and ev[-1] > 0 else 1.0
+        keep = ev > rank_tol * top
+        if not keep.any():
+            keep[-1] = True
+        return U[:, keep] * np.sqrt(np.maximum(ev[keep], 0.0))
+    ev, V = np.linalg.eigh(emb.T @ emb)
+    top = ev[-1] if ev.size and ev[-1] > 0 else 1.0
+    P = V[:, ev > rank_tol * top]
+    if P.shape[1] == 0:
+        P = V[:, -1:]
+    return emb @ P
 
 
 def exact_distance(features: FrameFeatures, a: np.ndarray, b: np.ndarray,

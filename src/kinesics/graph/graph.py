@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from kinesics.errors import KinesicsError, ModelFileError
-from kinesics.fileio import load_archive, require, save_archive
+from kinesics.fileio import load_archive, save_archive
 from kinesics.graph.blend import blend_clip, blend_clips
 from kinesics.motion.motion import Motion
 from kinesics.motion.skeleton import Skeleton
@@ -238,8 +238,10 @@ class MotionGraph:
             "edge_yaw": self.edge_yaw,
             "edge_shift": self.edge_shift,
         }
+        from kinesics import __version__
+
         meta = {"fps": self.fps, "blend_frames": self.blend_frames, "stats": self.stats,
-                "config": self.config}
+                "config": self.config, "software_version": __version__}
         return meta, arrays
 
     @classmethod
@@ -256,61 +258,174 @@ class MotionGraph:
 
     @classmethod
     def from_arrays(cls, meta: dict, z: dict[str, np.ndarray],
-                    path: str | os.PathLike = "<arrays>") -> MotionGraph:
-        """Rebuild a graph from :meth:`to_arrays` output, checking its consistency.
+                    path: str | os.PathLike = "<arrays>", prefix: str = "") -> MotionGraph:
+        """Rebuild a graph from :meth:`to_arrays` output, checking every field first
+        (:func:`check_graph_arrays`).
 
         Raises
         ------
         ModelFileError
-            Missing or inconsistent arrays (``path`` names the file in the message).
+            A missing, mistyped, out-of-range or inconsistent field; the message names
+            ``path`` and the field (``prefix`` + its name).
         """
-        names = ["sk_names", "sk_parents", "sk_offsets", "sk_channels", "sk_end_parents",
-                 "sk_end_offsets", "sk_position_absolute", "take_names", "take_offsets",
-                 "frames_translations", "frames_rotations", "node_frame", "edge_src",
-                 "edge_dst", "edge_kind", "edge_distance", "edge_yaw", "edge_shift"]
-        require(z, path, names)
+        v = check_graph_arrays(meta, z, path, prefix)
         try:
-            sk = Skeleton(
-                names=tuple(str(n) for n in z["sk_names"]),
-                parents=z["sk_parents"], offsets=z["sk_offsets"],
-                channels=tuple(tuple(str(c).split()) for c in z["sk_channels"]),
-                end_site_parents=z["sk_end_parents"], end_site_offsets=z["sk_end_offsets"],
-                position_absolute=tuple(bool(x) for x in z["sk_position_absolute"]),
-            )
-            frames = Motion(sk, z["frames_translations"], z["frames_rotations"],
-                            float(meta["fps"]))
-            F = frames.n_frames
-            N = z["node_frame"].shape[0]
-            offs = z["take_offsets"]
-            E = z["edge_src"].shape[0]
-            problems = []
-            if offs.ndim != 1 or offs.shape[0] != len(z["take_names"]) + 1 or offs[0] != 0 \
-                    or offs[-1] != F or np.any(np.diff(offs) < 0):
-                problems.append("take offsets do not match the frames")
-            if N and (np.any(z["node_frame"] < 0) or np.any(z["node_frame"] >= F)
-                      or np.any(np.diff(z["node_frame"]) <= 0)):
-                problems.append("node frames out of range")
-            for n in ("edge_dst", "edge_kind", "edge_distance", "edge_yaw"):
-                if z[n].shape != (E,):
-                    problems.append(f"{n} has the wrong shape")
-            if z["edge_shift"].shape != (E, 2):
-                problems.append("edge_shift has the wrong shape")
-            if E and (np.any(z["edge_src"] < 0) or np.any(z["edge_src"] >= N)
-                      or np.any(z["edge_dst"] < 0) or np.any(z["edge_dst"] >= N)):
-                problems.append("edges point to missing nodes")
-            if E and not np.all(np.isin(z["edge_kind"], (CONTINUATION, TRANSITION))):
-                problems.append("unknown edge kinds")
-            bf = int(meta["blend_frames"])
-            if problems:
-                raise ModelFileError(f"{path}: damaged graph file: {'; '.join(problems)}")
-            return cls(frames=frames, take_names=tuple(str(n) for n in z["take_names"]),
-                       take_offsets=offs, node_frame=z["node_frame"], edge_src=z["edge_src"],
-                       edge_dst=z["edge_dst"], edge_kind=z["edge_kind"],
-                       edge_distance=z["edge_distance"], edge_yaw=z["edge_yaw"],
-                       edge_shift=z["edge_shift"], blend_frames=bf,
-                       stats=meta.get("stats"), config=meta.get("config"))
-        except ModelFileError:
-            raise
-        except (KeyError, TypeError, ValueError, IndexError, KinesicsError) as exc:
-            # inconsistent arrays or fields in a file that passed the header check
-            raise ModelFileError(f"{path}: damaged graph file ({exc})") from None
+            sk = Skeleton(names=v["names"], parents=v["parents"], offsets=v["offsets"],
+                          channels=v["channels"], end_site_parents=v["end_parents"],
+                          end_site_offsets=v["end_offsets"],
+                          position_absolute=v["position_absolute"])
+            frames = Motion(sk, v["translations"], v["rotations"], v["fps"])
+        except KinesicsError as exc:  # pragma: no cover - every case is checked above
+            raise ModelFileError(f"{path}: damaged graph ({exc})") from None
+        return cls(frames=frames, take_names=v["take_names"], take_offsets=v["take_offsets"],
+                   node_frame=v["node_frame"], edge_src=v["edge_src"], edge_dst=v["edge_dst"],
+                   edge_kind=v["edge_kind"], edge_distance=v["edge_distance"],
+                   edge_yaw=v["edge_yaw"], edge_shift=v["edge_shift"],
+                   blend_frames=v["blend_frames"], stats=v["stats"], config=v["config"])
+
+
+#: Largest magnitude of a length (offsets, translations) in a graph file, as in BVH.
+_MAX_LENGTH = 1e9
+#: Frame rates and blend lengths a graph file may hold.
+_FPS_RANGE = (1e-3, 1e5)
+_MAX_BLEND_FRAMES = 100_000
+
+
+def check_graph_arrays(meta: Any, z: dict[str, np.ndarray], path: str | os.PathLike,
+                       prefix: str = "") -> dict[str, Any]:
+    """Check every field of a saved graph: types, shapes, dtypes, ranges, finiteness and the
+    cross-references between them; return the fields ready to use.
+
+    Checked: the skeleton (unique names, parents before children, valid channel lists, finite
+    offsets), the frame store (finite translations, unit quaternions, take offsets that cut it
+    into non-empty takes), the nodes (increasing frames inside the store), the edges (existing
+    nodes, known kinds, finite non-negative distances, finite alignments; a continuation stays
+    in its take and moves forward; a transition's blend lies inside its takes), that every node
+    can go on (no dead end) and that the graph is strongly connected, and the metadata (``fps``,
+    ``blend_frames`` >= 2, ``stats`` an object, ``config`` valid :class:`GraphConfig` settings).
+
+    Parameters
+    ----------
+    meta : dict
+        The graph's JSON metadata.
+    z : dict of str to ndarray
+        The graph's arrays (without ``prefix``).
+    path : path
+        The file, named in messages.
+    prefix : str
+        Prefix of the fields in the file (``"graph."`` inside a model file).
+
+    Raises
+    ------
+    ModelFileError
+        ``PATH: damaged file: field FIELD: expected ..., found ...``.
+    """
+    from kinesics.fileio import ArchiveFields, settings_from_dict
+    from kinesics.graph.config import GraphConfig
+    from kinesics.motion.skeleton import VALID_CHANNELS
+
+    f = ArchiveFields(path, z, prefix)
+    if not isinstance(meta, dict):
+        raise f.fail("(metadata)", "a JSON object", type(meta).__name__)
+    fm = ArchiveFields(path, {}, prefix)
+    fps = fm.meta_value(meta, "fps", float, lo=_FPS_RANGE[0], hi=_FPS_RANGE[1])
+    k = fm.meta_value(meta, "blend_frames", int, lo=2, hi=_MAX_BLEND_FRAMES)
+    stats = fm.meta_value(meta, "stats", dict, optional=True, default={})
+    version = meta.get("software_version")
+    config = meta.get("config")
+    if config is not None:
+        settings_from_dict(GraphConfig, config, f"{path}: field {prefix}config", ModelFileError,
+                           version if isinstance(version, str) else None)
+    names = f.array("sk_names", "str", (None,), what="joint names")
+    J = names.shape[0]
+    if J == 0:
+        raise f.fail("sk_names", "at least one joint", "none")
+    names_t = tuple(str(n) for n in names)
+    if len(set(names_t)) != J or any(not n.strip() for n in names_t):
+        raise f.fail("sk_names", "distinct, non-empty joint names", repr(names_t[:5]))
+    parents = f.array("sk_parents", "int", (J,), what="parent indices")
+    if parents[0] != -1 or np.any(parents[1:] < 0) or np.any(parents[1:] >= np.arange(1, J)):
+        raise f.fail("sk_parents", "-1 for joint 0 and an earlier joint for every other",
+                     repr(parents[:8].tolist()))
+    offsets = f.array("sk_offsets", "float", (J, 3), lo=-_MAX_LENGTH, hi=_MAX_LENGTH,
+                      what="joint offsets")
+    chans = f.array("sk_channels", "str", (J,), what="channel lists")
+    channels = tuple(tuple(str(c).split()) for c in chans)
+    for j, ch in enumerate(channels):
+        if len(ch) > 6 or len(set(ch)) != len(ch) or any(c not in VALID_CHANNELS for c in ch):
+            raise f.fail(f"sk_channels[{j}]", f"up to 6 distinct names of {VALID_CHANNELS}",
+                         repr(" ".join(ch)))
+    end_parents = f.array("sk_end_parents", "int", (None,), lo=0, hi=J - 1,
+                          what="End Site joints")
+    end_offsets = f.array("sk_end_offsets", "float", (end_parents.shape[0], 3),
+                          lo=-_MAX_LENGTH, hi=_MAX_LENGTH, what="End Site offsets")
+    absolute = f.array("sk_position_absolute", "bool", (J,))
+    take_names = f.array("take_names", "str", (None,), what="take names")
+    T = take_names.shape[0]
+    if T == 0:
+        raise f.fail("take_names", "at least one take", "none")
+    trans = f.array("frames_translations", "float", (None, J, 3), lo=-_MAX_LENGTH,
+                    hi=_MAX_LENGTH, what="joint translations")
+    F = trans.shape[0]
+    rots = f.array("frames_rotations", "float", (F, J, 4), what="joint rotations")
+    if F == 0:
+        raise f.fail("frames_translations", "at least one frame", "none")
+    norm = np.einsum("fjk,fjk->fj", rots, rots)
+    if not np.all(np.abs(norm - 1.0) <= 1e-6):
+        raise f.fail("frames_rotations", "unit quaternions",
+                     f"norms from {np.sqrt(norm.min()):.6g} to {np.sqrt(norm.max()):.6g}")
+    offs = f.array("take_offsets", "int", (T + 1,), what="take boundaries")
+    if offs[0] != 0 or offs[-1] != F or np.any(np.diff(offs) <= 0):
+        raise f.fail("take_offsets", f"increasing frame indices from 0 to {F} (one take after "
+                     "another, none empty)", repr(offs.tolist()[:8]))
+    node_frame = f.array("node_frame", "int", (None,), lo=0, hi=F - 1, what="node frames")
+    N = node_frame.shape[0]
+    if N == 0:
+        raise f.fail("node_frame", "at least one node", "none")
+    if np.any(np.diff(node_frame) <= 0):
+        raise f.fail("node_frame", "increasing frames", "frames out of order or repeated")
+    src = f.array("edge_src", "int", (None,), lo=0, hi=N - 1, what="edge sources (nodes)")
+    E = src.shape[0]
+    dst = f.array("edge_dst", "int", (E,), lo=0, hi=N - 1, what="edge destinations (nodes)")
+    kind = f.array("edge_kind", "int", (E,), lo=CONTINUATION, hi=TRANSITION, what="edge kinds")
+    dist = f.array("edge_distance", "float", (E,), lo=0.0, what="frame distances")
+    yaw = f.array("edge_yaw", "float", (E,), lo=-1e3, hi=1e3, what="heading changes (rad)")
+    shift = f.array("edge_shift", "float", (E, 2), lo=-_MAX_LENGTH, hi=_MAX_LENGTH,
+                    what="floor shifts")
+    node_take = np.searchsorted(offs, node_frame, side="right") - 1
+    cont = kind == CONTINUATION
+    bad = cont & ((node_take[src] != node_take[dst]) | (node_frame[dst] <= node_frame[src]))
+    if np.any(bad):
+        e = int(np.argmax(bad))
+        raise f.fail("edge_dst", "continuation edges that go forward inside their take",
+                     f"edge {e} from frame {node_frame[src[e]]} to frame {node_frame[dst[e]]}")
+    if np.any(np.bincount(src[cont], minlength=N) > 1):
+        raise f.fail("edge_kind", "at most one continuation edge per node", "more")
+    tr = ~cont
+    s_end = offs[node_take[src] + 1]
+    d_start = offs[node_take[dst]]
+    bad = tr & ((node_frame[src] + k > s_end) | (node_frame[dst] - k < d_start))
+    if np.any(bad):
+        e = int(np.argmax(bad))
+        raise f.fail("edge_src", f"transitions whose {k}-frame blend lies inside their takes",
+                     f"edge {e} from frame {node_frame[src[e]]} to frame {node_frame[dst[e]]}")
+    n_out = np.bincount(src, minlength=N)
+    if np.any(n_out == 0):
+        raise f.fail("edge_src", "an edge leaving every node (a walk must never get stuck)",
+                     f"node {int(np.argmin(n_out))} without one")
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n_comp, _ = connected_components(
+        coo_matrix((np.ones(E), (src, dst)), shape=(N, N)).tocsr(), directed=True,
+        connection="strong")
+    if n_comp != 1:
+        raise f.fail("edge_dst", "a strongly connected graph", f"{n_comp} components")
+    return {"fps": fps, "blend_frames": int(k), "stats": stats, "config": config,
+            "names": names_t, "parents": parents, "offsets": offsets, "channels": channels,
+            "end_parents": end_parents, "end_offsets": end_offsets,
+            "position_absolute": tuple(bool(x) for x in absolute),
+            "take_names": tuple(str(n) for n in take_names), "take_offsets": offs,
+            "translations": trans, "rotations": rots, "node_frame": node_frame,
+            "edge_src": src, "edge_dst": dst, "edge_kind": kind, "edge_distance": dist,
+            "edge_yaw": yaw, "edge_shift": shift}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 
 from kinesics.errors import GraphError
@@ -91,6 +93,38 @@ def random_walk(graph: MotionGraph, n_frames: int, seed: int | None = 0,
     return random_walk_edges(graph, n_frames, seed, start_node)[0]
 
 
+def iter_walk(graph: MotionGraph, n_frames: int, seed: int | None = 0,
+              start_node: int | None = None) -> Iterator[tuple[np.ndarray, np.ndarray, int]]:
+    """A seeded random walk of exactly ``n_frames`` frames, edge by edge (memory stays flat).
+
+    Yields
+    ------
+    translations : ndarray, shape (n, J, 3)
+    rotations : ndarray, shape (n, J, 4)
+        The frames of the next edge placed in the world (the last one cut to ``n_frames``).
+    edge : int
+        The edge played.
+    """
+    n_frames = int(n_frames)
+    if n_frames < 1:
+        raise GraphError(f"a walk needs at least 1 frame, got {n_frames}")
+    if graph.n_nodes == 0:
+        raise GraphError("the graph has no nodes to walk")
+    rng = np.random.default_rng(seed)
+    if start_node is None:
+        start_node = int(rng.integers(graph.n_nodes))
+    player = Player(graph, start_node, rng)
+    total = 0
+    while total < n_frames:
+        e = player.choose()
+        t, r = player.play_arrays(e)
+        if t.shape[0] == 0:
+            raise GraphError(f"edge {e} plays no frames: the graph is damaged")
+        keep = min(t.shape[0], n_frames - total)
+        yield t[:keep], r[:keep], e
+        total += keep
+
+
 def random_walk_edges(graph: MotionGraph, n_frames: int, seed: int | None = 0,
                       start_node: int | None = None) -> tuple[Motion, np.ndarray, np.ndarray]:
     """:func:`random_walk`, also returning the edges played and the frame each one starts at.
@@ -104,24 +138,13 @@ def random_walk_edges(graph: MotionGraph, n_frames: int, seed: int | None = 0,
     starts : ndarray of int, shape (n,)
         Frame of ``motion`` at which each edge's clip begins.
     """
-    n_frames = int(n_frames)
-    if n_frames < 1:
-        raise GraphError(f"a walk needs at least 1 frame, got {n_frames}")
-    rng = np.random.default_rng(seed)
-    if start_node is None:
-        start_node = int(rng.integers(graph.n_nodes))
-    player = Player(graph, start_node, rng)
     ts, rs, edges, starts = [], [], [], []
     total = 0
-    while total < n_frames:
-        e = player.choose()
-        t, r = player.play_arrays(e)
+    for t, r, e in iter_walk(graph, n_frames, seed, start_node):
         ts.append(t)
         rs.append(r)
         edges.append(e)
         starts.append(total)
         total += t.shape[0]
-    t = np.concatenate(ts)[:n_frames]
-    r = np.concatenate(rs)[:n_frames]
-    return (Motion(graph.skeleton, t, r, graph.fps), np.array(edges, dtype=np.int64),
-            np.array(starts, dtype=np.int64))
+    return (Motion(graph.skeleton, np.concatenate(ts), np.concatenate(rs), graph.fps),
+            np.array(edges, dtype=np.int64), np.array(starts, dtype=np.int64))

@@ -55,6 +55,12 @@ __all__ = ["BVHWarning", "format_bvh", "parse_bvh", "read_bvh", "write_bvh"]
 
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
 _FRAMES_RE = re.compile(r"\s*Frames\s*:\s*(\S*)\s*(\S*)")
+#: Largest magnitude of any number in a BVH file (offsets in any length unit, positions,
+#: angles in degrees): beyond it squares and sums of joints would overflow or lose all
+#: precision, and no capture comes near it.
+MAX_VALUE = 1e9
+#: Frame Time range in seconds: 100,000 frames per second to one frame an hour.
+FRAME_TIME_RANGE = (1e-5, 3600.0)
 _FRAME_TIME_RE = re.compile(r"\s*Frame\s+Time\s*:\s*(\S*)\s*(\S*)")
 
 
@@ -83,6 +89,9 @@ def _float(tok: str, what: str, path: str, line: int) -> float:
         raise BVHError(f"{what}: expected a number, found {tok!r}", path, line) from None
     if not math.isfinite(v):
         raise BVHError(f"{what}: expected a finite number, found {tok!r}", path, line)
+    if abs(v) > MAX_VALUE:
+        raise BVHError(f"{what}: expected a number of magnitude at most {MAX_VALUE:g}, found "
+                       f"{tok!r}", path, line)
     return v
 
 
@@ -262,14 +271,19 @@ def _parse_hierarchy(text: str, path: str) -> tuple[list[_Joint], int, int]:
                 n_close = len(rest) - 1 - len(names)
                 if n_close and rest[-n_close:] != ["}"] * n_close:
                     raise BVHError("unexpected '}' inside a CHANNELS list", path, ln)
-                if count < 0 or count > 6 or count != len(names):
+                if not 0 <= count <= 6:
+                    raise BVHError(f"CHANNELS: a joint has 0 to 6 channels, found a count of "
+                                   f"{count} for joint {jt.name!r}", path, ln)
+                if count != len(names):
                     raise BVHError(
                         f"CHANNELS says {count} channels but lists {len(names)} "
-                        f"({' '.join(names) or 'none'}); a joint has 0 to 6", path, ln)
-                for c in names:
-                    if c not in VALID_CHANNELS:
+                        f"({' '.join(names) or 'none'}) for joint {jt.name!r}", path, ln)
+                canonical = {c.lower(): c for c in VALID_CHANNELS}
+                for k, c in enumerate(names):
+                    if c.lower() not in canonical:
                         raise BVHError(f"unknown channel name {c!r} for joint {jt.name!r}: "
                                        f"expected one of {', '.join(VALID_CHANNELS)}", path, ln)
+                    names[k] = canonical[c.lower()]  # some exporters write "ZPosition"
                 if len(set(names)) != len(names):
                     raise BVHError(f"repeated channel in {' '.join(names)} for joint "
                                    f"{jt.name!r}", path, ln)
@@ -337,8 +351,10 @@ def _parse_motion_header(text: str, pos: int, lineno: int,
     if m.group(2):
         raise BVHError(f"unexpected text after the frame time: {line.strip()!r}", path, ln)
     ft = _float(m.group(1), "Frame Time", path, ln)
-    if ft <= 0:
-        raise BVHError(f"Frame Time must be > 0 seconds, found {m.group(1)}", path, ln)
+    lo, hi = FRAME_TIME_RANGE
+    if not lo <= ft <= hi:
+        raise BVHError(f"Frame Time: expected seconds per frame from {lo:g} to {hi:g} (100,000 "
+                       f"frames per second to one frame an hour), found {m.group(1)}", path, ln)
     return n_frames, ft, after, ln + 1, frames_line
 
 
@@ -379,6 +395,9 @@ def _read_rows_slowly(block: str, first_line: int, n_channels: int, n_frames: in
             if not math.isfinite(v):
                 raise BVHError(f"value {k + 1} of the frame row: expected a finite number, "
                                f"found {t!r}", path, ln)
+            if abs(v) > MAX_VALUE:
+                raise BVHError(f"value {k + 1} of the frame row: expected a number of "
+                               f"magnitude at most {MAX_VALUE:g}, found {t!r}", path, ln)
             vals.append(v)
         rows.append(vals)
     if len(rows) < n_frames:
@@ -407,8 +426,8 @@ def _read_frames(text: str, pos: int, first_line: int, n_channels: int, n_frames
         except ValueError:
             data = None
         if data is not None and (data.shape[1] != n_channels or data.shape[0] < n_frames
-                                 or not np.all(np.isfinite(data[:n_frames]))):
-            data = None
+                                 or not np.all(np.abs(data[:n_frames]) <= MAX_VALUE)):
+            data = None  # (NaN fails the comparison too)
     elif n_frames == 0:
         data = np.zeros((0, n_channels))
     if data is not None:
@@ -461,7 +480,7 @@ def _build_motion(joints: list[_Joint], data: np.ndarray, frame_time: float) -> 
     rots = np.empty((F, J, 4))
     rots[...] = (1.0, 0.0, 0.0, 0.0)
     absolute = [True] * J
-    ref = np.zeros((J, 3))
+    angles = np.zeros((F, J, 3))  # the rotation channel values of every frame, radians
     groups: dict[str, list[int]] = {}
     for j, jt in enumerate(joints):
         pos, order, rcols = _channel_layout(jt.channels or ())
@@ -485,15 +504,13 @@ def _build_motion(joints: list[_Joint], data: np.ndarray, frame_time: float) -> 
             for i in range(1, len(order)):
                 q = quat.mul(q, quat.axis_quat(order[i], ang[:, i]))
             rots[:, j] = q
-            if F:
-                ref[j, : len(order)] = ang[0]
+            angles[:, j, : len(order)] = ang
     for order, js in groups.items():
         cols = np.array([[starts[j] + k for k in _channel_layout(joints[j].channels)[2]]
                          for j in js])
         ang = np.deg2rad(data[:, cols])  # (F, Jg, 3)
         rots[:, js] = quat.from_euler(ang, order)
-        if F:
-            ref[js] = ang[0]
+        angles[:, js] = ang
     es_par = [j for j, jt in enumerate(joints) for _ in jt.end_sites]
     es_off = [o for jt in joints for o in jt.end_sites]
     skel = Skeleton(
@@ -504,9 +521,9 @@ def _build_motion(joints: list[_Joint], data: np.ndarray, frame_time: float) -> 
         end_site_parents=np.array(es_par, dtype=np.int64),
         end_site_offsets=np.array(es_off, dtype=float).reshape(-1, 3),
         position_absolute=tuple(absolute),
-        euler_reference=ref if F else None,
+        euler_reference=angles[0] if F else None,
     )
-    return Motion(skel, trans, rots, 1.0 / frame_time)
+    return Motion(skel, trans, rots, 1.0 / frame_time, angles)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -563,7 +580,12 @@ def read_bvh(path: str | os.PathLike) -> Motion:
     BVHError
         If the file is missing, unreadable, not text, or malformed.
     """
+    from kinesics.fileio import input_problem
+
     p = os.fspath(path)
+    problem = input_problem(p)
+    if problem is not None:
+        raise BVHError(f"{problem}; expected a BVH motion file", p or "''")
     try:
         with open(p, encoding="utf-8", errors="strict", newline="") as fh:
             text = fh.read()
@@ -625,20 +647,56 @@ def _partial_euler(q: np.ndarray, axes: str, ref: np.ndarray | None) -> np.ndarr
     return np.unwrap(e, axis=0)
 
 
+#: A joint's stored channel angles are written as they are when they give its rotation to this
+#: tolerance on ``|<q, q'>|`` (about 1e-4 degrees); they always do for a motion read from BVH.
+_SAME_ROTATION = 1e-12
+
+
+def _rotation_of(angles: np.ndarray, order: str) -> np.ndarray:
+    """Quaternions ``(F, 4)`` of one joint's channel angles ``(F, k)`` (radians, file order)."""
+    q = quat.axis_quat(order[0], angles[:, 0])
+    for i in range(1, len(order)):
+        q = quat.mul(q, quat.axis_quat(order[i], angles[:, i]))
+    return q
+
+
+def _stored_angles(motion: Motion) -> dict[int, np.ndarray]:
+    """Per joint whose stored channel angles (:attr:`Motion.channel_angles`) still give its
+    rotation in every frame, those angles in degrees ``(F, k)``."""
+    ang = motion.channel_angles
+    sk = motion.skeleton
+    if ang is None:
+        return {}
+    out = {}
+    for j in range(sk.n_joints):
+        order = sk.rotation_order(j)
+        if not order:
+            continue
+        a = ang[:, j, :len(order)]
+        q = _rotation_of(a, order)
+        if np.all(np.abs(np.sum(q * motion.rotations[:, j], axis=-1)) >= 1.0 - _SAME_ROTATION):
+            out[j] = np.rad2deg(a)
+    return out
+
+
 def _euler_columns(motion: Motion, ref: np.ndarray | None = None) -> dict[int, np.ndarray]:
     """Per joint with rotation channels, its rotation channel values in degrees ``(F, k)``.
 
-    ``ref (J, 3)`` radians steers frame 0 (default: the skeleton's ``euler_reference``).
+    A joint whose angles the motion still carries from its file (:attr:`Motion.channel_angles`)
+    gets exactly those. Any other joint gets continuous Euler angles, frame 0 steered by
+    ``ref (J, 3)`` radians (default: the skeleton's ``euler_reference``).
     """
     sk = motion.skeleton
     ref = sk.euler_reference if ref is None else ref
+    out = _stored_angles(motion)
     groups: dict[str, list[int]] = {}
-    out: dict[int, np.ndarray] = {}
     for j in range(sk.n_joints):
         order = sk.rotation_order(j)
+        if j in out or not order:
+            continue
         if len(order) == 3:
             groups.setdefault(order, []).append(j)
-        elif order:
+        else:
             out[j] = np.rad2deg(_partial_euler(motion.rotations[:, j], order,
                                                None if ref is None else ref[j]))
     for order, js in groups.items():

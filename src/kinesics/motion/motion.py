@@ -35,6 +35,14 @@ class Motion:
         Local unit quaternions ``(w, x, y, z)``.
     fps : float
         Frames per second (a float: 1 / 0.041667 is not 24).
+    channel_angles : ndarray, shape (F, J, 3), optional
+        The Euler angles (radians) each frame's rotations were read from: per joint, its
+        rotation channel values in file order, zero-padded for joints with fewer than three.
+        A rotation has several Euler triples; the BVH writer writes these where they still
+        give the frame's rotation, so that ``write(read(f))`` keeps every value of ``f``, also
+        those another tool wrote outside the principal range or on the other Euler branch.
+        Kept by slicing and :meth:`with_skeleton`; dropped by everything that makes new
+        rotations (a new Motion made from arrays has none).
 
     Notes
     -----
@@ -46,6 +54,7 @@ class Motion:
     translations: np.ndarray
     rotations: np.ndarray
     fps: float
+    channel_angles: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         t = np.asarray(self.translations, dtype=float)
@@ -60,6 +69,12 @@ class Motion:
             raise KinesicsError(f"fps must be a positive number, got {self.fps!r}")
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(r))):
             raise KinesicsError("motion holds non-finite values (NaN or infinity)")
+        if self.channel_angles is not None:
+            a = np.asarray(self.channel_angles, dtype=float)
+            if a.shape != t.shape or not np.all(np.isfinite(a)):
+                raise KinesicsError(f"channel_angles must be finite with shape {t.shape}, got "
+                                    f"{a.shape}")
+            object.__setattr__(self, "channel_angles", _frozen(a))
         object.__setattr__(self, "translations", _frozen(t))
         object.__setattr__(self, "rotations", _frozen(r))
         object.__setattr__(self, "fps", fps)
@@ -117,7 +132,8 @@ class Motion:
                 raise IndexError(f"frame {k} out of range for a motion of {self.n_frames} frames")
             k %= self.n_frames
             key = slice(k, k + 1)
-        return Motion(self.skeleton, self.translations[key], self.rotations[key], self.fps)
+        ang = None if self.channel_angles is None else self.channel_angles[key]
+        return Motion(self.skeleton, self.translations[key], self.rotations[key], self.fps, ang)
 
     def slice(self, start: int, stop: int) -> Motion:
         """Frames ``start`` to ``stop - 1``."""
@@ -133,7 +149,9 @@ class Motion:
         t = self.translations.copy()
         fixed = ~_animated_components(skeleton)  # (J, 3): per axis, not per joint
         t[:, fixed] = skeleton.offsets[fixed]
-        return Motion(skeleton, t, self.rotations, self.fps)
+        if skeleton.channels != self.skeleton.channels:
+            return Motion(skeleton, t, self.rotations, self.fps)
+        return Motion(skeleton, t, self.rotations, self.fps, self.channel_angles)
 
     # ------------------------------------------------------------------ kinematics
     def forward_kinematics(self) -> tuple[np.ndarray, np.ndarray]:
