@@ -164,6 +164,32 @@ def listeners():
     }
 
 
+def rule_ceiling(capture_dir) -> float:
+    """The balanced accuracy of the rule's own smoothed feature, cut at the rule's own
+    thresholds and delayed by its own delay, without its hysteresis and dwell: what any fixed
+    map from the current features could reach at best on this listener."""
+    from kinesics.capture import load_capture
+    from kinesics.evaluation.metrics import balanced_accuracy_pooled
+    from kinesics.synth import load_answer
+    from kinesics.synth.rules import ResponseRule
+
+    cap = load_capture(capture_dir).with_features()
+    pairs = []
+    for t in cap.takes:
+        sched, meta = load_answer(cap.path, t.name)
+        p = ResponseRule.from_dict(meta["rule"]).posture
+        v = p.smoothed_values(t.features)
+        idx = np.where(np.isfinite(v), np.arange(len(v)), -1)
+        np.maximum.accumulate(idx, out=idx)  # held through silence, as the rule does
+        v = np.where(idx >= 0, v[np.maximum(idx, 0)], np.nan)
+        d = int(round(p.delay_s * t.fps))
+        v = np.r_[np.full(d, np.nan), v[:len(v) - d]] if d else v
+        st = np.where(v > p.high, p.high_state, np.where(v < p.low, p.low_state, 0))
+        st[~np.isfinite(v)] = p.initial
+        pairs.append((st, np.asarray(sched.posture)))
+    return balanced_accuracy_pooled(pairs, cap.takes[0].fps)
+
+
 def answer_stats(capture_dir) -> str:
     """How the scripted answer moves: posture changes per minute, median state duration, and
     the share of states that last only the rule's dwell (a listener held by its timer rather
@@ -238,7 +264,8 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             cap = build_capture(out / f"{name}_{cs}", speech, rule=rules[name],
                                 base_motion=base, fps=30.0, seed=cs, overwrite=True)
-            print(f"{name} (capture seed {cs}): {answer_stats(cap)}", flush=True)
+            print(f"{name} (capture seed {cs}): {answer_stats(cap)}; the rule's own feature "
+                  f"and thresholds reach {rule_ceiling(cap):.2f}", flush=True)
             for variant, settings in variants:
                 rep = evaluate_capture(cap, folds=folds, seed=cs, n_seeds=args.seeds,
                                        settings=settings, diagnose=variant == "default",

@@ -313,17 +313,20 @@ def test_load_runtime_straight_from_a_model_file(interest_model, runtime, rng):
 
 # ------------------------------------------------------------------ the pin
 
-#: SHA-256 of ``kinesics generate`` output (BVH, features CSV) for the conftest model
-#: (built-in 'interest' capture, seed 3; 40 codes, 20 shifts) and the test speech, seed 3,
-#: recorded with the Controller before the runtime seam existed. Numbers written with 6
-#: decimals, so tiny platform differences in floating point would change them: the test is
-#: pinned to the numpy version it was recorded with.
+#: SHA-256 of ``kinesics generate`` output (BVH, features CSV) for a model of the conftest
+#: capture (built-in 'interest' scenario, seed 3; 40 codes, 20 shifts, no gesture layer) and the
+#: test speech, seed 3. First recorded with the Controller before the runtime seam existed (the
+#: seam reproduced it bit for bit); re-recorded once when the default method changed (rich
+#: features, response codes, time-discounted look-ahead, 0.67 s blends, two-posture scenarios).
+#: A change of these hashes is a change of the method's output: say why in the commit. Numbers
+#: are written with 6 decimals, so tiny platform differences in floating point could change
+#: them: the test is pinned to the numpy version it was recorded with.
 PIN = {
     "numpy": "2.4",
-    "value": ("71682b61ee628a5f70237238cdc2888ae05af981400e8079565083c397748fae",
-              "7aea8770cdd70156f0155b2a5c80c7a9e25ed3cecdc0fab845d220d2b5c7e034"),
-    "random": ("d207b4cc8917bf8d1db60c2f9028ab569f86c35b9f0a914b6fd8aeb43c47d8db",
-               "a8d52ff345fc86c431f977c25a6a0fa0d32817d29e4e057f068618bb58fe83fc"),
+    "value": ("f09339743a3c794a70a147e870cbe02979025112f5cc9e972930c46b0d08fa53",
+              "577239e3835b956ec76ce155fe5ec471706097a15c5afd56747f347610534f66"),
+    "random": ("7b4dbc046d3e81bbf60ff532f2431c8d3753121d363708e28eecf89400f1c4b3",
+               "448d3c1e1e32e2b5efe90fceeeceb7cd03eaac87a76ab651fce562860a8abf72"),
 }
 
 
