@@ -329,8 +329,6 @@ def test_every_numeric_option_has_a_range():
                     walk(sub, path + (name,))
 
     walk(build_parser(), ())
-    # 'kinesics serve' is being written elsewhere: its options are to follow (add_number)
-    untyped = [u for u in untyped if u[0][:1] != ("serve",)]
     assert not untyped, f"numeric options without a range: {untyped}"
     assert len(OPTIONS) >= 40 and isinstance(build_parser(), argparse.ArgumentParser)
 

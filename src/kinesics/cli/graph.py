@@ -29,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("inputs", nargs="+", metavar="IN.bvh")
     b.add_argument("--out", required=True, metavar="GRAPH", help="graph file to write")
     add_number(b, "--blend-s", lo=0.0, hi=5.0, lo_open=True, default=None,
-               help="blend length in seconds (default 0.33)")
+               help="blend length in seconds (default 0.67)")
     add_number(b, "--min-clip-s", lo=0.0, hi=60.0, default=None,
                help="minimum time between nodes of a take, seconds (default 0.5)")
     add_number(b, "--exclude-s", lo=0.0, hi=600.0, default=None,

@@ -8,7 +8,7 @@ import json
 import sys
 import time
 
-from kinesics.cli import progress
+from kinesics.cli import add_number, add_seed, check_outputs, progress
 from kinesics.errors import KinesicsError
 
 
@@ -18,21 +18,23 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "function on a capture (NAME.bvh + NAME.wav takes).")
     p.add_argument("capture", metavar="CAPTURE_DIR")
     p.add_argument("--out", required=True, metavar="MODEL", help="model file to write")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--codes", type=int, default=100, help="motion codes (k-means clusters)")
-    p.add_argument("--levels", type=int, default=2, help="levels per voice dimension")
-    p.add_argument("--dims", type=int, default=None,
-                   help="select this many voice dimensions greedily (default: the paper's rule)")
-    p.add_argument("--gamma", type=float, default=None,
-                   help="discount of the value function (default 0.2, as in the paper)")
-    p.add_argument("--sigma", type=float, default=None,
-                   help="p_t = exp(-D/sigma); default: median transition distance")
+    add_seed(p, "seed of k-means, the chance shifts and the gestures")
+    add_number(p, "--codes", kind=int, lo=2, hi=1000, default=100,
+               help="motion codes (k-means clusters, default 100)")
+    add_number(p, "--levels", kind=int, lo=2, hi=10, default=2,
+               help="levels per voice dimension (default 2)")
+    add_number(p, "--dims", kind=int, lo=1, hi=20, default=None,
+               help="select this many voice dimensions greedily (default: the paper's rule)")
+    add_number(p, "--gamma", lo=0.0, hi=1.0, hi_open=True, default=None,
+               help="discount of the value function (default 0.2, as in the paper)")
+    add_number(p, "--sigma", lo=0.0, hi=1e6, lo_open=True, default=None,
+               help="p_t = exp(-D/sigma); default: median transition distance")
     p.add_argument("--transition", choices=("edge", "one_step"), default=None,
                    help="feature transitions over each edge's duration (P^k, default) or one "
                         "step (paper)")
     p.add_argument("--expectation", choices=("exact", "paper"), default=None,
                    help="<V*> as the exact expectation (default) or the paper's printed form")
-    p.add_argument("--choice-power", type=float, default=None,
+    add_number(p, "--choice-power", lo=0.0, hi=100.0, lo_open=True, default=None,
                    help="sharpness of the best-vs-continuation choice (default 3; paper 1)")
     p.add_argument("--paper", action="store_true",
                    help="the method exactly as printed (raw-MI selection, one-step P, printed "
@@ -48,10 +50,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("model", metavar="MODEL")
     p.add_argument("audio", metavar="AUDIO")
     p.add_argument("--out", required=True, metavar="OUT.bvh")
-    p.add_argument("--seed", type=int, default=0)
+    add_seed(p, "seed of the policy's choices")
     p.add_argument("--policy", choices=("value", "greedy", "random"), default="value")
-    p.add_argument("--channel", type=int, default=None,
-                   help="audio channel to use (default: mix all channels)")
+    add_number(p, "--channel", kind=int, lo=0, hi=1023, default=None,
+               help="audio channel to use, 0-based (default: mix all channels)")
     p.add_argument("--features-out", metavar="F.csv", default=None,
                    help="also write per-frame discrete features and chosen edges")
     p.add_argument("--json", action="store_true")
@@ -65,12 +67,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("refine", help="apply good/bad/very_bad feedback to a model",
                        description="FEEDBACK.csv has columns edge, combination, label "
                                    "(good | bad | very_bad); the ids are those written by "
-                                   "'generate --features-out'.")
+                                   "'generate --features-out'. --log replays the feedback log "
+                                   "of 'kinesics serve' (every press not undone, in order).")
     p.add_argument("model", metavar="MODEL")
     p.add_argument("feedback", metavar="FEEDBACK.csv", nargs="?", default=None)
+    p.add_argument("--log", metavar="FEEDBACK.jsonl", default=None,
+                   help="a feedback log written by 'kinesics serve' (applied after the CSV)")
     p.add_argument("--out", required=True, metavar="NEW_MODEL")
-    p.add_argument("--undo", type=int, default=0, metavar="N",
-                   help="first deactivate the last N active feedback items")
+    add_number(p, "--undo", kind=int, lo=0, hi=10**6, default=0, metavar="N",
+               help="first deactivate the last N active feedback items")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_refine)
 
@@ -81,6 +86,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from kinesics.capture import load_capture
     from kinesics.model import ListenerModel, TrainSettings
 
+    check_outputs(args.out)
     t0 = time.perf_counter()
     progress(f"capture: loading {args.capture}")
     capture = load_capture(args.capture)  # feature settings: the capture's [prosody] table
@@ -152,8 +158,11 @@ def format_summary(s: dict) -> str:
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
+    from kinesics.audio.stream import open_audio_stream
     from kinesics.model import generate_file, load_runtime
 
+    check_outputs(args.out, args.features_out)
+    open_audio_stream(args.audio, args.channel)  # a bad audio path is named before any work
     t0 = time.perf_counter()
     runtime = load_runtime(args.model)
     result = generate_file(runtime, args.audio, args.out, policy=args.policy, seed=args.seed,
@@ -176,33 +185,95 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
-def read_feedback(path: str) -> list[tuple[int, int, str]]:
-    """Read a feedback CSV (columns edge, combination, label); errors name file and line."""
+def read_feedback(path: str, edges: int | None = None,
+                  combinations: int | None = None) -> list[tuple[int, int, str]]:
+    """Read a feedback CSV (a header with the columns edge, combination, label, then one row
+    per label); every problem is ``FILE:LINE: what was expected, what was found``.
+
+    Parameters
+    ----------
+    path : str
+    edges, combinations : int, optional
+        The model's edge and feature-combination counts: ids must lie in ``0..count-1``.
+
+    Raises
+    ------
+    KinesicsError
+        Unreadable or non-UTF-8 file, not CSV (a field over the csv module's size limit, NUL
+        bytes), a missing column, a row with too few or too many fields, ids that are not
+        whole numbers or not in the model, unknown labels.
+    """
+    import io
+
+    from kinesics.fileio import check_input_file
+    from kinesics.learn.value import LABELS
+
+    check_input_file(path, KinesicsError, "feedback CSV file")
     try:
-        fh = open(path, newline="", encoding="utf-8")
+        with open(path, "rb") as fh:
+            data = fh.read()
     except OSError as exc:
         raise KinesicsError(f"{path}: cannot read feedback file ({exc.strerror})") from None
-    items = []
-    with fh:
-        reader = csv.DictReader(fh)
-        need = {"edge", "combination", "label"}
-        if reader.fieldnames is None or not need <= set(reader.fieldnames):
-            raise KinesicsError(f"{path}:1: feedback CSV needs the columns edge, combination, "
-                                f"label; found {reader.fieldnames}")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[:exc.start].count(b"\n") + 1
+        col = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise KinesicsError(f"{path}:{line}: expected UTF-8 text, found the byte "
+                            f"0x{data[exc.start]:02x} at column {col}; save the file as UTF-8"
+                            ) from None
+    reader = csv.reader(io.StringIO(text, newline=""))
+    need = ("edge", "combination", "label")
+    items: list[tuple[int, int, str]] = []
+    header: list[str] | None = None
+    line = 0
+    try:
         for row in reader:
             line = reader.line_num
-            try:
-                items.append((int(row["edge"]), int(row["combination"]),
-                              row["label"].strip()))
-            except (TypeError, ValueError):
-                raise KinesicsError(f"{path}:{line}: edge and combination must be integers, "
-                                    f"got {row['edge']!r}, {row['combination']!r}") from None
+            if not row or all(not c.strip() for c in row):
+                continue
+            if header is None:
+                header = [c.strip() for c in row]
+                missing = [c for c in need if c not in header]
+                if missing:
+                    raise KinesicsError(f"{path}:{line}: expected a header with the columns "
+                                        f"edge, combination, label; found {header} (missing "
+                                        f"{', '.join(missing)})")
+                col = [header.index(c) for c in need]
+                continue
+            if len(row) != len(header):
+                raise KinesicsError(f"{path}:{line}: expected {len(header)} fields "
+                                    f"({', '.join(header)}), found {len(row)}")
+            e_txt, c_txt, label = (row[i].strip() for i in col)
+            ids = []
+            for what, txt, count in (("edge", e_txt, edges),
+                                     ("combination", c_txt, combinations)):
+                try:
+                    v = int(txt)
+                except ValueError:
+                    raise KinesicsError(f"{path}:{line}: {what} must be a whole number, found "
+                                        f"{txt[:40]!r}") from None
+                if count is not None and not 0 <= v < count:
+                    raise KinesicsError(f"{path}:{line}: {what} {v} does not exist: the model "
+                                        f"has {what}s 0 to {count - 1}")
+                ids.append(v)
+            if label not in LABELS:
+                raise KinesicsError(f"{path}:{line}: label must be one of "
+                                    f"{', '.join(LABELS)}, found {label[:40]!r}")
+            items.append((ids[0], ids[1], label))
+    except csv.Error as exc:
+        raise KinesicsError(f"{path}:{reader.line_num or line or 1}: not a valid CSV row "
+                            f"({exc})") from None
+    if header is None:
+        raise KinesicsError(f"{path}:1: expected a header with the columns edge, combination, "
+                            "label; the file is empty")
     return items
 
 
 def cmd_refine(args: argparse.Namespace) -> int:
     from kinesics.model import ListenerModel
 
+    check_outputs(args.out)
     model = ListenerModel.load(args.model)
     t0 = time.perf_counter()
     sweeps = 0
@@ -210,11 +281,20 @@ def cmd_refine(args: argparse.Namespace) -> int:
         sweeps += model.undo(args.undo)
     n = 0
     if args.feedback:
-        items = read_feedback(args.feedback)
+        E, n_f = model.value_.V0_.shape
+        items = read_feedback(args.feedback, edges=E, combinations=n_f)
         n = len(items)
         sweeps += model.refine(items)
-    if not args.undo and not args.feedback:
-        raise KinesicsError("nothing to do: give a FEEDBACK.csv and/or --undo N")
+    if args.log:
+        from kinesics.serve.feedback import read_feedback_log
+
+        E, n_f = model.value_.V0_.shape
+        items = read_feedback_log(args.log, edges=E, combinations=n_f)
+        n += len(items)
+        sweeps += model.refine(items)
+    if not args.undo and not args.feedback and not args.log:
+        raise KinesicsError("nothing to do: give a FEEDBACK.csv, --log FEEDBACK.jsonl and/or "
+                            "--undo N")
     solve_s = time.perf_counter() - t0
     model.save(args.out)
     out = {"model": str(args.out), "applied": n, "undone": args.undo, "sweeps": sweeps,

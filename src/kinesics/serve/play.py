@@ -1,0 +1,77 @@
+"""``--play FILE``: an audio file streamed into a server session as if it were live."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+from kinesics.errors import AudioError
+from kinesics.serve.live import LiveModel, LiveSession
+from kinesics.serve.protocol import Start
+
+__all__ = ["open_play_session", "play_file"]
+
+
+def _info(path: str | Path):
+    import soundfile as sf
+
+    name = str(path)
+    if not Path(name).is_file():
+        raise AudioError(f"{name}: no such file")
+    try:
+        return sf.info(name)
+    except (sf.LibsndfileError, RuntimeError, TypeError, ValueError, OSError) as exc:
+        raise AudioError(f"{name}: cannot read it as audio ({exc})") from None
+
+
+def open_play_session(live: LiveModel, path: str | Path, policy: str = "value",
+                      seed: int = 0) -> LiveSession:
+    """The server's play session for an audio file (checked: readable, not empty)."""
+    info = _info(path)
+    if info.frames == 0:
+        raise AudioError(f"{path}: the file holds no audio samples")
+    start = Start(mode="live", sample_rate=float(info.samplerate), channels=int(info.channels),
+                  format="float32", policy=policy, seed=seed)
+    return live.open_session(start, play=True)
+
+
+async def play_file(live: LiveModel, ls: LiveSession, path: str | Path, speed: float = 1.0,
+                    loop_file: bool = False) -> int:
+    """Feed ``path`` into ``ls`` in real time (``speed`` times faster), one frame's worth of
+    samples at a time, each at the wall-clock time its last sample would have been heard;
+    the session's subscribers get the frames as they are made. Returns the samples fed.
+
+    With ``loop_file`` the file starts again at its end (the session goes on: the audio is
+    one continuous stream). Otherwise the session ends when the file does.
+    """
+    import soundfile as sf
+
+    if not speed > 0:
+        raise AudioError(f"--speed must be positive, got {speed!r}")
+    sr = float(ls.start.sample_rate)
+    block = max(1, int(round(sr / live.runtime.fps)))
+    loop = asyncio.get_running_loop()
+    t0 = loop.time()
+    fed = 0
+    try:
+        while True:
+            with sf.SoundFile(str(path)) as fh:
+                while True:
+                    x = fh.read(block, dtype="float64", always_2d=True)
+                    if not len(x):
+                        break
+                    due = t0 + (fed + len(x)) / sr / speed
+                    delay = due - loop.time()
+                    if delay > 0:
+                        await asyncio.sleep(delay)
+                    if ls.closed:
+                        return fed
+                    await ls.push(x)
+                    fed += len(x)
+            if not loop_file:
+                break
+    except sf.LibsndfileError as exc:
+        raise AudioError(f"{path}: cannot read it as audio ({exc})") from None
+    ls.end("end of the played file")
+    live.close_session(ls)
+    return fed
