@@ -184,7 +184,8 @@ def format_demo_table(result: dict[str, Any]) -> str:
                      f"{n(nf['real']):>6}")
     lines.append(f"({result['n_test']} new-speech takes x {result['take_seconds']:g} s per "
                  f"scenario, {result['n_seeds']} seeds per policy; balanced accuracy = mean "
-                 f"per-posture recall over all held-out frames (1/3: ignoring the voice); "
+                 f"per-posture recall over all held-out frames (1/K for K postures: a "
+                 f"character that ignores the voice); "
                  f"timing = random nod times at the value policy's nod rate; real = the "
                  f"scripted answer realised as motion; {result['seconds']:.0f} s in all; files "
                  f"in {result['out']})")
