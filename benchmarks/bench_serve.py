@@ -367,6 +367,8 @@ def main(argv=None) -> int:
     ap.add_argument("--refine", nargs="+", default=["process", "thread"],
                     choices=("process", "thread"), help="where refinement runs (each is timed)")
     ap.add_argument("--full", action="store_true", help="also the 20-clip ReActIdle model")
+    ap.add_argument("--full-model", default=None, metavar="MODEL",
+                    help="with --full: use this model of the 20 clips instead of building it")
     args = ap.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="bench_serve."))
     audio = speech()
@@ -394,11 +396,14 @@ def main(argv=None) -> int:
             server.stop()
     if args.full:
         reactidle = ROOT.parent / "shared" / "data" / "motion" / "reactidle"
-        if not reactidle.is_dir():
+        if not reactidle.is_dir() and args.full_model is None:
             print(f"\nskipping --full: shared data not found at {reactidle}")
             return 0
-        print("\nbuilding the full-corpus model ...")
-        model = full_model(tmp)
+        if args.full_model is not None:
+            model = Path(args.full_model)
+        else:
+            print("\nbuilding the full-corpus model ...")
+            model = full_model(tmp)
         for refine in args.refine:
             server = Server(model, tmp, refine)
             try:

@@ -200,6 +200,21 @@ def test_refine_history_undo_and_file(interest_model, tmp_path):
         m.refine([(10**7, 0, "good")])
 
 
+def test_loose_refine_is_solved_fully_before_save(interest_model, tmp_path):
+    _, path = interest_model
+    full, loose = ListenerModel.load(path), ListenerModel.load(path)
+    items = [(e, 0, "very_bad") for e in range(0, full.value_.V_.shape[0], 3)]
+    n_full = full.refine(items)
+    n_loose = loose.refine(items, tol=1e-2)
+    assert n_loose < n_full  # fewer sweeps: that is what the live server wants
+    gap = np.max(np.abs(loose.value_.V_ - full.value_.V_))
+    assert 1e-6 < gap < 1.0
+    loose.save(tmp_path / "loose.kin")  # polishes first
+    back = ListenerModel.load(tmp_path / "loose.kin")
+    np.testing.assert_allclose(back.value_.V_, full.value_.V_, atol=1e-4)
+    assert loose.polish() == 1  # already converged: one sweep to see it
+
+
 def test_cli_train_info_generate_refine(interest_capture, tmp_path, capsys):
     model = tmp_path / "m.kin"
     assert main(["train", str(interest_capture), "--out", str(model), "--codes", "30",

@@ -236,6 +236,8 @@ class ListenerModel:
         Training settings (never changed); keyword arguments override single fields of a copy.
     """
 
+    _loose = False  # V* solved to a looser tolerance than the value function's own
+
     def __init__(self, settings: TrainSettings | None = None, **overrides: Any):
         s = settings if settings is not None else TrainSettings()
         if not isinstance(s, TrainSettings):
@@ -433,12 +435,18 @@ class ListenerModel:
         return self.quantizer_.encode(self.quantizer_.transform(features.values))
 
     # ------------------------------------------------------------------ refinement
-    def refine(self, feedback: Sequence[Feedback | tuple[int, int, str]]) -> int:
+    def refine(self, feedback: Sequence[Feedback | tuple[int, int, str]],
+               tol: float | None = None) -> int:
         """Apply refinement labels (method step 7) and re-solve ``V*`` warm-started.
 
         Each item sets ``V0`` of its edge and feature combination to 1 (good), 0 (bad) or
         -1 (very bad); later items win. Items are appended to the model's history (never
         removed: :meth:`undo` only deactivates them). Returns the sweeps used.
+
+        ``tol`` (default: the value function's own, 1e-6) stops the re-solve earlier: the live
+        server solves to 1e-3 so that new values reach the character sooner (the choices
+        they make differ from the converged ones on about 0.01 % of nodes); :meth:`save`
+        then finishes the solve (:meth:`polish`) before writing.
         """
         self._require()
         items = [f if isinstance(f, Feedback) else Feedback(int(f[0]), int(f[1]), str(f[2]))
@@ -454,11 +462,21 @@ class ListenerModel:
         self.active_ = self.active_ + [True] * len(items)
         if not items:
             return 0
+        self._loose = self._loose or (tol is not None and tol > self.value_.tol)
         return self.value_.refine(np.array([f.edge for f in items]),
                                   np.array([f.combination for f in items]),
-                                  np.array([LABELS[f.label] for f in items]))
+                                  np.array([LABELS[f.label] for f in items]), tol=tol)
 
-    def undo(self, n: int = 1) -> int:
+    def polish(self) -> int:
+        """Solve ``V*`` to the value function's own tolerance, warm-started (after a
+        :meth:`refine` or :meth:`undo` with a looser ``tol``). Returns the sweeps used."""
+        self._require()
+        vf = self.value_
+        vf.V_, vf.sweeps_ = vf.solve(vf.V0_, warm=vf.V_)
+        self._loose = False
+        return vf.sweeps_
+
+    def undo(self, n: int = 1, tol: float | None = None) -> int:
         """Deactivate the last ``n`` active feedback items and re-solve ``V*``.
 
         ``V0`` is rebuilt from the training values with the remaining active items applied in
@@ -470,22 +488,26 @@ class ListenerModel:
             raise KinesicsError(f"cannot undo {n} feedback items: {len(active)} are active")
         for i in active[len(active) - n:]:
             self.active_[i] = False
-        return self._rebuild()
+        self._loose = self._loose or (tol is not None and tol > self.value_.tol)
+        return self._rebuild(tol)
 
-    def _rebuild(self) -> int:
+    def _rebuild(self, tol: float | None = None) -> int:
         vf = self.value_
         act = [f for f, a in zip(self.feedback_, self.active_, strict=True) if a]
         V0 = vf.apply(vf.V0_base_, np.array([f.edge for f in act], dtype=np.int64),
                       np.array([f.combination for f in act], dtype=np.int64),
                       np.array([LABELS[f.label] for f in act]))
         vf.V0_ = V0
-        vf.V_, vf.sweeps_ = vf.solve(V0, warm=vf.V_)
+        vf.V_, vf.sweeps_ = vf.solve(V0, warm=vf.V_, tol=tol)
         return vf.sweeps_
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> None:
-        """Write the model as one versioned file (atomic; no pickle)."""
+        """Write the model as one versioned file (atomic; no pickle); values refined with a
+        loose tolerance are solved to the full one first (:meth:`polish`)."""
         self._require()
+        if self._loose:
+            self.polish()
         arrays: dict[str, np.ndarray] = {}
         gmeta, garr = self.graph_.to_arrays()
         arrays.update({f"graph.{k}": v for k, v in garr.items()})

@@ -433,6 +433,7 @@ class ValueFunction:
         self.sigma_ = float(sigma)
         self.p_t_ = (np.where(tr, np.exp(-D / self.sigma_), 1.0) if self.weigh_transitions
                      else np.ones(len(D)))
+        self._unit_pt = bool(np.all(self.p_t_ == 1.0))
         if self.half_life_s is not None:
             if not table.fps:
                 raise KinesicsError("half_life_s needs the edge table's fps")
@@ -520,7 +521,7 @@ class ValueFunction:
     def node_values(self, V: np.ndarray) -> np.ndarray:
         """``<V>(n, f)`` for every node and combination, shape ``(N, n_f)``."""
         table = self.table_
-        scores = self.p_t_[:, None] * V  # (E, n_f)
+        scores = V if self._unit_pt else self.p_t_[:, None] * V  # (E, n_f)
         N = table.n_nodes
         n_f = V.shape[1]
         best_score = np.full((N, n_f), -np.inf)
@@ -530,6 +531,10 @@ class ValueFunction:
             starts = self._ptr[:-1][self._has_out]
             seg_max = np.maximum.reduceat(s_sorted, starts, axis=0)
             best_score[self._has_out] = seg_max
+        if table.n_edges and self._unit_pt:
+            # scores are the values themselves: the arg-max edge's value is the maximum
+            best_val[self._has_out] = seg_max
+        elif table.n_edges:
             # value of the arg-max edge (first maximum in each segment)
             node_of = table.src[self._order]
             is_max = s_sorted >= best_score[node_of]
@@ -553,8 +558,10 @@ class ValueFunction:
         out = p * take_best + (1.0 - p) * v_cont
         return np.where(finite, out, 0.0)
 
-    def solve(self, V0: np.ndarray, warm: np.ndarray | None = None) -> tuple[np.ndarray, int]:
-        """Iterate ``V = V0 + gamma * P_e <V>(next)`` to the tolerance.
+    def solve(self, V0: np.ndarray, warm: np.ndarray | None = None,
+              tol: float | None = None) -> tuple[np.ndarray, int]:
+        """Iterate ``V = V0 + gamma * P_e <V>(next)`` to the tolerance (``tol``, default
+        :attr:`tol`).
 
         Returns
         -------
@@ -563,6 +570,7 @@ class ValueFunction:
             Sweeps used.
         """
         table = self.table_
+        tol = self.tol if tol is None else float(tol)
         V = (V0 if warm is None else warm).astype(float, copy=True)
         nxt = table.next_node
         for sweep in range(1, self.max_sweeps + 1):
@@ -573,11 +581,11 @@ class ValueFunction:
             new = V0 - self._cost + self._discount[:, None] * new
             delta = float(np.max(np.abs(new - V))) if V.size else 0.0
             V = new
-            if delta < self.tol:
+            if delta < tol:
                 return V, sweep
         warnings.warn(KinesicsWarning(
             f"value iteration stopped after {self.max_sweeps} sweeps without converging (last "
-            f"change {delta:.3g}, tolerance {self.tol:g}); V* is approximate"), stacklevel=2)
+            f"change {delta:.3g}, tolerance {tol:g}); V* is approximate"), stacklevel=2)
         return V, self.max_sweeps
 
     # ------------------------------------------------------------------ refinement
@@ -616,9 +624,10 @@ class ValueFunction:
             V0[:, f] += float(rate) * sim * (float(lab) - V0[:, f])
         return V0
 
-    def refine(self, edges: np.ndarray, combos: np.ndarray, labels: np.ndarray) -> int:
+    def refine(self, edges: np.ndarray, combos: np.ndarray, labels: np.ndarray,
+               tol: float | None = None) -> int:
         """Apply feedback items (labels 1, 0 or -1; see :meth:`apply`) and re-solve,
-        warm-started.
+        warm-started, to ``tol`` (default :attr:`tol`).
 
         Returns the sweeps used.
         """
@@ -633,6 +642,6 @@ class ValueFunction:
             raise KinesicsError(f"feedback names a feature combination outside 0..{n_f - 1}")
         V0 = self.apply(self.V0_, edges, combos, labels)
         self.V0_ = V0
-        self.V_, sweeps = self.solve(V0, warm=self.V_)
+        self.V_, sweeps = self.solve(V0, warm=self.V_, tol=tol)
         self.sweeps_ = sweeps
         return sweeps

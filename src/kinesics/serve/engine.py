@@ -37,11 +37,12 @@ __all__ = ["LocalEngine", "ModelEngine", "ProcessEngine", "make_engine"]
 class ModelEngine:
     """What the server asks of its model."""
 
-    def refine(self, items: list) -> int:
-        """Apply feedback items; return the sweeps used."""
+    def refine(self, items: list, tol: float | None = None) -> int:
+        """Apply feedback items, re-solving to ``tol`` (default the model's); return the
+        sweeps used."""
         raise NotImplementedError
 
-    def undo(self, n: int) -> int:
+    def undo(self, n: int, tol: float | None = None) -> int:
         """Deactivate the last ``n`` active items; return the sweeps used."""
         raise NotImplementedError
 
@@ -63,11 +64,11 @@ class LocalEngine(ModelEngine):
     def __init__(self, model):
         self.model = model
 
-    def refine(self, items):
-        return self.model.refine(items)
+    def refine(self, items, tol=None):
+        return self.model.refine(items, tol=tol)
 
-    def undo(self, n):
-        return self.model.undo(n)
+    def undo(self, n, tol=None):
+        return self.model.undo(n, tol=tol)
 
     def save(self, path):
         self.model.save(path)
@@ -131,14 +132,14 @@ class ProcessEngine(ModelEngine):
             raise KinesicsError(str(reply.get("error")))
         return reply, extra
 
-    def refine(self, items):
-        reply, _ = self._call({"op": "refine",
+    def refine(self, items, tol=None):
+        reply, _ = self._call({"op": "refine", "tol": tol,
                                "items": [[int(f.edge), int(f.combination), str(f.label)]
                                          if hasattr(f, "edge") else list(f) for f in items]})
         return int(reply["sweeps"])
 
-    def undo(self, n):
-        return int(self._call({"op": "undo", "n": int(n)})[0]["sweeps"])
+    def undo(self, n, tol=None):
+        return int(self._call({"op": "undo", "n": int(n), "tol": tol})[0]["sweeps"])
 
     def save(self, path):
         self._call({"op": "save", "path": str(path)})
@@ -197,9 +198,10 @@ def main() -> None:  # pragma: no cover - runs in the child (tested through Proc
         try:
             reply: dict[str, Any] = {"ok": True}
             if op == "refine":
-                reply["sweeps"] = model.refine([tuple(x) for x in req["items"]])
+                reply["sweeps"] = model.refine([tuple(x) for x in req["items"]],
+                                               tol=req.get("tol"))
             elif op == "undo":
-                reply["sweeps"] = model.undo(int(req["n"]))
+                reply["sweeps"] = model.undo(int(req["n"]), tol=req.get("tol"))
             elif op == "save":
                 model.save(req["path"])
             elif op == "tables":

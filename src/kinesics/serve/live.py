@@ -62,6 +62,8 @@ from kinesics.serve.protocol import (
     encode_frames,
 )
 
+DEFAULT_REFINE_TOL = 1e-3  # value-iteration tolerance of a live re-solve (the model's: 1e-6)
+
 __all__ = ["LiveModel", "LiveSession", "Outbox", "Stats", "Subscriber"]
 
 #: Decisions a session keeps for its decision events (more than one block can hold).
@@ -316,6 +318,11 @@ class LiveModel:
     workers : int
         0: sessions compute in this process; N: in N worker processes
         (:mod:`kinesics.serve.workers`; needs ``model_path``).
+    refine_tol : float or None
+        Tolerance of the re-solve after a press (default 1e-3, against the model's own 1e-6):
+        at full-corpus scale it takes a third of the sweeps, and the choices the values make
+        differ from the converged ones on about 0.01 % of (node, combination) pairs. A saved
+        model is solved to the full tolerance first. None: the model's own.
     """
 
     def __init__(self, model, *, model_path: str | Path | None = None,
@@ -323,7 +330,8 @@ class LiveModel:
                  reaction_s: float = DEFAULT_REACTION_S,
                  attribute_rule: AttributeRule = attribute, history_s: float = 30.0,
                  max_sessions: int = 256, queue_s: float = 4.0, max_pending_presses: int = 8,
-                 refine: str = "thread", workers: int = 0):
+                 refine: str = "thread", workers: int = 0,
+                 refine_tol: float | None = DEFAULT_REFINE_TOL):
         if not (math.isfinite(reaction_s) and 0 <= reaction_s < history_s):
             raise KinesicsError(f"reaction_s must be in [0, history_s={history_s:g}), got "
                                 f"{reaction_s!r}")
@@ -341,6 +349,7 @@ class LiveModel:
         self.max_sessions = int(max_sessions)
         self.queue_frames = max(8, int(math.ceil(queue_s * self.runtime.fps)) * 2)
         self.max_pending_presses = int(max_pending_presses)
+        self.refine_tol = None if refine_tol is None else float(refine_tol)
         self.version = 0
         self.tables = {"value": self.runtime.values["value"],
                        "greedy": self.runtime.values["greedy"]}
@@ -667,7 +676,8 @@ class LiveModel:
             todo = [e for e in pending if e.active]
             pending.clear()
             if todo:
-                sweeps += model.refine([it for e in todo for it in e.items])
+                sweeps += model.refine([it for e in todo for it in e.items],
+                                       tol=self.refine_tol)
                 for e in todo:
                     e.applied = True
                 self._applied.extend(todo)
@@ -683,9 +693,10 @@ class LiveModel:
                     i = self._applied.index(entry)
                     later = self._applied[i + 1:]
                     k = len(entry.items) + sum(len(e.items) for e in later)
-                    sweeps += model.undo(k)
+                    sweeps += model.undo(k, tol=self.refine_tol)
                     if later:  # re-apply the presses made after it, in their order
-                        sweeps += model.refine([it for e in later for it in e.items])
+                        sweeps += model.refine([it for e in later for it in e.items],
+                                               tol=self.refine_tol)
                     del self._applied[i]
                     changed = True
             elif kind == "save":
