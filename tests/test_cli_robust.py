@@ -193,8 +193,11 @@ def test_a_failing_second_output_takes_the_first_back(inputs, tmp_path, capsys, 
 
 def _run_and_terminate(argv: list[str], folder: Path, sig: int) -> tuple[int, list[str]]:
     """Start ``kinesics argv`` in a subprocess, wait for its temporary output, send ``sig``."""
+    # a shell's background job starts with SIGINT ignored, and Python keeps it so: give the
+    # child the default disposition, as a terminal would
     proc = subprocess.Popen([sys.executable, "-m", "kinesics", *argv], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, cwd=folder)
+                            stderr=subprocess.PIPE, cwd=folder,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None:
         if any(n.endswith(".tmp") for n in os.listdir(folder)):
