@@ -56,6 +56,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                help="audio channel to use, 0-based (default: mix all channels)")
     p.add_argument("--features-out", metavar="F.csv", default=None,
                    help="also write per-frame discrete features and chosen edges")
+    p.add_argument("--html", metavar="OUT.html", default=None,
+                   help="also write the viewer as one self-contained HTML file that plays the "
+                        "result with its audio (offline, no Python needed)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_generate)
 
@@ -161,17 +164,27 @@ def cmd_generate(args: argparse.Namespace) -> int:
     from kinesics.audio.stream import open_audio_stream
     from kinesics.model import generate_file, load_runtime
 
-    check_outputs(args.out, args.features_out)
+    check_outputs(args.out, args.features_out, args.html)
     open_audio_stream(args.audio, args.channel)  # a bad audio path is named before any work
     t0 = time.perf_counter()
     runtime = load_runtime(args.model)
     result = generate_file(runtime, args.audio, args.out, policy=args.policy, seed=args.seed,
                            channel=args.channel, features_out=args.features_out)
+    if args.html is not None:  # committed with the BVH (the command's output group)
+        from pathlib import Path
+
+        from kinesics.serve.export import write_html
+
+        result["html"] = write_html(runtime, args.audio, args.html, policy=args.policy,
+                                    seed=args.seed, channel=args.channel,
+                                    model_name=Path(args.model).name)
     result["seconds"] = round(time.perf_counter() - t0, 3)
     _print(result, args.json, lambda r: (
         f"wrote {args.out}: {r['frames']} frames at {r['fps']:g} fps ({r['audio_s']:.2f} s of "
         f"audio), {r['decisions']} decisions, {r['seconds']:.2f} s "
-        f"({r['audio_s'] / max(r['seconds'], 1e-9):.0f}x real time)"))
+        f"({r['audio_s'] / max(r['seconds'], 1e-9):.0f}x real time)"
+        + (f"\nwrote {r['html']['html']}: {r['html']['bytes'] / 1e6:.2f} MB" if "html" in r
+           else "")))
     return 0
 
 

@@ -1,6 +1,7 @@
 """The HTTP/WebSocket adapter (Starlette) and the server's run loop (uvicorn, --play, VMC).
 
-Routes: ``/`` (a placeholder page), ``/healthz`` (JSON: model, fps, sessions, latency),
+Routes: ``/`` (the viewer page, ``static/index.html``), ``/static/...`` (its scripts, styles and
+the vendored three.js), ``/healthz`` (JSON: model, fps, sessions, latency),
 ``/ws`` (one WebSocket per session, docs/protocol.md). One :class:`Connection` per WebSocket
 turns messages into calls on :class:`~kinesics.serve.live.LiveModel` and sends what the
 session's :class:`~kinesics.serve.live.Outbox` holds.
@@ -32,18 +33,9 @@ from kinesics.serve.protocol import (
 
 __all__ = ["Connection", "Limits", "ServeConfig", "create_app", "run", "serve"]
 
-PAGE = """<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>kinesics</title>
-<style>body{{font:16px/1.5 system-ui,sans-serif;margin:2em auto;max-width:40em;color:#222}}
-code{{background:#eee;padding:0 .2em}}</style></head>
-<body><h1>kinesics</h1>
-<p>A listening character's body language, driven by a voice. This server plays the model
-<code>{model}</code> at {fps:g} fps (protocol version {protocol}).</p>
-<ul><li><a href="/healthz">/healthz</a>: status as JSON</li>
-<li><code>/ws</code>: one WebSocket per session (see <code>docs/protocol.md</code>)</li></ul>
-<p>The viewer page is not built yet; this page is a placeholder.</p>
-</body></html>
-"""
+STATIC = Path(__file__).with_name("static")
+#: Where the page's configuration goes in static/index.html (a JSON object, filled per request).
+_CONFIG_SLOT = '<script type="application/json" id="config">{}</script>'
 
 
 @dataclass(frozen=True)
@@ -286,13 +278,18 @@ def create_app(live: LiveModel, limits: Limits | None = None):
     """
     from starlette.applications import Starlette
     from starlette.responses import HTMLResponse, JSONResponse
-    from starlette.routing import Route, WebSocketRoute
+    from starlette.routing import Mount, Route, WebSocketRoute
+    from starlette.staticfiles import StaticFiles
 
     lim = limits or Limits()
 
     async def page(request):
-        return HTMLResponse(PAGE.format(model=Path(str(live.model_path or "model")).name,
-                                        fps=live.runtime.fps, protocol=PROTOCOL_VERSION))
+        html = (STATIC / "index.html").read_text(encoding="utf-8")
+        config = {"model": Path(str(live.model_path or "model")).name, "fps": live.runtime.fps,
+                  "protocol": PROTOCOL_VERSION, "play": live.play_session is not None}
+        slot = _CONFIG_SLOT.replace("{}", json.dumps(config).replace("<", "\\u003c"))
+        return HTMLResponse(html.replace(_CONFIG_SLOT, slot),
+                            headers={"Cache-Control": "no-cache"})
 
     async def healthz(request):
         try:
@@ -312,7 +309,9 @@ def create_app(live: LiveModel, limits: Limits | None = None):
             await live.close()
 
     return Starlette(routes=[Route("/", page), Route("/healthz", healthz),
-                             WebSocketRoute("/ws", ws_endpoint)], lifespan=lifespan)
+                             WebSocketRoute("/ws", ws_endpoint),
+                             Mount("/static", StaticFiles(directory=STATIC), name="static")],
+                     lifespan=lifespan)
 
 
 # ---------------------------------------------------------------------- the server
