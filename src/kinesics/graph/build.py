@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -15,8 +16,18 @@ from kinesics.errors import GraphError
 from kinesics.graph.blend import alignment, blend_steps
 from kinesics.graph.config import GraphConfig
 from kinesics.graph.distance import all_minima, nearest_neighbours_by_kind
+from kinesics.graph.engine import LocalEngine
 from kinesics.graph.features import FrameFeatures, compute_features, exact_distance
 from kinesics.graph.graph import CONTINUATION, TRANSITION, MotionGraph
+from kinesics.graph.search import (
+    Screen,
+    candidate_minima,
+    coarse_neighbours,
+    copy_pairs,
+    copy_tolerance,
+    n_windows,
+    restricted_neighbours,
+)
 from kinesics.motion.motion import Motion, concatenate, rotation_steps
 from kinesics.motion.skeleton import Skeleton
 
@@ -89,7 +100,7 @@ def check_buildable(takes: Sequence[Motion], names: Sequence[str], config: Graph
 
 def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
                 config: GraphConfig | None = None, skeleton: Skeleton | None = None,
-                progress: Callable[[str], None] | None = None) -> MotionGraph:
+                progress: Callable[[str], None] | None = None, engine=None) -> MotionGraph:
     """Build the motion graph of one or more takes.
 
     Parameters
@@ -104,6 +115,9 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
         :meth:`Motion.with_skeleton`; the largest offset difference is in ``stats``.
     progress : callable(str), optional
         Called with progress messages on long builds.
+    engine : optional
+        Where the distance tasks run (:mod:`kinesics.graph.engine`: in this process by
+        default, or a Dask cluster); the graph is the same wherever they run.
 
     Returns
     -------
@@ -158,6 +172,11 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
        transitions of a lost take included. A second round queries the whole missed part of
        the takes that still miss more than ``min_clip_s``. The cap of step 4 counts the coverage
        transitions of a node separately.
+    0. Search (``config.search``): the exact build scores every pair of frames; the
+       candidate search (:mod:`kinesics.graph.search`) scores the blocks of every window's
+       ``candidate_windows`` nearest windows. Both first find *copies* (window pairs whose
+       motion tracks for ``exclude_s`` either way, ``copy_quantile``), which count as excluded
+       pairs everywhere below: thresholds, minima, coverage partners.
     8. ``stats["takes_coverage"]``: each take's share of frames on a continuation edge
        (``stats["frames_coverage"]`` over all frames); ``stats["takes_uncovered"]``: for each
        take that misses its start or end by more than a blend plus ``min_clip_s``, how much
@@ -179,9 +198,40 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
     cap = config.max_transitions_per_node
 
     say(f"features of {F} frames in {len(takes)} takes")
+    clock = {"start": time.perf_counter()}
+
+    def lap(name: str) -> None:
+        now = time.perf_counter()
+        clock[name + "_s"] = now - clock.pop("last", clock["start"])
+        clock["last"] = now
+
     feats = compute_features(takes, config)
     offsets = feats.take_offsets
     take = feats.take
+    lap("features")
+    mode = config.search_for(F)
+    engine = engine if engine is not None else LocalEngine(say)
+    window = min_clip
+    feats = dataclasses.replace(feats, window=window)
+    screen = Screen.of(feats)
+    nbr = nval = None
+    n_copies, tau = 0, float("nan")
+    if mode == "candidates" or config.copy_quantile is not None:
+        M = min(config.candidate_windows, max(1, n_windows(F, window) - 1))
+        say(f"{'candidate search' if mode == 'candidates' else 'copies'}: the {M} nearest "
+            f"windows of {window} frames of each of {n_windows(F, window)} windows")
+        nbr, nval = coarse_neighbours(screen, M, "index" if mode == "candidates" else "exact",
+                                      config.index_dims, engine)
+        lap("windows")
+    if config.copy_quantile is not None:
+        tau = copy_tolerance(screen, config.copy_quantile)
+        copies = copy_pairs(screen, nbr, nval, tau)
+        n_copies = int(copies.shape[0] // 2)
+        feats = dataclasses.replace(feats, copies=copies)
+        screen = Screen.of(feats)
+        say(f"copies: {n_copies} window pairs track each other closer than {tau:.4g} for "
+            f"{config.exclude_s:g} s either way (near-duplicates: excluded)")
+        lap("copies")
 
     # Thresholds from the data's own nearest-neighbour distances.
     n_sample = min(config.threshold_sample, F)
@@ -220,12 +270,17 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
         bound_same = min(max(bound_same, threshold_same), bound)
     say(f"thresholds {threshold:.4g} across takes, {threshold_same:.4g} within a take; "
         "finding local minima")
+    lap("thresholds")
 
-    mins = all_minima(feats, threshold, config.block_size, progress=say,
-                      threshold_same=threshold_same)
+    if mode == "exact":
+        mins = all_minima(screen, threshold, config.block_size, progress=say,
+                          threshold_same=threshold_same, engine=engine)
+    else:
+        mins = candidate_minima(screen, nbr, threshold, threshold_same, engine, progress=say)
     n_minima = int(mins.a.shape[0])
     d = exact_distance(feats, mins.a, mins.b) if n_minima else np.zeros(0)
     ok = d < np.where(take[mins.a] == take[mins.b], threshold_same, threshold)
+    lap("minima")
 
     # Pop filter limits: no blend may turn a joint or move the root faster than the data does.
     pop_limit = root_limit = float("nan")
@@ -253,6 +308,7 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
         raise GraphError(
             f"no transitions found among {F} frames ({why}); raise threshold_quantile or "
             "threshold_factor, lower min_clip_s / exclude_s, or give more motion")
+    lap("transitions")
     node_frame = tr.node_frames()
     keep = tr.strong_component(node_frame, take)
     n_first = int(keep.sum())
@@ -263,13 +319,15 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
     # Coverage pass: entries, exits and decisions where the pruned graph lacks them.
     placed_c = smooth_c = _Transitions.empty()
     wanted: list[tuple[np.ndarray, ...]] = []
+    nearest = _nearest_fn(feats, screen, nbr if mode == "candidates" else None,
+                          config.block_size)
     for whole in ((False, True) if coverage else ()):
         node, entry = _coverage_queries(offsets, take, node_frame, keep, k, min_clip, max_clip,
                                         whole)
         if node.shape[0] == 0:
             continue
         a2, b2, d2, ratio = _coverage_pairs(feats, node_frame, keep, node, entry, k, min_clip,
-                                            (bound, bound_same), per_kind, config.block_size)
+                                            (bound, bound_same), per_kind, nearest)
         wanted.append((node, entry, ratio))
         # the wanted direction first (it wins ties), then the other one
         new, placed2, _ = transitions(np.concatenate((a2, b2)), np.concatenate((b2, a2)),
@@ -286,6 +344,7 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
             keep = tr.strong_component(node_frame, take)
     n_before = int(node_frame.shape[0])
     n_kept = int(keep.sum())
+    lap("coverage")
 
     # Prune to the largest strongly connected component.
     node_of = np.full(F, -1, dtype=np.int64)
@@ -343,6 +402,14 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
         "takes_coverage": takes_coverage,
         "takes_uncovered": uncovered,
         "seconds": float(time.perf_counter() - t_start),
+        "search": mode,
+        "window_frames": int(window),
+        "copy_pairs": n_copies,
+        "copy_tolerance": tau,
+        "takes_copy_share": _copy_share(names, offsets, feats),
+        "engine": f"{engine.name} ({engine.workers} worker{'s' if engine.workers > 1 else ''})",
+        "stage_seconds": {k: round(v, 3) for k, v in clock.items()
+                          if k not in ("start", "last")},
     }
     say(f"{n_kept} nodes, {n_c} continuation + {n_t} transition edges, "
         f"{100 * stats['frames_coverage']:.1f}% of the frames playable ({seconds:.1f} s)")
@@ -614,9 +681,62 @@ def _coverage_queries(offsets: np.ndarray, take: np.ndarray, node_frame: np.ndar
                             np.zeros(f_out.shape[0], dtype=bool))))
 
 
+def _nearest_fn(feats: FrameFeatures, screen: Screen, nbr: np.ndarray | None,
+                block_size: int, fallback: int = 4096) -> Callable:
+    """``nearest(query, kinds, among)``: each query frame's nearest admissible frame per kind
+    and its exact distance (:func:`~kinesics.graph.distance.nearest_neighbours_by_kind`).
+
+    With window neighbour lists ``nbr`` (the candidate search) a query is answered in its
+    window's neighbour windows (:func:`~kinesics.graph.search.restricted_neighbours`); the
+    queries that find nothing there (at most ``fallback`` of them, the first ones) are
+    answered by a full scan, the others have no partner.
+    """
+    if nbr is None:
+        return lambda q, kinds, among: nearest_neighbours_by_kind(feats, q, block_size, kinds,
+                                                                  among)
+
+    def nearest(q: np.ndarray, kinds: tuple[str, ...], among: np.ndarray | None) -> dict:
+        res = restricted_neighbours(screen, nbr, q, kinds, among)
+        out = {}
+        missing = np.zeros(q.shape[0], dtype=bool)
+        for kd in kinds:
+            missing |= res[kd][0] < 0
+        miss = np.flatnonzero(missing)[:fallback]
+        full = (nearest_neighbours_by_kind(feats, q[miss], block_size, kinds, among)
+                if miss.shape[0] else None)
+        for kd in kinds:
+            arg = res[kd][0].copy()
+            if full is not None:
+                use = arg[miss] < 0
+                arg[miss[use]] = full[kd][0][use]
+            dist = np.full(q.shape[0], np.inf)
+            ok = arg >= 0
+            dist[ok] = exact_distance(feats, q[ok], arg[ok])
+            out[kd] = (arg, dist)
+        return out
+
+    return nearest
+
+
+def _copy_share(names: Sequence[str], offsets: np.ndarray, feats: FrameFeatures
+                ) -> dict[str, float]:
+    """Share of each take's windows that have a copy (a near-duplicate window elsewhere)."""
+    w = feats.window
+    copies = feats.copies
+    out = {}
+    nw = -(-feats.n_frames // w) if w else 0
+    has = np.zeros(nw, dtype=bool)
+    if copies is not None and copies.shape[0]:
+        has[copies // nw] = True
+    for t, name in enumerate(names):
+        lo, hi = int(offsets[t]) // w, -(-int(offsets[t + 1]) // w)
+        out[name] = float(has[lo:hi].mean()) if hi > lo else 0.0
+    return out
+
+
 def _coverage_pairs(feats: FrameFeatures, node_frame: np.ndarray, keep: np.ndarray,
                     node: np.ndarray, entry: np.ndarray, k: int, min_clip: int,
-                    bounds: tuple[float, float], per_kind: bool, block_size: int,
+                    bounds: tuple[float, float], per_kind: bool, nearest: Callable,
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Match wanted nodes with their nearest frames in the kept part of the graph.
 
@@ -635,7 +755,8 @@ def _coverage_pairs(feats: FrameFeatures, node_frame: np.ndarray, keep: np.ndarr
     per_kind : bool
         Match in the own take and in the others separately (each with its bound), else
         anywhere with ``bounds[0]``.
-    block_size : int
+    nearest : callable
+        ``nearest(query, kinds, among)`` (:func:`_nearest_fn`).
 
     Returns
     -------
@@ -685,7 +806,7 @@ def _coverage_pairs(feats: FrameFeatures, node_frame: np.ndarray, keep: np.ndarr
         if sel.shape[0] == 0 or not among.any():
             continue
         query, inverse = np.unique(a, return_inverse=True)
-        nn = nearest_neighbours_by_kind(feats, query, block_size, kinds, among)
+        nn = nearest(query, kinds, among)
         best = np.full(query.shape[0], np.inf)
         for kd in kinds:
             arg, dist = nn[kd]

@@ -81,6 +81,29 @@ class GraphConfig:
         The screen's embedding is projected onto the directions whose variance exceeds this
         fraction of the largest (an orthogonal projection: distances change by at most that
         order and never grow, so the screen stays a lower bound of the exact distance).
+    search : str
+        How the local minima (the candidate transitions) are found. ``"exact"``: every pair of
+        frames is scored (blocks of the upper triangle), ``O(F^2)``. ``"candidates"``: only the
+        ``candidate_windows`` nearest windows of ``min_clip_s`` frames of every window are
+        searched, exactly (:mod:`kinesics.graph.search`), ``O(F log F)``; it finds the exact
+        build's transitions, which the thinning takes from a few nearest windows anyway.
+        ``"auto"`` (default): exact below ``exact_below_frames`` frames, where it is faster.
+    exact_below_frames : int
+        ``search="auto"`` builds exactly below this many frames.
+    candidate_windows : int
+        Windows searched per window by the candidate search (``M``; at least twice the
+        ``2 * max_transitions_per_node`` destination windows the thinning keeps per window).
+    index_dims : int
+        Leading principal coordinates of the candidate search's k-d tree over the window
+        centres (an orthogonal projection: never an overestimate; the lists are then re-ranked
+        by the full screen).
+    copy_quantile : float or None
+        Near-duplicates: two windows whose motion keeps closer than ``tau`` for twice
+        ``exclude_s`` before and after are copies (augmented variants of one take, a
+        performance repeated in a joined take) and are treated like frames of one take closer
+        than ``exclude_s``: no transitions, thresholds and coverage partners from the other
+        motion. ``tau`` is this quantile of the distance a take's own motion moves in
+        ``exclude_s`` (:func:`kinesics.graph.search.copy_tolerance`). ``None``: no copies.
     """
 
     blend_s: float = 0.67
@@ -100,6 +123,11 @@ class GraphConfig:
     block_size: int = 4096
     dtype: str = "float32"
     screen_rank_tol: float = 1e-9
+    search: str = "auto"
+    exact_below_frames: int = 150_000
+    candidate_windows: int = 256
+    index_dims: int = 32
+    copy_quantile: float | None = 0.5
 
     def __post_init__(self) -> None:
         def positive(name: str, allow_zero: bool = False) -> None:
@@ -128,7 +156,8 @@ class GraphConfig:
                              f"{self.pop_quantile!r}")
         if self.velocity_time_s is not None:
             positive("velocity_time_s", allow_zero=True)
-        for name in ("threshold_sample", "max_transitions_per_node", "block_size"):
+        for name in ("threshold_sample", "max_transitions_per_node", "block_size",
+                     "exact_below_frames", "candidate_windows", "index_dims"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
                 raise GraphError(f"GraphConfig.{name} must be a positive integer, got {v!r}")
@@ -138,6 +167,12 @@ class GraphConfig:
         if not 0.0 <= float(self.screen_rank_tol) < 1.0:
             raise GraphError("GraphConfig.screen_rank_tol must be in [0, 1), got "
                              f"{self.screen_rank_tol!r}")
+        if self.search not in ("auto", "exact", "candidates"):
+            raise GraphError("GraphConfig.search must be 'auto', 'exact' or 'candidates', got "
+                             f"{self.search!r}")
+        if self.copy_quantile is not None and not 0.0 < float(self.copy_quantile) <= 1.0:
+            raise GraphError(f"GraphConfig.copy_quantile must be in (0, 1] or None, got "
+                             f"{self.copy_quantile!r}")
         if self.dtype not in ("float32", "float64"):
             raise GraphError(f"GraphConfig.dtype must be 'float32' or 'float64', got "
                              f"{self.dtype!r}")
@@ -150,6 +185,12 @@ class GraphConfig:
     def tau_s(self) -> float:
         """The velocity time constant in seconds."""
         return self.blend_s / 2 if self.velocity_time_s is None else float(self.velocity_time_s)
+
+    def search_for(self, n_frames: int) -> str:
+        """``"exact"`` or ``"candidates"``: the search a build of ``n_frames`` frames uses."""
+        if self.search != "auto":
+            return self.search
+        return "exact" if n_frames < self.exact_below_frames else "candidates"
 
     def blend_frames(self, fps: float) -> int:
         """Blend length in frames at ``fps``."""

@@ -195,18 +195,28 @@ def upper_blocks(n_frames: int, block_size: int) -> Iterator[tuple[slice, slice]
             yield slice(r, min(r + block_size, n_frames)), slice(c, min(c + block_size, n_frames))
 
 
+def minima_task(features: FrameFeatures, item: tuple) -> Minima:
+    """:func:`minima_block` with ``item = (rows, cols, threshold, threshold_same)`` (a task of
+    :func:`all_minima`)."""
+    rows, cols, threshold, threshold_same = item
+    return minima_block(features, rows, cols, threshold, threshold_same)
+
+
 def all_minima(features: FrameFeatures, threshold: float, block_size: int,
                progress: Callable[[str], None] | None = None,
-               threshold_same: float | None = None) -> Minima:
-    """:func:`minima_block` over every upper-triangle block, joined."""
-    blocks = list(upper_blocks(features.n_frames, block_size))
-    parts = []
-    step = max(1, len(blocks) // 10)
-    for n, (rows, cols) in enumerate(blocks, 1):
-        parts.append(minima_block(features, rows, cols, threshold, threshold_same))
-        if progress is not None and (n % step == 0 or n == len(blocks)) and len(blocks) > 4:
-            progress(f"distance blocks: {n}/{len(blocks)}")
-    return Minima.concat(parts)
+               threshold_same: float | None = None, engine=None) -> Minima:
+    """:func:`minima_block` over every upper-triangle block, joined.
+
+    ``engine`` (:mod:`kinesics.graph.engine`; default: in this process) runs the blocks;
+    ``features`` may then be a :class:`kinesics.graph.search.Screen` (what a block needs).
+    """
+    if engine is None:
+        from kinesics.graph.engine import LocalEngine
+
+        engine = LocalEngine(progress)
+    items = [(rows, cols, threshold, threshold_same)
+             for rows, cols in upper_blocks(features.n_frames, block_size)]
+    return Minima.concat(engine.map(minima_task, features, items, what="distance blocks"))
 
 
 def nearest_neighbours(features: FrameFeatures, frames: np.ndarray, block_size: int = 4096,
@@ -268,6 +278,20 @@ def nearest_neighbours_by_kind(features: FrameFeatures, frames: np.ndarray, bloc
     chunks = [(slice(r0, min(r0 + row_chunk, n)), features.left[frames[r0:r0 + row_chunk]])
               for r0 in range(0, n, row_chunk)]
     qtake = features.take[frames]
+    copies = getattr(features, "copies", None)
+    w = int(getattr(features, "window", 0))
+    copy_frames = None
+    if copies is not None and copies.shape[0] and w > 0:
+        # per query, the frames of the windows that are copies of its own window
+        nw = -(-F // w)
+        rows_of = copies // nw
+        ptr = np.searchsorted(rows_of, np.arange(nw + 1))
+        qw = frames // w
+        cnt = ptr[qw + 1] - ptr[qw]
+        which = np.repeat(np.arange(n), cnt)
+        start = np.repeat(ptr[qw] - np.cumsum(cnt) + cnt, cnt) + np.arange(which.shape[0])
+        part = copies[start] % nw
+        copy_frames = (np.repeat(which, w), (part[:, None] * w + np.arange(w)).ravel())
 
     def keep_best(kd: str, rows: np.ndarray, v: np.ndarray, j: np.ndarray) -> None:
         better = v < best[kd][rows]
@@ -291,6 +315,12 @@ def nearest_neighbours_by_kind(features: FrameFeatures, frames: np.ndarray, bloc
         for out, L in chunks:
             S = L @ RT
             rows = np.arange(out.start, out.stop)
+            if copy_frames is not None:  # copies are never neighbours
+                qi, fr = copy_frames
+                sel = (qi >= out.start) & (qi < out.stop) & (fr >= cols[0]) & (fr <= cols[-1])
+                pos = np.searchsorted(cols, fr[sel])
+                hit = cols[np.minimum(pos, cols.shape[0] - 1)] == fr[sel]
+                S[qi[sel][hit] - out.start, pos[hit]] = np.inf
             for t, u0, u1 in segments:
                 if u1 <= u0:
                     continue

@@ -126,6 +126,12 @@ class FrameFeatures:
         Take ``t`` is frames ``[take_offsets[t], take_offsets[t + 1])``.
     exclude_frames : int
         Same-take pairs closer than this are never transitions.
+    window : int
+        Frames per window of the candidate search (:mod:`kinesics.graph.search`); 0 before
+        the windows are made.
+    copies : ndarray of int64, optional
+        Sorted keys ``i * n_windows + j`` (both orders) of the window pairs that are copies of
+        each other (:func:`kinesics.graph.search.copy_pairs`): never transitions either.
     """
 
     rotations: np.ndarray
@@ -136,6 +142,8 @@ class FrameFeatures:
     take: np.ndarray
     take_offsets: np.ndarray
     exclude_frames: int
+    window: int = 0
+    copies: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -143,8 +151,25 @@ class FrameFeatures:
         return int(self.rotations.shape[0])
 
     def excluded(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Bool mask: pairs that may not be transitions (same take, closer than the window)."""
-        return (self.take[a] == self.take[b]) & (np.abs(a - b) < self.exclude_frames)
+        """Bool mask: pairs that may not be transitions (same take, closer than the window, or
+        in two windows that are copies)."""
+        return excluded_pairs(self.take, self.exclude_frames, self.window, self.copies, a, b)
+
+
+def excluded_pairs(take: np.ndarray, exclude_frames: int, window: int,
+                   copies: np.ndarray | None, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Bool mask of the frame pairs ``(a, b)`` that may not be transitions: one take and closer
+    than ``exclude_frames``, or in window pairs listed in ``copies`` (keys
+    ``(a // window) * n_windows + b // window``, sorted)."""
+    a = np.asarray(a)
+    b = np.asarray(b)
+    out = (take[a] == take[b]) & (np.abs(a - b) < exclude_frames)
+    if copies is not None and copies.shape[0] and window > 0:
+        n = -(-int(take.shape[0]) // int(window))
+        key = (a // window) * n + b // window
+        pos = np.minimum(np.searchsorted(copies, key), copies.shape[0] - 1)
+        out |= copies[pos] == key
+    return out
 
 
 def quat_outer(q: np.ndarray) -> np.ndarray:
@@ -216,21 +241,60 @@ def compute_features(takes: Sequence[Motion], config: GraphConfig | None = None)
     take = np.repeat(np.arange(len(takes)), lengths)
     F = rot.shape[0]
     jw = np.flatnonzero(w > 0)
-    K0 = 10 * jw.shape[0] + vec.shape[1]
-    emb = np.empty((F, K0))
+    dtype = np.dtype(config.dtype)
+    if F <= _CHUNK:
+        emb = _embedding(rot, vec, w, jw, 0, F)
+        emb -= emb.mean(axis=0)
+        Z = _principal_coordinates(emb, config.screen_rank_tol)
+        del emb
+        left, right = _factors(Z, dtype)
+    else:
+        # in chunks: the embedding (about 3 KB per frame for 19 joints) is never held whole;
+        # its scatter matrix is summed chunk by chunk and each chunk projected on its axes
+        K0 = 10 * jw.shape[0] + vec.shape[1]
+        total = np.zeros(K0)
+        for a in range(0, F, _CHUNK):
+            total += _embedding(rot, vec, w, jw, a, min(a + _CHUNK, F)).sum(axis=0)
+        mean = total / F
+        scatter = np.zeros((K0, K0))
+        for a in range(0, F, _CHUNK):
+            e = _embedding(rot, vec, w, jw, a, min(a + _CHUNK, F)) - mean
+            scatter += e.T @ e
+        P = _axes(scatter, config.screen_rank_tol)
+        left = np.empty((F, P.shape[1] + 2), dtype=dtype)
+        right = np.empty_like(left)
+        for a in range(0, F, _CHUNK):
+            b = min(a + _CHUNK, F)
+            left[a:b], right[a:b] = _factors(
+                (_embedding(rot, vec, w, jw, a, b) - mean) @ P, dtype)
+    excl = int(np.ceil(config.exclude_s * fps - 1e-9))
+    return FrameFeatures(rotations=rot, weights=w, vectors=vec, left=left, right=right,
+                         take=take, take_offsets=offsets, exclude_frames=excl)
+
+
+#: Frames per chunk when the features of many frames are computed (one chunk below that).
+_CHUNK = 131072
+
+
+def _embedding(rot: np.ndarray, vec: np.ndarray, w: np.ndarray, jw: np.ndarray, a: int,
+               b: int) -> np.ndarray:
+    """Rows ``a .. b-1`` of the screen's embedding ``(b - a, 10 J' + M)``: the weighted
+    entries of ``q q^T`` of the joints ``jw`` (weight > 0), then the vector terms."""
+    emb = np.empty((b - a, 10 * jw.shape[0] + vec.shape[1]))
     sw = np.sqrt(2.0 * w[jw])
-    q = rot[:, jw]
+    q = rot[a:b][:, jw]
     pairs = [(0, 0), (1, 1), (2, 2), (3, 3), (0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)]
     for c, (u, v) in enumerate(pairs):
         scale = sw if u == v else sw * _SQRT2
         np.multiply(q[..., u] * q[..., v], scale, out=emb[:, c:10 * jw.shape[0]:10])
-    emb[:, 10 * jw.shape[0]:] = vec
-    emb -= emb.mean(axis=0)
-    Z = _principal_coordinates(emb, config.screen_rank_tol)
-    del emb
+    emb[:, 10 * jw.shape[0]:] = vec[a:b]
+    return emb
+
+
+def _factors(Z: np.ndarray, dtype: np.dtype) -> tuple[np.ndarray, np.ndarray]:
+    """The GEMM factors ``left = [-2 Z, |Z|^2, 1]`` and ``right = [Z, 1, |Z|^2]``."""
     norm = np.einsum("ij,ij->i", Z, Z)
-    dtype = np.dtype(config.dtype)
-    left = np.empty((F, Z.shape[1] + 2), dtype=dtype)
+    left = np.empty((Z.shape[0], Z.shape[1] + 2), dtype=dtype)
     left[:, :-2] = -2.0 * Z
     left[:, -2] = norm
     left[:, -1] = 1.0
@@ -238,9 +302,16 @@ def compute_features(takes: Sequence[Motion], config: GraphConfig | None = None)
     right[:, :-2] = Z
     right[:, -2] = 1.0
     right[:, -1] = norm
-    excl = int(np.ceil(config.exclude_s * fps - 1e-9))
-    return FrameFeatures(rotations=rot, weights=w, vectors=vec, left=left, right=right,
-                         take=take, take_offsets=offsets, exclude_frames=excl)
+    return left, right
+
+
+def _axes(scatter: np.ndarray, rank_tol: float) -> np.ndarray:
+    """Eigenvectors ``(K, r)`` of a scatter matrix whose eigenvalues exceed ``rank_tol`` of
+    the largest (increasing eigenvalue), at least one."""
+    ev, V = np.linalg.eigh(scatter)
+    top = ev[-1] if ev.size and ev[-1] > 0 else 1.0
+    P = V[:, ev > rank_tol * top]
+    return V[:, -1:] if P.shape[1] == 0 else P
 
 
 def _principal_coordinates(emb: np.ndarray, rank_tol: float) -> np.ndarray:
@@ -260,12 +331,7 @@ def _principal_coordinates(emb: np.ndarray, rank_tol: float) -> np.ndarray:
         if not keep.any():
             keep[-1] = True
         return U[:, keep] * np.sqrt(np.maximum(ev[keep], 0.0))
-    ev, V = np.linalg.eigh(emb.T @ emb)
-    top = ev[-1] if ev.size and ev[-1] > 0 else 1.0
-    P = V[:, ev > rank_tol * top]
-    if P.shape[1] == 0:
-        P = V[:, -1:]
-    return emb @ P
+    return emb @ _axes(emb.T @ emb, rank_tol)
 
 
 def exact_distance(features: FrameFeatures, a: np.ndarray, b: np.ndarray,
