@@ -247,7 +247,8 @@ class ListenerModel:
         self.settings = replace(s, **overrides) if overrides else s
 
     # ------------------------------------------------------------------ fitting
-    def fit(self, capture, progress: Callable[[str], None] | None = None) -> ListenerModel:
+    def fit(self, capture, progress: Callable[[str], None] | None = None,
+            engine=None) -> ListenerModel:
         """Fit graph, motion codes, quantizer and value function on a capture.
 
         Parameters
@@ -257,6 +258,9 @@ class ListenerModel:
             does not carry those of ``settings.prosody`` yet).
         progress : callable, optional
             Called with one line per stage.
+        engine : optional
+            Where the motion graph's distance tasks run (:mod:`kinesics.graph.engine`; default
+            in this process); the model is the same wherever they run.
         """
         say = progress or (lambda msg: None)
         s = self.settings
@@ -291,7 +295,7 @@ class ListenerModel:
         say(f"graph: building from {len(motions)} takes, "
             f"{sum(m.n_frames for m in motions)} frames")
         graph = build_graph(motions, names=names, config=s.graph,
-                            progress=lambda m: say(f"graph: {m}"))
+                            progress=lambda m: say(f"graph: {m}"), engine=engine)
         timings["graph_s"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()

@@ -14,7 +14,7 @@ MAX_WALK_S = 86400.0
 
 _SUMMARY = ("frames", "takes", "nodes", "continuation_edges", "transition_edges", "share_kept",
             "seconds", "threshold", "threshold_within_take", "max_offset_difference",
-            "blend_frames")
+            "blend_frames", "search", "engine", "copy_pairs", "frames_coverage")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -36,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                help="no transitions within a take closer than this, seconds (default 2)")
     add_number(b, "--threshold-quantile", lo=0.0, hi=1.0, lo_open=True, default=None,
                help="quantile of nearest-neighbour distances used as threshold (default 0.75)")
+    add_build_options(b)
     b.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     b.set_defaults(func=cmd_build)
 
@@ -52,6 +53,29 @@ def register(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--out", required=True, metavar="OUT.bvh")
     w.add_argument("--json", action="store_true")
     w.set_defaults(func=cmd_walk)
+
+
+def add_build_options(p: argparse.ArgumentParser) -> None:
+    """The options of how a graph is built (``graph build`` and ``train``): ``--exact``,
+    ``--workers N``, ``--scheduler ADDRESS``."""
+    p.add_argument("--exact", action="store_true",
+                   help="score every pair of frames (the default only below 150,000 frames, "
+                        "where it is faster; above, the candidate search finds the same "
+                        "transitions in O(F log F))")
+    g = p.add_mutually_exclusive_group()
+    add_number(g, "--workers", kind=int, lo=1, hi=1024, default=None,
+               help="run the distance tasks on a local Dask cluster of this many worker "
+                    "processes (needs kinesics[dask]); the graph is the same")
+    g.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run the distance tasks on an existing Dask cluster, e.g. "
+                        "tcp://host:8786 (needs kinesics[dask]); the graph is the same")
+
+
+def engine_from_args(args: argparse.Namespace):
+    """The engine context of ``--workers`` / ``--scheduler`` (in process without them)."""
+    from kinesics.graph.engine import open_engine
+
+    return open_engine(workers=args.workers, scheduler=args.scheduler, progress=progress)
 
 
 def _usage(p: argparse.ArgumentParser) -> int:
@@ -79,6 +103,8 @@ def cmd_build(args: argparse.Namespace) -> int:
     opts = {"blend_s": args.blend_s, "min_clip_s": args.min_clip_s,
             "exclude_s": args.exclude_s, "threshold_quantile": args.threshold_quantile}
     opts = {k: v for k, v in opts.items() if v is not None}
+    if args.exact:
+        opts["search"] = "exact"
     d = GraphConfig()
     # options that other settings must follow: keep the defaults consistent with them
     if "threshold_quantile" in opts and d.coverage_quantile is not None:
@@ -94,7 +120,9 @@ def cmd_build(args: argparse.Namespace) -> int:
     names = [Path(p).stem for p in args.inputs]
     if len(set(names)) != len(names):
         names = [str(p) for p in args.inputs]
-    graph = build_graph(motions, names=names, config=config, progress=progress)
+    with engine_from_args(args) as engine:
+        graph = build_graph(motions, names=names, config=config, progress=progress,
+                            engine=engine)
     graph.save(args.out)
     summary = {k: graph.stats[k] for k in _SUMMARY if k in graph.stats}
     summary["seconds"] = time.perf_counter() - t0

@@ -41,6 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "<V*>, plain ratio choice); other options override single settings")
     p.add_argument("--semitones", action="store_true",
                    help="pitch in semitones relative to each take's speaker median")
+    from kinesics.cli.graph import add_build_options
+
+    add_build_options(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_train)
 
@@ -99,7 +102,12 @@ def cmd_train(args: argparse.Namespace) -> int:
         chosen["prosody"] = replace(capture.prosody, semitones=True)
     settings = make(n_codes=args.codes, n_levels=args.levels, n_dims=args.dims,
                     sigma=args.sigma, seed=args.seed, **chosen)
-    model = ListenerModel(settings).fit(capture, progress=progress)
+    if args.exact:
+        settings = replace(settings, graph=replace(settings.graph, search="exact"))
+    from kinesics.cli.graph import engine_from_args
+
+    with engine_from_args(args) as engine:
+        model = ListenerModel(settings).fit(capture, progress=progress, engine=engine)
     t1 = time.perf_counter()
     model.save(args.out)
     summary = model.summary()
