@@ -93,6 +93,8 @@ class GraphConfig:
     candidate_windows : int
         Windows searched per window by the candidate search (``M``; at least twice the
         ``2 * max_transitions_per_node`` destination windows the thinning keeps per window).
+        512 (default) finds 99.7 % of the window pairs of the exact build's transitions on the
+        60k-frame ReActIdle corpus, 256 only 98.1 %.
     index_dims : int
         Leading principal coordinates of the candidate search's k-d tree over the window
         centres (an orthogonal projection: never an overestimate; the lists are then re-ranked
@@ -125,7 +127,7 @@ class GraphConfig:
     screen_rank_tol: float = 1e-9
     search: str = "auto"
     exact_below_frames: int = 150_000
-    candidate_windows: int = 256
+    candidate_windows: int = 512
     index_dims: int = 32
     copy_quantile: float | None = 0.5
 
