@@ -9,12 +9,21 @@ Usage::
     .venv/bin/python benchmarks/bench_graph.py [--sizes 5000 20000 0] [--walk-s 600] [--seed 0]
         [--person 007] [--fps 30]
 
-(size 0 = all frames; ``--person ''`` skips the person's graph). Bars (issue 2): full build
-<= 60 s wall, peak RSS <= 4 GB; in the walk a transition at least every 10 s on average,
-largest per-frame joint rotation change at transitions <= 99.9th percentile of the source's,
-root speed <= the source's maximum. Coverage: every take >= 95% of its frames playable (on a
-continuation edge), or the graph's ``takes_uncovered`` says why not; clips between decisions
-(mean, 90th percentile) as short as the data allows.
+(size 0 = all frames; ``--person ''`` skips the person's graph).
+
+    .venv/bin/python benchmarks/bench_graph.py --scale 60000 250000 1000000
+        [--search exact candidates] [--workers 2]
+
+builds augmented corpora (:mod:`benchmarks.augment`) of those sizes instead and prints build
+time, peak RSS, bytes per frame, share kept and the growth exponent per search (issue 12);
+``--recall`` builds all ReActIdle frames exactly and by the candidate search and prints the
+share of the exact build's transitions the search finds and both walks' quality.
+
+Bars (issue 2): full build <= 60 s wall, peak RSS <= 4 GB; in the walk a transition at least
+every 10 s on average, largest per-frame joint rotation change at transitions <= 99.9th
+percentile of the source's, root speed <= the source's maximum. Coverage: every take >= 95% of
+its frames playable (on a continuation edge), or the graph's ``takes_uncovered`` says why not;
+clips between decisions (mean, 90th percentile) as short as the data allows.
 """
 
 from __future__ import annotations
@@ -93,8 +102,140 @@ def run_one(n_frames: int, walk_s: float, seed: int, person: str | None = None,
     return out
 
 
+def run_scale(n_frames: int, search: str, workers: int, seed: int) -> dict:
+    """Build an augmented corpus of ``n_frames`` frames (:mod:`benchmarks.augment`) with
+    ``search`` ("exact" / "candidates") in this process or on a LocalCluster of ``workers``."""
+    import os
+
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from augment import augmented_takes, shared_clips
+
+    from kinesics.graph import GraphConfig, build_graph
+    from kinesics.graph.engine import open_engine
+
+    load0 = os.getloadavg()
+    t0 = time.perf_counter()
+    clips, persons = shared_clips()
+    takes, names = augmented_takes(clips, n_frames, seed, persons=persons)
+    augment_s = time.perf_counter() - t0
+    frame_bytes = sum(m.rotations.nbytes + m.translations.nbytes for m in takes)
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    t0 = time.perf_counter()
+    with open_engine(workers=workers or None) as engine:
+        g = build_graph(takes, names=names, config=GraphConfig(search=search), engine=engine)
+    build_s = time.perf_counter() - t0
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    s = g.stats
+    return {"frames": s["frames"], "takes": s["takes"], "search": s["search"],
+            "engine": s["engine"], "augment_s": augment_s, "build_s": build_s,
+            "peak_rss_mb": rss, "rss_before_build_mb": rss0,
+            "bytes_per_frame": rss * 2**20 / s["frames"],
+            "frame_data_bytes_per_frame": frame_bytes / s["frames"],
+            "nodes": g.n_nodes, "transition_edges": s["transition_edges"],
+            "share_kept": s["share_kept"], "frames_coverage": s["frames_coverage"],
+            "threshold": s["threshold"], "copy_pairs": s["copy_pairs"],
+            "stage_seconds": s["stage_seconds"], "load_before": load0,
+            "load_after": os.getloadavg(),
+            "graph_digest": _digest(g, np)}
+
+
+def _digest(g, np) -> str:
+    """A hash of the graph's nodes and edges (identical graphs, identical digests)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for a in (g.node_frame, g.edge_src, g.edge_dst, g.edge_kind):
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:16]
+
+
+def scale(sizes: list[int], searches: list[str], workers: int, seed: int) -> list[dict]:
+    """``--scale``: every size with every search, each in a fresh subprocess; prints a row per
+    build and the growth exponents (log time / log frames between consecutive sizes)."""
+    import math
+    import os
+
+    rows = []
+    for search in searches:
+        for n in sizes:
+            cmd = [sys.executable, __file__, "--scale-one", str(n), "--search", search,
+                   "--workers", str(workers), "--seed", str(seed)]
+            r = json.loads(subprocess.run(cmd, check=True, capture_output=True,
+                                          text=True).stdout.strip().splitlines()[-1])
+            rows.append(r)
+            print(f"{r['frames']:>8} frames {search:>10} on {r['engine']}: build "
+                  f"{r['build_s']:7.1f} s (augment {r['augment_s']:.0f} s), peak RSS "
+                  f"{r['peak_rss_mb']:6.0f} MB ({r['bytes_per_frame']:.0f} B/frame; frame "
+                  f"data {r['frame_data_bytes_per_frame']:.0f} B/frame), {r['nodes']} nodes, "
+                  f"{r['transition_edges']} transitions, {100 * r['share_kept']:.1f}% of the "
+                  f"nodes kept, {100 * r['frames_coverage']:.1f}% of the frames playable, "
+                  f"threshold {r['threshold']:.4g}, {r['copy_pairs']} copy pairs; stages "
+                  f"{r['stage_seconds']}; load {r['load_before'][0]:.2f} -> "
+                  f"{r['load_after'][0]:.2f}; graph {r['graph_digest']}", flush=True)
+        done = [r for r in rows if r["search"] == search]
+        for a, b in zip(done, done[1:], strict=False):
+            k = math.log(b["build_s"] / a["build_s"]) / math.log(b["frames"] / a["frames"])
+            print(f"  growth exponent {search} {a['frames']} -> {b['frames']}: {k:.2f}",
+                  flush=True)
+    print(f"cores {os.cpu_count()}, load average now {os.getloadavg()}", flush=True)
+    return rows
+
+
+def recall(walk_s: float, seed: int) -> dict:
+    """``--recall``: the candidate search against the exact build on all shared ReActIdle
+    frames: share of the exact build's transitions found, nodes, and a walk's quality."""
+    from kinesics.graph import GraphConfig, build_graph, random_walk_edges
+    from kinesics.graph.graph import TRANSITION
+    from kinesics.graph.quality import walk_quality
+
+    motions, names = _takes(0)
+    out, pairs = {}, {}
+    for search in ("exact", "candidates"):
+        t0 = time.perf_counter()
+        g = build_graph(motions, names=names, config=GraphConfig(search=search))
+        t = g.edge_kind == TRANSITION
+        pairs[search] = set(zip(g.node_frame[g.edge_src[t]].tolist(),
+                                g.node_frame[g.edge_dst[t]].tolist(), strict=True))
+        walk, edges, starts = random_walk_edges(g, int(round(walk_s * g.fps)), seed=seed)
+        q = walk_quality(g, walk, edges, starts, sources=motions)
+        out[search] = {"build_s": time.perf_counter() - t0, "nodes": g.n_nodes,
+                       "transition_edges": g.stats["transition_edges"],
+                       "frames_coverage": g.stats["frames_coverage"],
+                       "copy_pairs": g.stats["copy_pairs"],
+                       "stage_seconds": g.stats["stage_seconds"], **q}
+    e, c = pairs["exact"], pairs["candidates"]
+    out["recall"] = len(e & c) / len(e)
+    out["extra"] = len(c - e) / len(e)
+    for search in ("exact", "candidates"):
+        r = out[search]
+        print(f"{search:>10}: {r['build_s']:.1f} s, {r['nodes']} nodes, "
+              f"{r['transition_edges']} transitions, "
+              f"{100 * r['frames_coverage']:.1f}% of the frames playable, "
+              f"{r['copy_pairs']} copy pairs; walk {r['seconds']:.0f} s: "
+              f"{r['mean_s_between_transitions']:.2f} s between transitions, max rotation "
+              f"change {r['max_rotation_change_at_transitions_deg']:.2f} deg (source p99.9 "
+              f"{r['source_rotation_change_p999_deg']:.2f}), max root speed "
+              f"{r['max_root_speed']:.3f} (source max {r['source_max_root_speed']:.3f})",
+              flush=True)
+    print(f"recall of the exact build's transitions {100 * out['recall']:.2f}% "
+          f"(bar >= 99%), transitions not in the exact build {100 * out['extra']:.2f}%; "
+          f"", flush=True)
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scale", type=int, nargs="+", default=None, metavar="FRAMES",
+                    help="instead: augmented corpora of these sizes (benchmarks/augment.py)")
+    ap.add_argument("--search", nargs="+", default=["candidates"],
+                    help="with --scale: exact and/or candidates")
+    ap.add_argument("--workers", type=int, default=0,
+                    help="with --scale: a LocalCluster of this many workers (0: in process)")
+    ap.add_argument("--scale-one", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--recall", action="store_true",
+                    help="instead: candidate search vs exact build on all ReActIdle frames")
     ap.add_argument("--sizes", type=int, nargs="+", default=[5000, 20000, 0],
                     help="frame counts to build (0 = all)")
     ap.add_argument("--walk-s", type=float, default=600.0,
@@ -106,6 +247,15 @@ def main() -> int:
     ap.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--one-person", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.scale_one is not None:
+        print(json.dumps(run_scale(args.scale_one, args.search[0], args.workers, args.seed)))
+        return 0
+    if args.recall:
+        print(json.dumps(recall(args.walk_s, args.seed)))
+        return 0
+    if args.scale is not None:
+        print(json.dumps(scale(args.scale, args.search, args.workers, args.seed)))
+        return 0
     if args.one is not None or args.one_person is not None:
         print(json.dumps(run_one(args.one or 0, args.walk_s, args.seed, args.one_person,
                                  args.fps if args.one_person else None)))

@@ -13,6 +13,10 @@ the cost of compiling the runtime model (every blend made once), a listener sess
 frame and per decision, generation speed in x real time (feature extraction + session + BVH
 writing, through ``generate_file``), and the cost of the live path per 100 ms audio block
 (``ListenerSession.push_audio``: streaming features, quantization, frames).
+
+``--augmented N`` instead trains on a scripted capture over N augmented frames
+(:mod:`benchmarks.augment`) and prints the time per training stage and the model file's size,
+save and load time (issue 12).
 """
 
 from __future__ import annotations
@@ -58,7 +62,27 @@ def build_full(out: Path) -> Path:
                          fps=bases[0].fps, seed=0, overwrite=True)
 
 
-def bench(capture_dir: Path, label: str, out: Path) -> None:
+def build_augmented(out: Path, n_frames: int) -> Path:
+    """A scripted capture layered on ``n_frames`` augmented ReActIdle frames
+    (:mod:`benchmarks.augment`; synthetic speech as long as each take)."""
+    from kinesics.synth.scripted import build_capture, scenario_script
+    from kinesics.synth.speech import synthesize_script
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from augment import augmented_takes, shared_clips
+
+    clips, persons = shared_clips()
+    takes, names = augmented_takes(clips, n_frames, 0, persons=persons)
+    rng = np.random.default_rng(0)
+    speech = []
+    for i, (m, name) in enumerate(zip(takes, names, strict=True)):
+        script = scenario_script("interest", m.duration_s, rng, start=i % 2)
+        speech.append((name, synthesize_script(script, seed=i)))
+    return build_capture(out / f"aug{n_frames}", speech, rule="interest", base_motion=takes,
+                         fps=takes[0].fps, seed=0, overwrite=True)
+
+
+def bench(capture_dir: Path, label: str, out: Path, train_only: bool = False) -> None:
     from kinesics.capture import load_capture
     from kinesics.model import ListenerModel, generate_file
     from kinesics.synth.speech import synthesize_script
@@ -78,6 +102,19 @@ def bench(capture_dir: Path, label: str, out: Path) -> None:
     print(f"train total incl. loading       {load_s + train_s:7.2f} s")
     print(f"graph                           {model.table_.n_nodes} nodes, "
           f"{model.table_.n_edges} edges, {model.quantizer_.n_combinations_} combinations")
+    if train_only:
+        t0 = time.perf_counter()
+        path = out / f"{label}.kin"
+        model.save(path)
+        save_s = time.perf_counter() - t0
+        from kinesics.model import ListenerModel as _M
+
+        t0 = time.perf_counter()
+        _M.load(path)
+        print(f"model file                      {path.stat().st_size / 2**20:7.1f} MB, save "
+              f"{save_s:.2f} s, load {time.perf_counter() - t0:.2f} s")
+        print(f"peak RSS so far                 {peak_rss_mb():7.0f} MB")
+        return
 
     vf = model.value_
     t0 = time.perf_counter()
@@ -146,9 +183,18 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--full", action="store_true", help="also the 20-clip ReActIdle capture")
     ap.add_argument("--out", default=None, help="folder for the captures (default: temp)")
+    ap.add_argument("--augmented", type=int, default=None, metavar="FRAMES",
+                    help="instead: train only (time per stage, model file) on a capture "
+                         "layered on this many augmented ReActIdle frames")
     args = ap.parse_args()
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="kinesics-bench-"))
     out.mkdir(parents=True, exist_ok=True)
+    if args.augmented:
+        t0 = time.perf_counter()
+        cap = build_augmented(out, args.augmented)
+        print(f"built the augmented capture in {time.perf_counter() - t0:.1f} s")
+        bench(cap, f"augmented-{args.augmented}", out, train_only=True)
+        return 0
     t0 = time.perf_counter()
     cap = build_paper_scale(out)
     print(f"built paper-scale capture in {time.perf_counter() - t0:.1f} s")
