@@ -195,12 +195,20 @@ def test_a_client_that_stops_reading_is_dropped_and_others_go_on(interest_model,
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 65536)  # fixed: no autotuning
         slow = websockets_sync.connect(url.replace("http://", "ws://") + "/ws", sock=sock,
                                        max_queue=1, legacy=True)
+        # a send blocked while the server closes the unread connection raises after 10 s
+        # instead of waiting for the server's close timeout
+        sock.settimeout(10.0)
         good = _ws(url, legacy=True)
         good.send(start)
         _next(good, "header")
         slow.send(start)
         dropped = False
-        for k in range(3000):  # 300 s of audio, as fast as it goes; the slow one never reads
+        # audio as fast as it goes until the server gives up on the client that never reads
+        # (kernel socket buffers may first absorb several minutes of frames)
+        give_up = time.monotonic() + 120
+        k = -1
+        while time.monotonic() < give_up:
+            k += 1
             try:
                 slow.send(blocks[k % len(blocks)])
             except Exception:  # noqa: BLE001 - closed by the server
