@@ -189,6 +189,21 @@ def test_swap_values_takes_effect_at_the_next_decision_only(runtime, rng):
         s.swap_values(bad)
 
 
+def test_swap_values_shares_a_read_only_table_and_copies_a_writeable_one(runtime):
+    V = runtime.values["value"]
+    shared = -V
+    shared.flags.writeable = False
+    a, b = ListenerSession(runtime, seed=0), ListenerSession(runtime, seed=1)
+    a.swap_values(shared)
+    b.swap_values(shared)
+    assert a._pending is shared and b._pending is shared  # one table for every session
+    mine = -V
+    a.swap_values(mine)
+    mine[:] = 0.0  # the caller changes its array afterwards: the session kept a copy
+    assert a._pending is not mine and not a._pending.flags.writeable
+    np.testing.assert_array_equal(a._pending, -V)
+
+
 def test_memory_stays_bounded_and_the_log_is_capped(runtime, rng):
     s = ListenerSession(runtime, seed=0, sample_rate=16000.0, keep_decisions=5)
     noise = 0.05 * rng.standard_normal(16000)

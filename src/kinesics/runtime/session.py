@@ -284,14 +284,16 @@ class ListenerSession:
 
     def swap_values(self, values: np.ndarray) -> None:
         """Play with another value table from the next decision on (never mid-clip), e.g. after
-        refinement; shape ``(E, n_f)`` like the runtime's."""
+        refinement; shape ``(E, n_f)`` like the runtime's. A read-only float64 array is shared,
+        not copied (a server swaps one table into every session); any other is copied."""
         v = np.asarray(values, dtype=float)
         E, n_f = self.runtime.table.n_edges, self.runtime.n_combinations
         if v.shape != (E, n_f) or not np.all(np.isfinite(v)):
             raise KinesicsError(f"new values must be finite with shape ({E}, {n_f}), got "
                                 f"{v.shape}")
-        v = v.copy()
-        v.flags.writeable = False
+        if v.flags.writeable or v is not values or not v.flags.c_contiguous:
+            v = v.copy()
+            v.flags.writeable = False
         self._pending = v
 
     # ------------------------------------------------------------------ input
