@@ -19,6 +19,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -84,14 +85,11 @@ def mic_wav(tmp_path_factory) -> Path:
     return out
 
 
-@pytest.fixture(scope="module")
-def server(interest_model, tmp_path_factory):
-    """``kinesics serve MODEL --port 0`` on loopback: (url, feedback log path)."""
-    _, model = interest_model
-    d = tmp_path_factory.mktemp("serve")
+def _serve(model, d: Path, *extra: str):
+    """Start ``kinesics serve MODEL --port 0 ...`` in ``d``: (process, url, feedback log)."""
     log = d / "feedback.jsonl"
     proc = subprocess.Popen([sys.executable, "-m", "kinesics", "serve", str(model), "--port",
-                             "0", "--feedback-log", str(log)], cwd=d, text=True,
+                             "0", "--feedback-log", str(log), *extra], cwd=d, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
     line: list[str] = []
@@ -101,7 +99,10 @@ def server(interest_model, tmp_path_factory):
     if not line or not line[0].startswith("serving http://"):
         proc.kill()
         raise AssertionError(f"the server did not start: {line} {proc.stderr.read()}")
-    yield line[0].split()[1], log
+    return proc, line[0].split()[1], log
+
+
+def _stop(proc) -> None:
     proc.send_signal(signal.SIGTERM)
     try:
         proc.communicate(timeout=20)
@@ -109,6 +110,14 @@ def server(interest_model, tmp_path_factory):
         proc.kill()
         raise
     assert proc.returncode == 0
+
+
+@pytest.fixture(scope="module")
+def server(interest_model, tmp_path_factory):
+    """``kinesics serve MODEL --port 0`` on loopback: (url, feedback log path)."""
+    proc, url, log = _serve(interest_model[1], tmp_path_factory.mktemp("serve"))
+    yield url, log
+    _stop(proc)
 
 
 @pytest.fixture(scope="module")
@@ -243,6 +252,32 @@ def test_the_audioworklet_fallback_streams_the_microphone_too(browser, server):
         assert st == {"c": "AudioWorklet", "d": 0}
     finally:
         page.close()
+
+
+def test_watch_mode_follows_the_servers_play_session_and_rates_it(browser, interest_model,
+                                                                  mic_wav, tmp_path):
+    proc, url, log = _serve(interest_model[1], tmp_path, "--play", str(mic_wav), "--loop")
+    page = browser.new_page()
+    try:
+        page.goto(url + "/?autostart=watch")
+        page.wait_for_function("() => kinesics.frames >= 45", timeout=20000)
+        assert page.evaluate("kinesics.capture") == "watch"
+        before = _shot(page.locator("#figure"), tmp_path / "w0.png")
+        page.wait_for_function("n => kinesics.frames >= n", arg=page.evaluate(
+            "kinesics.frames") + 45, timeout=20000)
+        after = _shot(page.locator("#figure"), tmp_path / "w1.png")
+        assert _changed(before, after) > 0.002  # the played file moves the character
+        page.keyboard.press("1")
+        deadline = time.monotonic() + 10
+        presses: list[dict] = []
+        while time.monotonic() < deadline and not presses:
+            lines = [json.loads(x) for x in log.read_text().splitlines()] if log.exists() else []
+            presses = [x for x in lines if x.get("type") == "press"]
+            time.sleep(0.1)
+        assert presses and presses[0]["label"] == "good"  # the watcher rates the play session
+    finally:
+        page.close()
+        _stop(proc)
 
 
 def test_play_a_file(browser, server, mic_wav):
