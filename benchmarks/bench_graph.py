@@ -151,6 +151,14 @@ def _digest(g, np) -> str:
     return h.hexdigest()[:16]
 
 
+def _in_child(*args: str) -> dict:
+    """Run this script with ``args`` in a fresh process (its own peak RSS); its last line of
+    output, parsed as JSON."""
+    out = subprocess.run([sys.executable, __file__, *args], check=True, capture_output=True,
+                         text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
 def scale(sizes: list[int], searches: list[str], workers: int, seed: int) -> list[dict]:
     """``--scale``: every size with every search, each in a fresh subprocess; prints a row per
     build and the growth exponents (log time / log frames between consecutive sizes)."""
@@ -160,10 +168,8 @@ def scale(sizes: list[int], searches: list[str], workers: int, seed: int) -> lis
     rows = []
     for search in searches:
         for n in sizes:
-            cmd = [sys.executable, __file__, "--scale-one", str(n), "--search", search,
-                   "--workers", str(workers), "--seed", str(seed)]
-            r = json.loads(subprocess.run(cmd, check=True, capture_output=True,
-                                          text=True).stdout.strip().splitlines()[-1])
+            r = _in_child("--scale-one", str(n), "--search", search, "--workers", str(workers),
+                          "--seed", str(seed))
             rows.append(r)
             print(f"{r['frames']:>8} frames {search:>10} on {r['engine']}: build "
                   f"{r['build_s']:7.1f} s (augment {r['augment_s']:.0f} s), peak RSS "
@@ -266,9 +272,7 @@ def main() -> int:
     if args.person:
         runs.append((["--one-person", args.person, "--fps", str(args.fps)], args.walk_s))
     for which, walk in runs:
-        cmd = [sys.executable, __file__, *which, "--walk-s", str(walk), "--seed", str(args.seed)]
-        r = json.loads(subprocess.run(cmd, check=True, capture_output=True,
-                                      text=True).stdout.strip().splitlines()[-1])
+        r = _in_child(*which, "--walk-s", str(walk), "--seed", str(args.seed))
         results.append(r)
         print(f"{r['label']:>22}, {r['takes']:>2} takes: build {r['build_s']:6.1f} s, "
               f"peak RSS {r['peak_rss_mb']:7.0f} MB, {r['nodes']} nodes "
