@@ -466,10 +466,11 @@ class ListenerModel:
         self.active_ = self.active_ + [True] * len(items)
         if not items:
             return 0
-        self._loose = self._loose or (tol is not None and tol > self.value_.tol)
-        return self.value_.refine(np.array([f.edge for f in items]),
-                                  np.array([f.combination for f in items]),
-                                  np.array([LABELS[f.label] for f in items]), tol=tol)
+        sweeps = self.value_.refine(np.array([f.edge for f in items]),
+                                    np.array([f.combination for f in items]),
+                                    np.array([LABELS[f.label] for f in items]), tol=tol)
+        self._loose = tol is not None and tol > self.value_.tol  # as solved just now
+        return sweeps
 
     def polish(self) -> int:
         """Solve ``V*`` to the value function's own tolerance, warm-started (after a
@@ -492,7 +493,6 @@ class ListenerModel:
             raise KinesicsError(f"cannot undo {n} feedback items: {len(active)} are active")
         for i in active[len(active) - n:]:
             self.active_[i] = False
-        self._loose = self._loose or (tol is not None and tol > self.value_.tol)
         return self._rebuild(tol)
 
     def _rebuild(self, tol: float | None = None) -> int:
@@ -503,6 +503,7 @@ class ListenerModel:
                       np.array([LABELS[f.label] for f in act]))
         vf.V0_ = V0
         vf.V_, vf.sweeps_ = vf.solve(V0, warm=vf.V_, tol=tol)
+        self._loose = tol is not None and tol > vf.tol
         return vf.sweeps_
 
     # ------------------------------------------------------------------ persistence
