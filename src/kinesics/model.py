@@ -281,6 +281,7 @@ class ListenerModel:
                                     f"at {fps:g} fps: resample the takes to one frame rate")
 
         self.gestures_, self.trigger_ = None, None
+        self.gestures_found_: dict[str, int] | None = None
         if s.gestures:
             # nods: found in the listener's motion, taken out of what the graph plays, and
             # learned as a layer timed by the voice
@@ -290,8 +291,12 @@ class ListenerModel:
             self.trigger_ = NodTrigger(seed=s.seed).fit([t.features.values for t in takes],
                                                         [n[:, 0] for n in nods], fps)
             timings["gestures_s"] = time.perf_counter() - t0
-            say(f"gestures: {self.gestures_.n_gestures} nods found, trigger F1 on the training "
-                f"takes {self.trigger_.train_f1_:.2f}")
+            self.gestures_found_ = {n: int(len(k)) for n, k in zip(names, nods, strict=True)}
+            total = sum(self.gestures_found_.values())
+            say(f"gestures: {total} nods found ("
+                + ", ".join(f"{n} {k}" for n, k in self.gestures_found_.items())
+                + (f"), trigger F1 on the training takes {self.trigger_.train_f1_:.2f}"
+                   if self.trigger_.fires_ else "), no trigger"))
 
         t0 = time.perf_counter()
         say(f"graph: building from {len(motions)} takes, "
@@ -406,11 +411,46 @@ class ListenerModel:
             "mi_table": clean_json(q.mi_table_),
             "sweeps": int(self.value_.sweeps_),
             "sigma": float(self.value_.sigma_),
+            "gestures": self._gesture_summary(),
+            "warnings": self.warnings(),
             "feedback": len(self.feedback_),
             "feedback_active": int(sum(self.active_)),
             "seconds": {k: round(v, 3) for k, v in getattr(self, "timings_", {}).items()},
             "settings": self.settings.to_dict(),
         }
+
+    def _gesture_summary(self) -> dict[str, Any] | None:
+        lib, trig = getattr(self, "gestures_", None), getattr(self, "trigger_", None)
+        found = getattr(self, "gestures_found_", None)
+        if lib is None and found is None:
+            return None  # trained without the gesture layer
+        return {"found_per_take": dict(found) if found is not None else None,
+                "clips": int(lib.n_gestures) if lib is not None else 0,
+                "trigger_fires": bool(trig is not None and trig.fires_),
+                "trigger_train_f1": (None if trig is None or not np.isfinite(trig.train_f1_)
+                                     else float(trig.train_f1_))}
+
+    def warnings(self) -> list[str]:
+        """What a user must know about this model before trusting it, one sentence each:
+        a gesture layer that will never play, voice features no better than chance."""
+        self._require()
+        out = []
+        g = self._gesture_summary()
+        if g is not None and (g["clips"] == 0 or not g["trigger_fires"]):
+            why = ("no nods found" if g["clips"] == 0 else
+                   "no voice cue times the nods found")
+            out.append(f"{why}: the character will not nod")
+        q = self.quantizer_
+        chance = np.asarray(getattr(q, "chance_p95_", []), dtype=float)
+        sel = [int(d) for d in q.selected_]
+        if sel and chance.size and all(np.isfinite(chance[d]) for d in sel) \
+                and not any(q.mi_[d] > chance[d] for d in sel):
+            parts = ", ".join(f"{q.names_[d]} {q.mi_[d]:.3f} bits against a chance p95 of "
+                              f"{chance[d]:.3f}" for d in sel)
+            out.append(f"no selected voice feature beats chance ({parts}): the motion in this "
+                       "capture may not respond to the voice, and the character's choices "
+                       "would then follow noise")
+        return out
 
     # ------------------------------------------------------------------ driving
     def compile(self) -> RuntimeModel:
@@ -539,6 +579,7 @@ class ListenerModel:
             "prosody": asdict(self.prosody_),
             "graph": gmeta,
             "timings": getattr(self, "timings_", {}),
+            "gestures_found": getattr(self, "gestures_found_", None),
         }
         save_archive(path, MODEL_KIND, MODEL_VERSION, meta, arrays)
 
@@ -598,6 +639,9 @@ class ListenerModel:
         if len(model.active_) != len(fb):
             raise ModelFileError(f"{path}: damaged model: feedback history is inconsistent")
         model.timings_ = dict(meta.get("timings", {}))
+        found = meta.get("gestures_found")
+        model.gestures_found_ = ({str(k): int(v) for k, v in found.items()}
+                                 if isinstance(found, dict) else None)
         model.train_index_ = arrays["value.train_index"]
         model.path_ = Path(path)
         return model

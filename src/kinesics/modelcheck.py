@@ -100,6 +100,13 @@ def check_model_archive(path: str | os.PathLike, meta: Any, arrays: dict[str, np
     if tuple(takes) != graph["take_names"]:
         raise fm.fail("takes", f"the graph's takes {list(graph['take_names'])}",
                       repr(takes)[:80])
+    found = meta.get("gestures_found")
+    if found is not None:
+        if not isinstance(found, dict) or set(found) != set(takes) or not all(
+                isinstance(v, int) and not isinstance(v, bool) and v >= 0
+                for v in found.values()):
+            raise fm.fail("gestures_found", "a count of gestures (a whole number >= 0) for "
+                          "each take", repr(found)[:60])
     F = int(graph["take_offsets"][-1])
     E = int(graph["edge_src"].shape[0])
     J = len(graph["names"])
@@ -240,7 +247,13 @@ def check_model_archive(path: str | os.PathLike, meta: Any, arrays: dict[str, np
                 or np.any(feat[inner] < 0):
             raise f.fail("tree_left", "a decision tree (children after their parent, a "
                          "feature at every split)", "other links")
-        f.array("threshold", "float", (), lo=0.0, hi=1.0, what="a probability threshold")
+        never = f.has("never_fires") and bool(
+            f.array("never_fires", "bool", (), what="whether the trigger never fires"))
+        if never and f.has("threshold"):
+            raise f.fail("threshold", "no firing threshold for a trigger that never fires",
+                         "one")
+        if not never:
+            f.array("threshold", "float", (), lo=0.0, hi=1.0, what="a probability threshold")
         f.array("refractory_frames", "int", (), lo=0, hi=10**7, what="frames")
         tfps = f.array("fps", "float", (), lo=_FPS_RANGE[0], hi=_FPS_RANGE[1], what="a rate")
         if abs(float(tfps) - fps) > 1e-9 * fps:

@@ -118,8 +118,15 @@ def cmd_train(args: argparse.Namespace) -> int:
     summary["seconds"]["save_s"] = round(time.perf_counter() - t1, 3)
     summary["seconds"]["total_s"] = round(time.perf_counter() - t0, 3)
     summary["model"] = str(args.out)
+    _warn(summary)
     _print(summary, args.json, format_summary)
     return 0
+
+
+def _warn(summary: dict) -> None:
+    """Each of the model's warnings as one ``warning:`` line on stderr."""
+    for w in summary.get("warnings", []):
+        print(f"warning: {w}", file=sys.stderr, flush=True)
 
 
 def _print(result: dict, as_json: bool, fmt) -> None:
@@ -160,6 +167,15 @@ def format_summary(s: dict) -> str:
             lines.append(f"selection    {sel.get('kind')} ({sel.get('rule')} rule): joint MI "
                          f"{sel.get('joint_mi_bits', 0):.4f} bits, chance "
                          f"{sel.get('joint_chance_mean_bits') or 0:.4f}")
+    g = s.get("gestures")
+    if g is not None:
+        per = g.get("found_per_take")
+        found = (f"{sum(per.values())} found ("
+                 + ", ".join(f"{k} {v}" for k, v in per.items()) + "), ") if per else ""
+        trig = (f"trigger F1 {g['trigger_train_f1']:.2f} on the training takes"
+                if g["trigger_fires"] and g.get("trigger_train_f1") is not None
+                else "trigger fires" if g["trigger_fires"] else "no trigger (never nods)")
+        lines.append(f"nods         {found}{g['clips']} clips, {trig}")
     lines.append(f"value        {s['sweeps']} sweeps, sigma {s['sigma']:.4g}; feedback "
                  f"{s.get('feedback_active', 0)} active of {s.get('feedback', 0)}")
     secs = s.get("seconds", {})
@@ -202,6 +218,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     model = ListenerModel.load(args.model)
     summary = model.summary()
     summary["model"] = str(args.model)
+    _warn(summary)
     _print(summary, args.json, format_summary)
     return 0
 

@@ -31,6 +31,10 @@ from kinesics.graph.search import (
 from kinesics.motion.motion import Motion, concatenate, rotation_steps
 from kinesics.motion.skeleton import Skeleton
 
+#: The pop filter never refuses a blend that turns a joint slower than this (degrees per
+#: second): a quantile of a nearly still listener's own changes is far below anything visible.
+POP_FLOOR_DEG_S = 20.0
+
 
 def _prepare(motions: Sequence[Motion], names: Sequence[str] | None,
              skeleton: Skeleton | None) -> tuple[list[Motion], list[str], Skeleton, float]:
@@ -286,7 +290,9 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
     pop_limit = root_limit = float("nan")
     if config.pop_quantile is not None:
         change, steps = _source_steps(frames, offsets)
-        pop_limit = float(np.quantile(change, config.pop_quantile))
+        # a floor: in nearly still takes a quantile of tiny changes would refuse every blend
+        pop_limit = max(float(np.quantile(change, config.pop_quantile)),
+                        np.radians(POP_FLOOR_DEG_S) / frames.fps)
         root_limit = float(steps.max())
 
     def transitions(a: np.ndarray, b: np.ndarray, dd: np.ndarray, lim: tuple[float, float],
@@ -300,7 +306,7 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
                                      np.concatenate((d, d)), (threshold, threshold_same), None)
     n_placed = placed.n
     say(f"{n_minima} local minima, {n_cand} candidate transitions, {n_placed} placed, "
-        f"{tr.n} pass the pop filter (per-frame rotation <= {np.degrees(pop_limit):.2f} deg, "
+        f"{tr.n} pass the pop filter (per-frame rotation <= {np.degrees(pop_limit):.3g} deg, "
         f"root step <= {root_limit:.4g})")
     if tr.n == 0:
         why = (f"all {n_placed} candidate transitions fail the pop filter (pop_quantile "

@@ -254,8 +254,11 @@ class NodTrigger:
     ----------
     tree_ : dict of ndarray
         The tree as arrays (:func:`tree_predict`).
-    threshold_ : float
-        Probability at which it fires.
+    threshold_ : float or None
+        Probability at which it fires; ``None`` when it never fires (no nod in the training
+        takes, or no threshold that finds one): a state of its own, saved as ``never_fires``.
+    fires_ : bool
+        Whether it can fire at all (``threshold_ is not None``).
     refractory_frames_ : int
         Least frames between two nods.
     train_f1_ : float
@@ -296,7 +299,7 @@ class NodTrigger:
             self.tree_ = {"left": np.array([-1]), "right": np.array([-1]),
                           "feature": np.array([0]), "threshold": np.array([0.0]),
                           "value": np.array([float(Y.mean())]), "depth": np.array(0)}
-            self.threshold_ = 2.0  # never fires
+            self.threshold_ = None  # never fires
             self.train_f1_ = float("nan")
             return self
         clf = DecisionTreeClassifier(max_depth=self.max_depth, class_weight="balanced",
@@ -313,10 +316,10 @@ class NodTrigger:
         # the firing threshold with the best pooled F1 over the training takes
         probs = [tree_predict(self.tree_, x) for x in features]
         cands = np.unique(np.concatenate(probs))
-        best = (-1.0, 2.0)
+        best: tuple[float, float | None] = (float("nan"), None)
         for c in cands[cands > 0]:
             f1 = self._pooled_f1(probs, all_on, float(c), fps)
-            if f1 > best[0] + 1e-12:
+            if best[1] is None or f1 > best[0] + 1e-12:
                 best = (f1, float(c))
         self.train_f1_, self.threshold_ = best
         return self
@@ -337,6 +340,12 @@ class NodTrigger:
         if not hasattr(self, "tree_"):
             raise NotFittedError("this NodTrigger is not fitted: call fit() first")
 
+    @property
+    def fires_(self) -> bool:
+        """Whether the trigger can fire at all."""
+        self._check()
+        return self.threshold_ is not None
+
     def probability(self, features: np.ndarray) -> np.ndarray:
         """Per-frame probability that a nod starts about now, shape ``(T,)``."""
         self._check()
@@ -345,13 +354,18 @@ class NodTrigger:
     def fire(self, features: np.ndarray, last: int = -10**9) -> tuple[np.ndarray, int]:
         """Frames (0-based within ``features``) where a nod starts, and the new ``last``
         (relative to the same frame numbers)."""
+        if not self.fires_:
+            return np.zeros(0, dtype=np.int64), last
         return _fire(self.probability(features), self.threshold_, self.refractory_frames_,
                      last)
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         self._check()
         out = {f"tree_{k}": np.asarray(v) for k, v in self.tree_.items()}
-        out["threshold"] = np.array(self.threshold_)
+        if self.threshold_ is None:
+            out["never_fires"] = np.array(True)
+        else:
+            out["threshold"] = np.array(self.threshold_)
         out["refractory_frames"] = np.array(self.refractory_frames_)
         out["fps"] = np.array(self.fps_)
         out["train_f1"] = np.array(self.train_f1_)
@@ -359,8 +373,9 @@ class NodTrigger:
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> NodTrigger:
+        never = bool(np.asarray(arrays.get("never_fires", False)))
         need = ["tree_left", "tree_right", "tree_feature", "tree_threshold", "tree_value",
-                "threshold", "refractory_frames", "fps"]
+                "refractory_frames", "fps"] + ([] if never else ["threshold"])
         missing = [k for k in need if k not in arrays]
         if missing:
             raise KinesicsError(f"nod trigger arrays are missing {', '.join(missing)}")
@@ -375,7 +390,7 @@ class NodTrigger:
         lr = np.concatenate([self.tree_["left"], self.tree_["right"]])
         if np.any((lr < -1) | (lr >= n)):
             raise KinesicsError("nod trigger tree points to missing nodes")
-        self.threshold_ = float(arrays["threshold"])
+        self.threshold_ = None if never else float(arrays["threshold"])
         self.refractory_frames_ = int(arrays["refractory_frames"])
         self.fps_ = float(arrays["fps"])
         self.train_f1_ = float(arrays.get("train_f1", np.nan))

@@ -166,8 +166,8 @@ class RuntimeModel:
             raise KinesicsError("internal: a node's continuation edge is not a continuation")
         if (gestures is None) != (trigger is None):
             raise KinesicsError("gestures and their trigger come together (both or neither)")
-        if gestures is not None and gestures.n_gestures == 0:
-            gestures = trigger = None  # nothing to play
+        if gestures is not None and (gestures.n_gestures == 0 or not trigger.fires_):
+            gestures = trigger = None  # nothing to play, or a trigger that never fires
         if gestures is not None and np.any(gestures.joints >= graph.skeleton.n_joints):
             raise KinesicsError("gesture joints outside the skeleton")
         return cls(graph=graph, table=table, values=vals, p_t=_frozen(p), quantizer=quantizer,
