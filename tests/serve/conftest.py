@@ -12,6 +12,29 @@ import pytest
 LIVE_SKIP = "the live extra is not installed: pip install 'kinesics[live]'"
 
 
+def start_server(model, d: Path, *extra: str):
+    """Start ``kinesics serve MODEL --port 0 --feedback-log d/feedback.jsonl ...`` in ``d``
+    as a process: (process, the URL it printed, the feedback log's path)."""
+    import os
+    import subprocess
+    import sys
+    import threading
+
+    log = d / "feedback.jsonl"
+    proc = subprocess.Popen([sys.executable, "-m", "kinesics", "serve", str(model), "--port",
+                             "0", "--feedback-log", str(log), *extra], cwd=d, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    line: list[str] = []
+    t = threading.Thread(target=lambda: line.append(proc.stdout.readline()), daemon=True)
+    t.start()
+    t.join(60)
+    if not line or not line[0].startswith("serving http://"):
+        proc.kill()
+        raise AssertionError(f"the server did not start: {line} {proc.stderr.read()}")
+    return proc, line[0].split()[1], log
+
+
 @pytest.fixture(scope="session")
 def speech_wav(interest_capture, tmp_path_factory) -> Path:
     """8 s of the test capture's speech (16-bit WAV) that the model was not trained on the
@@ -53,7 +76,9 @@ def serve_app(make_live):
     @contextlib.contextmanager
     def run(limits: Limits | None = None, **kw):
         live = make_live(**kw)
-        with TestClient(create_app(live, limits)) as client:
+        # a loopback client of a loopback server, as the real server sees one
+        with TestClient(create_app(live, limits), base_url="http://127.0.0.1:8000",
+                        client=("127.0.0.1", 50000)) as client:
             yield client, live
 
     return run
@@ -138,7 +163,7 @@ def ws_client():
 
     @contextlib.contextmanager
     def connect(client):
-        with client.websocket_connect("/ws") as ws:
+        with client.websocket_connect("ws://127.0.0.1:8000/ws") as ws:
             yield WS(ws)
 
     return connect

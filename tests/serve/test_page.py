@@ -17,8 +17,6 @@ import re
 import shutil
 import signal
 import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 
@@ -27,6 +25,7 @@ import pytest
 import soundfile as sf
 
 from tests.conftest import DATA_SKIP, SPEECH, reactidle_files
+from tests.serve.conftest import start_server
 
 pytest.importorskip("uvicorn", reason="the live extra is not installed: pip install "
                                       "'kinesics[live]'")
@@ -87,19 +86,7 @@ def mic_wav(tmp_path_factory) -> Path:
 
 def _serve(model, d: Path, *extra: str):
     """Start ``kinesics serve MODEL --port 0 ...`` in ``d``: (process, url, feedback log)."""
-    log = d / "feedback.jsonl"
-    proc = subprocess.Popen([sys.executable, "-m", "kinesics", "serve", str(model), "--port",
-                             "0", "--feedback-log", str(log), *extra], cwd=d, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    line: list[str] = []
-    t = threading.Thread(target=lambda: line.append(proc.stdout.readline()), daemon=True)
-    t.start()
-    t.join(60)
-    if not line or not line[0].startswith("serving http://"):
-        proc.kill()
-        raise AssertionError(f"the server did not start: {line} {proc.stderr.read()}")
-    return proc, line[0].split()[1], log
+    return start_server(model, d, *extra)
 
 
 def _stop(proc) -> None:
@@ -391,3 +378,41 @@ def test_the_viewer_draws_the_reactidle_rig_without_doubled_offsets(browser, tmp
     assert np.abs(results[True] - own).max() < 1e-4
     assert np.abs(results[False] - fixed).max() < 1e-4
 
+
+
+def test_beyond_loopback_the_page_works_with_its_token_and_a_foreign_page_cannot_connect(
+        browser, interest_model, mic_wav, tmp_path):
+    """The tokenized URL the server prints opens a working page (it passes the token on to
+    /ws); a page of another origin that opens a WebSocket to the server is refused."""
+    import urllib.error
+    import urllib.request
+
+    proc, url, _ = _serve(interest_model[1], tmp_path, "--host", "0.0.0.0", "--play",
+                          str(mic_wav), "--loop")
+    page = browser.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    try:
+        assert "/?token=" in url
+        base = url.split("/?")[0]
+        with pytest.raises(urllib.error.HTTPError) as err:
+            urllib.request.urlopen(base + "/", timeout=10)
+        assert err.value.code == 403
+        page.goto(url + "&autostart=watch")
+        page.wait_for_function("() => kinesics.frames >= 45", timeout=20000)
+        assert not errors, errors
+        foreign = tmp_path / "foreign.html"
+        foreign.write_text(
+            "<script>window.result = null; const t = new URLSearchParams(location.search)"
+            ".get('t'); const ws = new WebSocket(t);"
+            "ws.onopen = () => { window.result = 'open'; };"
+            "ws.onerror = () => { window.result = 'refused'; };</script>")
+        ws_url = url.replace("http://", "ws://").replace("/?token=", "/ws?token=")
+        evil = browser.new_page()
+        evil.goto(foreign.as_uri() + "?t=" + ws_url)  # even with the token: Origin null
+        evil.wait_for_function("() => window.result !== null", timeout=10000)
+        assert evil.evaluate("window.result") == "refused"
+        evil.close()
+    finally:
+        page.close()
+        _stop(proc)

@@ -141,7 +141,7 @@ def test_http_play_watch_press_and_sigterm(interest_model, speech_wav, tmp_path)
         url = _url(proc)
         assert url.startswith("http://127.0.0.1:")
         status, health = _get(url + "/healthz")
-        assert status == 200 and health["model"] == str(model) and health["fps"] == 30.0
+        assert status == 200 and health["model"] == model.name and health["fps"] == 30.0
         assert health["sessions"] == 1 and health["session_modes"] == {"play": 1}
         with urllib.request.urlopen(url + "/", timeout=10) as r:
             assert r.status == 200 and b"kinesics" in r.read()

@@ -22,7 +22,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                                                   "overwritten")
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1: this machine only; "
-                        "0.0.0.0 opens it to the network, without authentication)")
+                        "anything else, e.g. 0.0.0.0, needs the per-run token printed in the "
+                        "URL)")
+    p.add_argument("--allow-origin", metavar="ORIGIN", action="append", default=[],
+                   help="also let pages of this origin (e.g. http://localhost:3000) open "
+                        "sessions; repeatable (default: only the server's own page)")
+    p.add_argument("--token", metavar="VALUE", default=None,
+                   help="the secret every page load and /ws connection must carry "
+                        "(?token=VALUE); default: a new random one per run when listening "
+                        "beyond loopback, none on loopback")
     add_number(p, "--port", kind=int, lo=0, hi=65535, default=8000,
                help="TCP port (default 8000; 0: any free port)")
     p.add_argument("--no-http", action="store_true",
@@ -110,10 +118,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
                       max_sessions=args.max_sessions, refine=args.refine,
                       workers=args.workers,
                       limits=Limits(max_message_bytes=args.max_message),
-                      log_level=args.log_level)
-    if args.host not in ("127.0.0.1", "localhost", "::1") and not args.no_http:
-        progress(f"warning: listening on {args.host}: anyone who can reach it can connect "
-                 "(there is no authentication)")
+                      log_level=args.log_level, allow_origins=tuple(args.allow_origin),
+                      token=args.token)
+    from kinesics.serve.security import is_loopback_host
+
+    if not is_loopback_host(args.host) and not args.no_http:
+        progress(f"listening on {args.host}: every page load and session needs the token in "
+                 "the URL below (no TLS: put a reverse proxy in front for that)")
 
     def ready(info: dict) -> None:
         if info.get("url"):

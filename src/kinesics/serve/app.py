@@ -30,6 +30,7 @@ from kinesics.serve.protocol import (
     decode_audio,
     parse_text,
 )
+from kinesics.serve.security import Guard, Policy
 
 __all__ = ["Connection", "Limits", "ServeConfig", "create_app", "run", "serve"]
 
@@ -270,8 +271,10 @@ def _reason(text: str) -> str:
     return b.decode(errors="ignore")
 
 
-def create_app(live: LiveModel, limits: Limits | None = None):
-    """The Starlette application of a :class:`~kinesics.serve.live.LiveModel`.
+def create_app(live: LiveModel, limits: Limits | None = None, policy: Policy | None = None):
+    """The Starlette application of a :class:`~kinesics.serve.live.LiveModel`, behind the
+    :class:`~kinesics.serve.security.Guard` of ``policy`` (default: a loopback server without
+    a token, which admits only its own page and loopback clients).
 
     The caller starts and closes ``live`` (:func:`serve` does; tests use ``with
     TestClient(create_app(live))``, which runs the lifespan that starts and closes it).
@@ -308,10 +311,11 @@ def create_app(live: LiveModel, limits: Limits | None = None):
         if not live.closing:
             await live.close()
 
-    return Starlette(routes=[Route("/", page), Route("/healthz", healthz),
-                             WebSocketRoute("/ws", ws_endpoint),
-                             Mount("/static", StaticFiles(directory=STATIC), name="static")],
-                     lifespan=lifespan)
+    app = Starlette(routes=[Route("/", page), Route("/healthz", healthz),
+                            WebSocketRoute("/ws", ws_endpoint),
+                            Mount("/static", StaticFiles(directory=STATIC), name="static")],
+                    lifespan=lifespan)
+    return Guard(app, policy if policy is not None else Policy())
 
 
 # ---------------------------------------------------------------------- the server
@@ -340,6 +344,8 @@ class ServeConfig:
     workers: int = 0
     limits: Limits = field(default_factory=Limits)
     log_level: str = "warning"
+    allow_origins: tuple[str, ...] = ()
+    token: str | None = None  # made per run when listening beyond loopback
 
 
 class _VmcFollow:
@@ -411,6 +417,7 @@ async def serve(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
 
     if not cfg.http and not cfg.play:
         raise KinesicsError("--no-http needs --play FILE (there would be nothing to serve)")
+    policy = Policy.make(cfg.host, cfg.allow_origins, cfg.token)  # bad options: before work
     model = ListenerModel.load(cfg.model)
     log_path = cfg.feedback_log
     if log_path is None:
@@ -449,7 +456,7 @@ async def serve(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
 
             sock = _bind(cfg.host, cfg.port)
             port = sock.getsockname()[1]
-            app = create_app(live, cfg.limits)
+            app = create_app(live, cfg.limits, policy)
             config = uvicorn.Config(app, lifespan="off", log_level=cfg.log_level,
                                     access_log=False, ws="websockets-sansio",
                                     ws_max_size=cfg.limits.max_message_bytes + 4096,
@@ -462,7 +469,11 @@ async def serve(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
                 server_task.result()
                 raise KinesicsError("the HTTP server stopped while starting")
             host = cfg.host if ":" not in cfg.host else f"[{cfg.host}]"
-            info.update(url=f"http://{host}:{port}", port=port)
+            if host in ("0.0.0.0", "[::]"):  # every interface: this machine's own address
+                host = "127.0.0.1"
+            url = f"http://{host}:{port}"
+            info.update(url=url + (f"/?token={policy.token}" if policy.token else ""),
+                        port=port, token=policy.token is not None)
         if cfg.play:
             play_task = asyncio.create_task(play_file(live, ls, cfg.play, cfg.speed,
                                                       cfg.loop_play))

@@ -33,6 +33,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import os
 import time
 from collections import deque
 from collections.abc import Callable
@@ -756,19 +757,19 @@ class LiveModel:
 
     # ------------------------------------------------------------------ health
     def health(self, window_s: float = 10.0) -> dict[str, Any]:
-        """What ``/healthz`` reports (latencies over the last ``window_s`` seconds)."""
+        """What ``/healthz`` reports (latencies over the last ``window_s`` seconds): status,
+        counts and latencies only. It answers without the server's token, so it names no
+        file path (the model by its file name) and no press."""
         rt = self.runtime
         modes: dict[str, int] = {}
         for ls in self.sessions.values():
             modes[ls.mode] = modes.get(ls.mode, 0) + 1
         return {"status": "closing" if self.closing else "ok",
-                "model": str(self.model_path or ""), "fps": rt.fps,
+                "model": os.path.basename(str(self.model_path or "")), "fps": rt.fps,
                 "protocol": PROTOCOL_VERSION, "sessions": len(self.sessions),
                 "session_modes": modes,
                 "watchers": (len(self.play_session.subscribers)
                              if self.play_session is not None else 0),
                 "values_version": self.version, "presses": self._n_presses,
-                "feedback_log": None if self.log is None else str(self.log.path),
-                "save_to": None if self.save_to is None else str(self.save_to),
                 "uptime_s": round(time.monotonic() - self.started, 3),
                 "latency": self.stats.summary(window_s)}

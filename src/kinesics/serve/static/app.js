@@ -55,7 +55,10 @@ class Session {
     this.pending = [];
     this.begun = false;
     this.closed = false;
-    const url = `${location.protocol === 'https:' ? 'wss' : 'ws'}://${location.host}/ws`;
+    // the server's per-run token (when it has one) came in the page's URL: pass it on
+    const token = params.get('token');
+    const url = `${location.protocol === 'https:' ? 'wss' : 'ws'}://${location.host}/ws` +
+      (token ? `?token=${encodeURIComponent(token)}` : '');
     this.ws = new WebSocket(url);
     this.ws.binaryType = 'arraybuffer';
     this.opened = new Promise((resolve, reject) => {
