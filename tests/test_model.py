@@ -15,7 +15,14 @@ from kinesics.audio import Audio, n_frames_for
 from kinesics.cli import main
 from kinesics.errors import KinesicsError, ModelFileError, NotFittedError
 from kinesics.fileio import load_archive, save_archive
-from kinesics.model import Feedback, ListenerModel, TrainSettings, generate, generate_file
+from kinesics.model import (
+    MODEL_VERSION,
+    Feedback,
+    ListenerModel,
+    TrainSettings,
+    generate,
+    generate_file,
+)
 from kinesics.motion.bvh import read_bvh
 from kinesics.synth.speech import synthesize_script
 
@@ -73,10 +80,20 @@ def test_damaged_and_foreign_files_are_refused(interest_model, tmp_path):
         assert "pickle" not in str(err.value)
     # a graph file is not a model file
     other = tmp_path / "graph.kin"
-    meta, arrays, _ = load_archive(path, "model", (1,))
+    meta, arrays, _ = load_archive(path, "model", (MODEL_VERSION,))
     save_archive(other, "graph", 1, {}, {"x": np.zeros(3)})
     with pytest.raises(ModelFileError, match="graph"):
         ListenerModel.load(other)
+    # a format-1 file (one nod trigger, trig.*, no clip kinds) still loads, as nods
+    if any(k.startswith("trig.nod.") for k in arrays) and \
+            not any(k.startswith("trig.") and not k.startswith("trig.nod.") for k in arrays):
+        old = {("trig." + k[len("trig.nod."):] if k.startswith("trig.nod.") else k): v
+               for k, v in arrays.items() if k != "gest.kinds"}
+        v1 = tmp_path / "v1.kin"
+        save_archive(v1, "model", 1, meta, old)
+        back = ListenerModel.load(v1)
+        assert back.trigger_.kinds == ("nod",)
+        assert set(back.gestures_.counts()) <= {"nod"}
     # unknown version
     future = tmp_path / "future.kin"
     save_archive(future, "model", 99, meta, arrays)
@@ -84,14 +101,15 @@ def test_damaged_and_foreign_files_are_refused(interest_model, tmp_path):
         ListenerModel.load(future)
     # missing array
     gone = tmp_path / "gone.kin"
-    save_archive(gone, "model", 1, meta, {k: v for k, v in arrays.items() if k != "value.V"})
+    save_archive(gone, "model", MODEL_VERSION, meta,
+                 {k: v for k, v in arrays.items() if k != "value.V"})
     with pytest.raises(ModelFileError, match="value.V"):
         ListenerModel.load(gone)
     # inconsistent value table
     wrong = tmp_path / "wrong.kin"
     arrays2 = dict(arrays)
     arrays2["value.V"] = arrays["value.V"][:-1]
-    save_archive(wrong, "model", 1, meta, arrays2)
+    save_archive(wrong, "model", MODEL_VERSION, meta, arrays2)
     with pytest.raises(ModelFileError, match="damaged"):
         ListenerModel.load(wrong)
     # a zip with a corrupted member

@@ -88,7 +88,8 @@ def test_every_fitted_model_loads_compiles_and_plays(corner, settings, tmp_path)
         assert g is None and load_runtime(path).trigger is None
     elif corner == "no_gestures":
         assert sum(g["found_per_take"].values()) == 0 and not g["trigger_fires"]
-        assert "no nods found: the character will not nod" in model.warnings()
+        assert ("no nods found (nor any other head gesture): the character will not nod"
+                in model.warnings())
         assert load_runtime(path).trigger is None  # no gesture layer to play
 
 
@@ -122,11 +123,11 @@ def test_a_trigger_that_never_fires_is_saved_as_such(tmp_path):
     path = tmp_path / "m.kin"
     model.save(path)
     meta, arrays, _ = load_archive(path, "model", (MODEL_VERSION,))
-    assert bool(arrays["trig.never_fires"]) and "trig.threshold" not in arrays
-    arrays["trig.threshold"] = np.array(2.0)
+    assert bool(arrays["trig.nod.never_fires"]) and "trig.nod.threshold" not in arrays
+    arrays["trig.nod.threshold"] = np.array(2.0)
     bad = tmp_path / "bad.kin"
     save_archive(bad, "model", MODEL_VERSION, meta, arrays)
-    with pytest.raises(ModelFileError, match="trig.threshold"):
+    with pytest.raises(ModelFileError, match="trig.nod.threshold"):
         ListenerModel.load(bad)
 
 
@@ -142,14 +143,16 @@ def test_train_reports_gestures_per_take_and_warns_once_when_none(tmp_path, caps
     assert main(args) == 0
     cap = capsys.readouterr()
     warn = [ln for ln in cap.err.splitlines() if ln.startswith("warning:")]
-    assert warn.count("warning: no nods found: the character will not nod") == 1
-    assert "nods         0 found (take0 0, take1 0), 0 clips, no trigger" in cap.out
+    assert warn.count("warning: no nods found (nor any other head gesture): the character "
+                      "will not nod") == 1
+    assert "gestures     0 found (take0 0, take1 0), 0 clips, no trigger" in cap.out
     assert main(["info", str(out), "--json"]) == 0
     cap = capsys.readouterr()
     info = json.loads(cap.out)
     assert info["gestures"]["found_per_take"] == {"take0": 0, "take1": 0}
-    assert "no nods found: the character will not nod" in info["warnings"]
-    assert "warning: no nods found" in cap.err
+    assert ("no nods found (nor any other head gesture): the character will not nod"
+            in info["warnings"])
+    assert "warning: no nods found (nor any other head gesture)" in cap.err
 
 
 def test_a_model_whose_voice_features_do_not_beat_chance_says_so(interest_model, tmp_path,

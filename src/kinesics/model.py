@@ -31,7 +31,7 @@ from kinesics.graph import GraphConfig, MotionGraph, build_graph
 from kinesics.graph.graph import CONTINUATION, TRANSITION
 from kinesics.learn import MIQuantizer, MotionCodes
 from kinesics.learn.codes import ResponseAxis
-from kinesics.learn.gestures import GestureLibrary, NodTrigger, find_nods
+from kinesics.learn.gestures import GESTURE_KINDS, GestureLibrary, GestureTriggers, find_gestures
 from kinesics.learn.quantize import DEFAULT_N_SHIFTS
 from kinesics.learn.value import (
     LABELS,
@@ -43,7 +43,7 @@ from kinesics.modelcheck import check_model_archive
 from kinesics.runtime import ArgmaxRule, ListenerSession, RatioRule, RuntimeModel
 
 MODEL_KIND = "model"
-MODEL_VERSION = 1
+MODEL_VERSION = 2  # 2: gesture kinds (gest.kinds) and a trigger per kind (trig.KIND.*)
 
 
 @dataclass(frozen=True)
@@ -282,21 +282,30 @@ class ListenerModel:
 
         self.gestures_, self.trigger_ = None, None
         self.gestures_found_: dict[str, int] | None = None
+        self.gesture_kinds_found_: dict[str, int] | None = None
         if s.gestures:
-            # nods: found in the listener's motion, taken out of what the graph plays, and
-            # learned as a layer timed by the voice
+            # brief head gestures of every kind: found in the listener's motion, taken out
+            # of what the graph plays, and learned as a layer timed by the voice (a trigger
+            # per kind)
             t0 = time.perf_counter()
-            nods = [find_nods(m) for m in motions]
-            self.gestures_, motions = GestureLibrary.from_motions(motions, nods, seed=s.seed)
-            self.trigger_ = NodTrigger(seed=s.seed).fit([t.features.values for t in takes],
-                                                        [n[:, 0] for n in nods], fps)
+            found = [find_gestures(m) for m in motions]
+            self.gestures_, motions = GestureLibrary.from_motions(motions, found, seed=s.seed)
+            self.trigger_ = GestureTriggers.fit([t.features.values for t in takes], found, fps,
+                                                seed=s.seed)
             timings["gestures_s"] = time.perf_counter() - t0
-            self.gestures_found_ = {n: int(len(k)) for n, k in zip(names, nods, strict=True)}
+            self.gestures_found_ = {n: int(sum(len(v) for v in g.values()))
+                                    for n, g in zip(names, found, strict=True)}
+            self.gesture_kinds_found_ = {k: int(sum(len(g[k]) for g in found))
+                                         for k in GESTURE_KINDS}
             total = sum(self.gestures_found_.values())
-            say(f"gestures: {total} nods found ("
-                + ", ".join(f"{n} {k}" for n, k in self.gestures_found_.items())
-                + (f"), trigger F1 on the training takes {self.trigger_.train_f1_:.2f}"
-                   if self.trigger_.fires_ else "), no trigger"))
+            trig = self.trigger_.triggers
+            say(f"gestures: {total} found ("
+                + ", ".join(f"{n} {k}" for n, k in self.gestures_found_.items()) + "); "
+                + (", ".join(f"{k} {c}" + (f" (trigger F1 on the training takes "
+                                           f"{trig[k].train_f1_:.2f})" if k in trig and
+                                          trig[k].fires_ else " (no trigger)")
+                             for k, c in self.gesture_kinds_found_.items() if c)
+                   or "no trigger"))
 
         t0 = time.perf_counter()
         say(f"graph: building from {len(motions)} takes, "
@@ -424,11 +433,25 @@ class ListenerModel:
         found = getattr(self, "gestures_found_", None)
         if lib is None and found is None:
             return None  # trained without the gesture layer
+        kinds_found = getattr(self, "gesture_kinds_found_", None)
+        clips = lib.counts() if lib is not None else {}
+        per_kind = {}
+        for k in GESTURE_KINDS:
+            t = trig.triggers.get(k) if trig is not None else None
+            n = (kinds_found or {}).get(k, clips.get(k, 0))
+            if not n and t is None:
+                continue
+            per_kind[k] = {"found": int(n), "clips": int(clips.get(k, 0)),
+                           "trigger_fires": bool(t is not None and t.fires_),
+                           "trigger_train_f1": (None if t is None or not np.isfinite(t.train_f1_)
+                                                else float(t.train_f1_))}
+        f1 = [v["trigger_train_f1"] for v in per_kind.values()
+              if v["trigger_fires"] and v["trigger_train_f1"] is not None]
         return {"found_per_take": dict(found) if found is not None else None,
                 "clips": int(lib.n_gestures) if lib is not None else 0,
                 "trigger_fires": bool(trig is not None and trig.fires_),
-                "trigger_train_f1": (None if trig is None or not np.isfinite(trig.train_f1_)
-                                     else float(trig.train_f1_))}
+                "trigger_train_f1": max(f1) if f1 else None,
+                "kinds": per_kind}
 
     def warnings(self) -> list[str]:
         """What a user must know about this model before trusting it, one sentence each:
@@ -437,8 +460,8 @@ class ListenerModel:
         out = []
         g = self._gesture_summary()
         if g is not None and (g["clips"] == 0 or not g["trigger_fires"]):
-            why = ("no nods found" if g["clips"] == 0 else
-                   "no voice cue times the nods found")
+            why = ("no nods found (nor any other head gesture)" if g["clips"] == 0 else
+                   "no voice cue times the head gestures found")
             out.append(f"{why}: the character will not nod")
         q = self.quantizer_
         chance = np.asarray(getattr(q, "chance_p95_", []), dtype=float)
@@ -580,13 +603,14 @@ class ListenerModel:
             "graph": gmeta,
             "timings": getattr(self, "timings_", {}),
             "gestures_found": getattr(self, "gestures_found_", None),
+            "gesture_kinds_found": getattr(self, "gesture_kinds_found_", None),
         }
         save_archive(path, MODEL_KIND, MODEL_VERSION, meta, arrays)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> ListenerModel:
         """Read a model file; refuses damaged, truncated, foreign or unknown-version files."""
-        meta, arrays, _ = load_archive(path, MODEL_KIND, (MODEL_VERSION,))
+        meta, arrays, _ = load_archive(path, MODEL_KIND, (1, MODEL_VERSION))
         # every field and array, its type, shape, range and cross-references, before use
         check_model_archive(path, meta, arrays, TrainSettings)
         require(arrays, path, ["value.V0_base", "value.V0", "value.V", "value.P",
@@ -619,7 +643,7 @@ class ListenerModel:
             gestures = trigger = None
             if any(k.startswith("gest.") for k in arrays):
                 gestures = GestureLibrary.from_arrays(_prefixed(arrays, "gest."))
-                trigger = NodTrigger.from_arrays(_prefixed(arrays, "trig."))
+                trigger = GestureTriggers.from_arrays(_prefixed(arrays, "trig."))
         except ModelFileError:
             raise
         except (KeyError, TypeError, ValueError, IndexError, KinesicsError) as exc:
@@ -642,6 +666,9 @@ class ListenerModel:
         found = meta.get("gestures_found")
         model.gestures_found_ = ({str(k): int(v) for k, v in found.items()}
                                  if isinstance(found, dict) else None)
+        kf = meta.get("gesture_kinds_found")
+        model.gesture_kinds_found_ = ({str(k): int(v) for k, v in kf.items()}
+                                      if isinstance(kf, dict) else None)
         model.train_index_ = arrays["value.train_index"]
         model.path_ = Path(path)
         return model

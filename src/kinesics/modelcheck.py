@@ -33,6 +33,7 @@ from kinesics.errors import ModelFileError
 from kinesics.fileio import ArchiveFields, settings_from_dict, type_problem
 from kinesics.graph.graph import check_graph_arrays
 from kinesics.learn.codes import MotionCodes
+from kinesics.learn.gestures import GESTURE_KINDS
 from kinesics.learn.quantize import MIQuantizer
 from kinesics.learn.value import LABELS
 
@@ -229,37 +230,63 @@ def check_model_archive(path: str | os.PathLike, meta: Any, arrays: dict[str, np
             norm = np.einsum("...k,...k->...", clips, clips)
             if not np.all(np.abs(norm - 1.0) <= 1e-6):
                 raise f.fail("clips", "unit quaternions", "other values")
-        f = ArchiveFields(path, _part(arrays, "trig."), "trig.")
-        left = f.array("tree_left", "int", (None,), lo=-1, what="tree children")
-        nt = left.shape[0]
-        if nt == 0:
-            raise f.fail("tree_left", "a tree of at least one node", "none")
-        right = f.array("tree_right", "int", (nt,), lo=-1, hi=nt - 1, what="tree children")
-        feat = f.array("tree_feature", "int", (nt,), lo=-2, hi=Dq - 1, what="tree features")
-        f.array("tree_threshold", "float", (nt,), what="tree thresholds")
-        f.array("tree_value", "float", (nt,), lo=0.0, hi=1.0, what="tree probabilities")
-        if f.has("tree_depth"):
-            f.array("tree_depth", "int", (), lo=0, hi=64, what="a tree depth")
-        inner = left >= 0
-        ids = np.arange(nt)
-        if np.any(inner != (right >= 0)) or np.any(left[inner] <= ids[inner]) \
-                or np.any(right[inner] <= ids[inner]) or np.any(left[inner] >= nt) \
-                or np.any(feat[inner] < 0):
-            raise f.fail("tree_left", "a decision tree (children after their parent, a "
-                         "feature at every split)", "other links")
-        never = f.has("never_fires") and bool(
-            f.array("never_fires", "bool", (), what="whether the trigger never fires"))
-        if never and f.has("threshold"):
-            raise f.fail("threshold", "no firing threshold for a trigger that never fires",
-                         "one")
-        if not never:
-            f.array("threshold", "float", (), lo=0.0, hi=1.0, what="a probability threshold")
-        f.array("refractory_frames", "int", (), lo=0, hi=10**7, what="frames")
-        tfps = f.array("fps", "float", (), lo=_FPS_RANGE[0], hi=_FPS_RANGE[1], what="a rate")
-        if abs(float(tfps) - fps) > 1e-9 * fps:
-            raise f.fail("fps", f"the model's frame rate ({fps:g})", repr(float(tfps)))
-        if f.has("train_f1"):
-            _finite_or_nan(f, "train_f1", ())
+        kind_codes = None
+        if f.has("kinds"):
+            kind_codes = f.array("kinds", "int", (n,), lo=0, hi=len(GESTURE_KINDS) - 1,
+                                 what="gesture kinds")
+        trig = _part(arrays, "trig.")
+        if any("." in k for k in trig):  # format 2: one trigger per kind, trig.KIND.NAME
+            by_kind: dict[str, dict[str, np.ndarray]] = {}
+            for key, v in trig.items():
+                kind, _, rest = key.partition(".")
+                if kind not in GESTURE_KINDS or not rest:
+                    raise ArchiveFields(path, trig, "trig.").fail(
+                        key, f"KIND.NAME with a kind in {', '.join(GESTURE_KINDS)}", "other")
+                by_kind.setdefault(kind, {})[rest] = v
+        else:  # format 1: the nod trigger alone
+            by_kind = {"nod": trig}
+        if kind_codes is not None:
+            lacking = sorted({GESTURE_KINDS[int(c)] for c in kind_codes} - set(by_kind))
+            if lacking:
+                raise f.fail("kinds", "a trigger for every kind of clip",
+                             f"clips of {', '.join(lacking)} without one")
+        for kind, part in by_kind.items():
+            prefix = "trig." if part is trig else f"trig.{kind}."
+            _check_trigger(ArchiveFields(path, part, prefix), Dq, fps)
+
+
+def _check_trigger(f: ArchiveFields, Dq: int, fps: float) -> None:
+    """One gesture trigger's arrays (:class:`kinesics.learn.gestures.NodTrigger`)."""
+    left = f.array("tree_left", "int", (None,), lo=-1, what="tree children")
+    nt = left.shape[0]
+    if nt == 0:
+        raise f.fail("tree_left", "a tree of at least one node", "none")
+    right = f.array("tree_right", "int", (nt,), lo=-1, hi=nt - 1, what="tree children")
+    feat = f.array("tree_feature", "int", (nt,), lo=-2, hi=Dq - 1, what="tree features")
+    f.array("tree_threshold", "float", (nt,), what="tree thresholds")
+    f.array("tree_value", "float", (nt,), lo=0.0, hi=1.0, what="tree probabilities")
+    if f.has("tree_depth"):
+        f.array("tree_depth", "int", (), lo=0, hi=64, what="a tree depth")
+    inner = left >= 0
+    ids = np.arange(nt)
+    if np.any(inner != (right >= 0)) or np.any(left[inner] <= ids[inner]) \
+            or np.any(right[inner] <= ids[inner]) or np.any(left[inner] >= nt) \
+            or np.any(feat[inner] < 0):
+        raise f.fail("tree_left", "a decision tree (children after their parent, a "
+                     "feature at every split)", "other links")
+    never = f.has("never_fires") and bool(
+        f.array("never_fires", "bool", (), what="whether the trigger never fires"))
+    if never and f.has("threshold"):
+        raise f.fail("threshold", "no firing threshold for a trigger that never fires",
+                     "one")
+    if not never:
+        f.array("threshold", "float", (), lo=0.0, hi=1.0, what="a probability threshold")
+    f.array("refractory_frames", "int", (), lo=0, hi=10**7, what="frames")
+    tfps = f.array("fps", "float", (), lo=_FPS_RANGE[0], hi=_FPS_RANGE[1], what="a rate")
+    if abs(float(tfps) - fps) > 1e-9 * fps:
+        raise f.fail("fps", f"the model's frame rate ({fps:g})", repr(float(tfps)))
+    if f.has("train_f1"):
+        _finite_or_nan(f, "train_f1", ())
 
 
 def _part(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:

@@ -7,14 +7,17 @@ import pytest
 
 from kinesics.errors import KinesicsError, NotFittedError
 from kinesics.learn.gestures import (
+    GESTURE_KINDS,
     GestureLibrary,
+    GestureTriggers,
     NodTrigger,
+    find_gestures,
     find_nods,
     nod_onsets_f1,
     tree_predict,
 )
-from kinesics.motion import quat
-from kinesics.motion.body import find_body_map
+from kinesics.motion import Motion, quat
+from kinesics.motion.body import find_body_map, head_pitch, tophat
 from kinesics.synth.figure import BehaviourSchedule, realise
 
 FPS = 30.0
@@ -135,3 +138,64 @@ def test_onset_f1_by_hand():
     assert nod_onsets_f1([1.0, 3.0], [1.2, 3.6]) == pytest.approx(0.5)  # 3.6 is 0.6 away
     assert nod_onsets_f1([], []) == 1.0 and nod_onsets_f1([1.0], []) == 0.0
     assert nod_onsets_f1([1.0, 1.1], [1.05]) == pytest.approx(2 / 3)  # one-to-one
+
+
+def _gesturing(seconds: float, onsets, gesture: str, seed: int = 0):
+    T = int(seconds * FPS)
+    sched = BehaviourSchedule(FPS, np.zeros(T, dtype=np.int8), np.asarray(onsets, dtype=float),
+                              np.zeros(T, dtype=bool))
+    return realise(sched, seed=seed, gesture=gesture)
+
+
+@pytest.mark.parametrize("gesture", ["nod", "lift", "shake", "tilt"])
+def test_find_gestures_names_each_kind_without_assuming_a_direction(gesture):
+    """A listener making only one kind of gesture: every one is found, as that kind (named by
+    the rig's forward kinematics), and no gesture of another kind."""
+    truth = [2.0, 5.5, 9.0, 12.4, 16.0]
+    found = find_gestures(_gesturing(19.0, truth, gesture, seed=3))
+    assert set(found) == set(GESTURE_KINDS)
+    np.testing.assert_allclose(found[gesture][:, 0] / FPS, truth, atol=0.3)
+    assert sum(len(v) for k, v in found.items() if k != gesture) == 0
+
+
+def test_find_nods_finds_a_nod_every_second_and_nothing_in_a_still_listener():
+    """The idle level is measured between gestures: a listener nodding every second (most
+    frames inside a nod) still has its nods found; a still listener has none."""
+    truth = np.arange(1.0, 19.0, 1.0)
+    T = int(20.0 * FPS)
+    m = realise(BehaviourSchedule(FPS, np.zeros(T, dtype=np.int8), truth,
+                                  np.zeros(T, dtype=bool)), seed=1, double_nod_share=0.0)
+    sig = tophat(head_pitch(m), FPS)
+    assert 4.0 * np.percentile(sig, 75) > sig.max()  # a take-wide idle level hides them all
+    found = find_nods(m)
+    assert len(found) >= 0.9 * len(truth)
+    np.testing.assert_allclose(found[:, 0] / FPS, truth[:len(found)], atol=0.2)
+    still = _nodding(20.0, [])
+    still = Motion(still.skeleton, still.translations,
+                   np.broadcast_to(still.rotations[:1], still.rotations.shape), still.fps)
+    assert len(find_nods(still)) == 0
+    assert sum(len(v) for v in find_gestures(still).values()) == 0
+
+
+def test_gesture_triggers_one_per_kind_and_legacy_arrays(rng):
+    """A trigger per kind present, each on its own cue; the arrays round-trip, and arrays of a
+    format-1 model (one nod trigger, no kind prefix) read as the nod trigger."""
+    T = 3000
+    x = rng.normal(size=(T, 2))
+    nod_on = np.flatnonzero(x[:, 0] > 2.2)
+    lift_on = np.flatnonzero(x[:, 1] > 2.2)
+    g = {"nod": np.stack([nod_on, nod_on + 2, nod_on + 5], 1),
+         "lift": np.stack([lift_on, lift_on + 2, lift_on + 5], 1)}
+    trig = GestureTriggers.fit([x], [g], FPS)
+    assert trig.kinds == ("nod", "lift") and trig.fires_
+    f0 = trig.triggers["nod"].tree_["feature"][0]
+    f1 = trig.triggers["lift"].tree_["feature"][0]
+    assert (f0, f1) == (0, 1)  # each kind's tree splits first on its own cue
+    again = GestureTriggers.from_arrays(trig.to_arrays())
+    assert again.kinds == trig.kinds
+    np.testing.assert_array_equal(again.triggers["lift"].fire(x)[0],
+                                  trig.triggers["lift"].fire(x)[0])
+    legacy = GestureTriggers.from_arrays(trig.triggers["nod"].to_arrays())
+    assert legacy.kinds == ("nod",)
+    with pytest.raises(KinesicsError, match="kind"):
+        GestureTriggers.from_arrays({"wave.threshold": np.array(0.5)})

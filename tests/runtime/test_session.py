@@ -13,6 +13,7 @@ import soundfile as sf
 from kinesics.audio import extract_features
 from kinesics.errors import KinesicsError
 from kinesics.graph.graph import TRANSITION
+from kinesics.learn.gestures import GESTURE_KINDS
 from kinesics.model import generate, generate_file, load_runtime
 from kinesics.motion import Motion
 from kinesics.motion.bvh import read_bvh
@@ -392,9 +393,15 @@ def test_nods_are_layered_on_the_neck_and_head_only(runtime, speech):
     np.testing.assert_array_equal(a.rotations[~on], b.rotations[~on])
     assert not np.allclose(a.rotations[on][:, joints], b.rotations[on][:, joints])
     starts = np.flatnonzero(on & np.r_[True, a.gesture[1:] != a.gesture[:-1]])
-    fires = runtime.trigger.probability(a.features) >= runtime.trigger.threshold_
-    assert np.all(fires[starts])
-    assert np.all(np.diff(starts) >= runtime.trigger.refractory_frames_)
+    # each gesture starts where the trigger of its own kind fires, after that kind's
+    # refractory time
+    kinds = runtime.gestures.kinds[a.gesture[starts]]
+    for code in np.unique(kinds):
+        trig = runtime.trigger.triggers[GESTURE_KINDS[code]]
+        mine = starts[kinds == code]
+        fires = trig.probability(a.features) >= trig.threshold_
+        assert np.all(fires[mine])
+        assert np.all(np.diff(mine) >= trig.refractory_frames_)
     # smooth: a layered nod turns the head no faster than the recorded motion ever does
     src = max(np.degrees(rotation_steps(runtime.graph.frames)[:, joints]).max(), 1e-9)
     assert np.degrees(rotation_steps(Motion(runtime.skeleton, a.translations, a.rotations,

@@ -175,7 +175,12 @@ def format_summary(s: dict) -> str:
         trig = (f"trigger F1 {g['trigger_train_f1']:.2f} on the training takes"
                 if g["trigger_fires"] and g.get("trigger_train_f1") is not None
                 else "trigger fires" if g["trigger_fires"] else "no trigger (never nods)")
-        lines.append(f"nods         {found}{g['clips']} clips, {trig}")
+        lines.append(f"gestures     {found}{g['clips']} clips, {trig}")
+        for kind, k in (g.get("kinds") or {}).items():
+            kt = (f"trigger F1 {k['trigger_train_f1']:.2f} on the training takes"
+                  if k["trigger_fires"] and k.get("trigger_train_f1") is not None
+                  else "trigger fires" if k["trigger_fires"] else "no trigger (never played)")
+            lines.append(f"  {kind:<10} {k['found']} found, {k['clips']} clips, {kt}")
     lines.append(f"value        {s['sweeps']} sweeps, sigma {s['sigma']:.4g}; feedback "
                  f"{s.get('feedback_active', 0)} active of {s.get('feedback', 0)}")
     secs = s.get("seconds", {})

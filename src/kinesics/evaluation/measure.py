@@ -78,15 +78,26 @@ def nod_signal(motion: Motion, joint_map: JointMap = None, window_s: float = 1.0
 
 def detect_nods(motion: Motion, joint_map: JointMap = None, *,
                 min_peak_rad: float = 6.0 * _DEG, min_separation_s: float = 0.8,
-                window_s: float = 1.0) -> np.ndarray:
-    """Nod onset times ``(K,)`` in seconds.
+                window_s: float = 1.0, kind: str = "nod") -> np.ndarray:
+    """Nod (or other head gesture) onset times ``(K,)`` in seconds.
 
     A nod is a peak of :func:`nod_signal` of at least ``min_peak_rad``; peaks closer than
     ``min_separation_s`` count as one (the higher; a double nod is one nod). Its onset is the
     last frame before the peak where the signal is at most 10% of the peak, searched back at
-    most 0.6 s.
+    most 0.6 s. Another ``kind`` (``"lift"``, ``"shake"``, ``"tilt"``) reads the same way
+    from that kind's excursion signal (:func:`kinesics.learn.gestures.gesture_signals`).
     """
-    sig = nod_signal(motion, joint_map, window_s)
+    if kind == "nod":
+        sig = nod_signal(motion, joint_map, window_s)
+    else:
+        from kinesics.learn.gestures import GESTURE_KINDS, gesture_signals
+
+        if kind not in GESTURE_KINDS:
+            raise KinesicsError(f"unknown gesture kind {kind!r}; known: "
+                                f"{', '.join(GESTURE_KINDS)}")
+        if joint_map is not None:
+            raise KinesicsError("joint_map is supported for nods only")
+        sig = gesture_signals(motion, window_s)[:, GESTURE_KINDS.index(kind)]
     fps = motion.fps
     dist = max(1, int(round(min_separation_s * fps)))
     peaks, _ = find_peaks(sig, height=min_peak_rad, distance=dist)

@@ -162,7 +162,8 @@ def _motion_figures(motion, combos, codes, real_codes, n_codes, answer, th, fps,
         f["_posture"] = (states, np.asarray(sched.posture))
         ch = M.state_chance(states, sched.posture, fps)
         f["posture_chance"], f["posture_constant"] = ch["independent"], ch["constant"]
-        nods = detect_nods(motion)
+        kind = ((meta.get("rule") or {}).get("nods") or {}).get("kind", "nod")
+        nods = detect_nods(motion, kind=kind)
         f["_nods"] = (nods, np.asarray(sched.nods, dtype=float))
         f["nod_f1_chance"] = _random_timing_f1(len(nods), np.asarray(sched.nods, dtype=float),
                                                motion.duration_s, seed)

@@ -31,51 +31,161 @@ from scipy.signal import find_peaks
 
 from kinesics.errors import KinesicsError, NotFittedError
 from kinesics.motion import quat
-from kinesics.motion.body import find_body_map, head_pitch, tophat
+from kinesics.motion.body import find_body_map, head_angles, head_pitch, tophat
 from kinesics.motion.motion import Motion
 
-__all__ = ["GestureLibrary", "NodTrigger", "find_nods", "nod_onsets_f1", "tree_predict"]
+__all__ = ["GESTURE_KINDS", "GestureLibrary", "GestureTriggers", "NodTrigger", "find_gestures",
+           "find_nods", "gesture_signals", "nod_onsets_f1", "tree_predict"]
 
 _DEG = np.pi / 180.0
 
 
-def find_nods(motion: Motion, *, min_peak_rad: float = 4.0 * _DEG, noise_factor: float = 4.0,
-              min_separation_s: float = 0.8, window_s: float = 1.0,
-              max_length_s: float = 1.2) -> np.ndarray:
-    """Nods in a motion: ``(K, 3)`` int frames ``(onset, peak, end)``.
+#: The kinds of brief head gesture, in the order their codes are stored: a down-nod (the face
+#: dips), a chin lift (the face tips up), a shake (the head turns and back), a tilt (the head
+#: tips towards a shoulder). Which way is which comes from the rig's forward kinematics
+#: (:func:`kinesics.motion.body.head_angles`), never from an assumed joint axis.
+GESTURE_KINDS = ("nod", "lift", "shake", "tilt")
 
-    A nod is a peak of the top-hat of the head pitch (relative to the upper torso, positive
-    looking down) of at least ``max(min_peak_rad, noise_factor * p75)``, where ``p75`` is the
-    75th percentile of that signal over the take (its own idle head movement; a listener who
-    nods often still spends most frames between nods); peaks closer
-    than ``min_separation_s`` count as one (the higher). The onset is the last frame before the
-    peak where the signal is at most 10% of the peak (searched at most ``max_length_s / 2``
-    back); the end the first such frame after the last rise above 30% of the peak within
-    ``max_length_s`` of the onset (so a double nod is one gesture).
-    """
-    sig = tophat(head_pitch(motion), motion.fps, window_s)
+
+def _noise_level(sig: np.ndarray, fps: float, min_peak: float, min_separation_s: float,
+                 max_length_s: float) -> float:
+    """The 75th percentile of an excursion signal over the frames outside its candidate
+    gestures (every peak of at least ``min_peak`` with ``max_length_s / 4`` either side).
+
+    A listener who gestures every second spends most frames inside gestures; the take-wide
+    percentile is then a gesture's height and nothing passes it. The frames between the
+    candidates are the listener's own idle head movement. When the candidates cover nearly
+    the whole take (under 20 % left) the take's 25th percentile stands in."""
+    peaks, _ = find_peaks(sig, height=min_peak,
+                          distance=max(1, int(round(min_separation_s * fps))))
+    if not len(peaks):
+        return float(np.percentile(sig, 75))
+    half = max(1, int(round(0.25 * max_length_s * fps)))
+    mark = np.zeros(len(sig) + 1, dtype=np.int64)
+    np.add.at(mark, np.maximum(peaks - half, 0), 1)
+    np.add.at(mark, np.minimum(peaks + half + 1, len(sig)), -1)
+    free = np.cumsum(mark[:-1]) == 0
+    if free.mean() < 0.2:
+        return float(np.percentile(sig, 25))
+    return float(np.percentile(sig[free], 75))
+
+
+def _excursions(sig: np.ndarray, fps: float, *, min_peak_rad: float, noise_factor: float,
+                min_separation_s: float, max_length_s: float) -> np.ndarray:
+    """Brief excursions ``(K, 3)`` int frames ``(onset, peak, end)`` of a signal >= 0 (a
+    top-hat): peaks of at least ``max(min_peak_rad, noise_factor * noise)``
+    (:func:`_noise_level`), at least ``min_separation_s`` apart (the higher kept). The
+    onset is the last frame before the peak where the signal is at most 10 % of the peak
+    (searched at most ``max_length_s / 2`` back); the end the first such frame after the last
+    rise above 30 % of the peak within ``max_length_s`` of the onset (a double nod, or a
+    shake's swing back, is one gesture), and never past the lowest point before the next
+    peak (a listener who nods every second makes one gesture a second)."""
     if sig.size < 3:
         return np.zeros((0, 3), dtype=np.int64)
-    fps = motion.fps
-    height = max(float(min_peak_rad), float(noise_factor) * float(np.percentile(sig, 75)))
+    noise = _noise_level(sig, fps, float(min_peak_rad), min_separation_s, max_length_s)
+    height = max(float(min_peak_rad), float(noise_factor) * noise)
     peaks, _ = find_peaks(sig, height=height,
                           distance=max(1, int(round(min_separation_s * fps))))
     half = max(2, int(round(0.5 * max_length_s * fps)))
-    out = []
-    for p in peaks:  # one short search each side per nod
+    out: list[tuple[int, int, int]] = []
+    for i, p in enumerate(peaks):  # one short search each side per gesture
         lo = max(0, p - half)
         below = np.flatnonzero(sig[lo:p + 1] <= 0.1 * sig[p])
         a = lo + (int(below[-1]) if len(below) else int(np.argmin(sig[lo:p + 1])))
-        # a double nod is one gesture: its end is after the last rise above 30 % of the peak
-        # within the gesture's length from the onset
         hi = min(len(sig), a + int(round(max_length_s * fps)) + 1)
+        if i + 1 < len(peaks):  # never into the next one: end by the dip before it
+            hi = min(hi, p + int(np.argmin(sig[p:peaks[i + 1]])) + 1)
         high = np.flatnonzero(sig[p:hi] > 0.3 * sig[p])
         last = p + (int(high[-1]) if len(high) else 0)
         after = np.flatnonzero(sig[last:hi] <= 0.1 * sig[p])
         b = last + (int(after[0]) if len(after) else int(np.argmin(sig[last:hi])))
         if b - a >= 3 and (not out or a > out[-1][2]):
-            out.append((a, p, b))
+            out.append((a, int(p), b))
     return np.array(out, dtype=np.int64).reshape(-1, 3)
+
+
+def gesture_signals(motion: Motion, window_s: float = 1.0) -> np.ndarray:
+    """Excursion signals of the four gesture kinds (:data:`GESTURE_KINDS`), radians >= 0,
+    shape ``(F, 4)``: white top-hats (:func:`kinesics.motion.body.tophat`) over ``window_s``
+    of the head's pitch (down-nod), of minus the pitch (chin lift), of the yaw both ways (the
+    larger sign's top-hat, closed over 0.5 s so that the swing through the middle stays one
+    gesture, capped by the geometric mean of both signs' largest over 0.5 s: a shake swings
+    to both sides, a glance to one) and of the roll either way (the larger sign: a tilt may
+    go to either shoulder), all relative to the upper torso
+    (:func:`kinesics.motion.body.head_angles`).
+    A slow change (a posture, a glance held for seconds) leaves nothing."""
+    from scipy.ndimage import grey_closing, maximum_filter1d
+
+    ang = head_angles(motion)
+    fps = motion.fps
+    out = np.empty((len(ang), len(GESTURE_KINDS)))
+    out[:, 0] = tophat(ang[:, 0], fps, window_s)
+    out[:, 1] = tophat(-ang[:, 0], fps, window_s)
+    # a shake swings both ways within about half a second (a glance goes one way and back)
+    w = max(3, int(round(0.5 * fps)) | 1)
+    left, right = (tophat(sgn * ang[:, 1], fps, window_s) for sgn in (1.0, -1.0))
+    both = np.sqrt(maximum_filter1d(left, w, mode="nearest")
+                   * maximum_filter1d(right, w, mode="nearest"))
+    swing = grey_closing(np.maximum(left, right), size=w, mode="nearest")  # one gesture
+    out[:, 2] = np.minimum(swing, both)
+    out[:, 3] = np.maximum(tophat(ang[:, 2], fps, window_s), tophat(-ang[:, 2], fps, window_s))
+    return out
+
+
+def find_gestures(motion: Motion, *, min_peak_rad: float = 4.0 * _DEG, noise_factor: float = 4.0,
+                  min_separation_s: float = 0.8, window_s: float = 1.0,
+                  max_length_s: float = 1.2) -> dict[str, np.ndarray]:
+    """Every brief head gesture in a motion, by kind: ``{kind: (K, 3) int frames (onset,
+    peak, end)}`` for each of :data:`GESTURE_KINDS` (empty arrays for kinds not found).
+
+    No direction is assumed: each kind's excursion signal (:func:`gesture_signals`) is
+    searched alike (:func:`_excursions`, its threshold relative to that signal's own idle
+    level), and where excursions of several kinds overlap in time (a nod also rolls the head
+    a little) they are one gesture, of the kind whose peak stands highest above its own
+    threshold.
+    """
+    sig = gesture_signals(motion, window_s)
+    fps = motion.fps
+    events = []  # (onset, peak, end, kind, score)
+    for k in range(sig.shape[1]):
+        s = sig[:, k]
+        if s.size < 3:
+            continue
+        noise = _noise_level(s, fps, float(min_peak_rad), min_separation_s, max_length_s)
+        height = max(float(min_peak_rad), float(noise_factor) * noise)
+        for a, p, b in _excursions(s, fps, min_peak_rad=min_peak_rad,
+                                   noise_factor=noise_factor,
+                                   min_separation_s=min_separation_s,
+                                   max_length_s=max_length_s):
+            events.append((int(a), int(p), int(b), k, float(s[p]) / height))
+    events.sort(key=lambda e: -e[4])  # strongest first; an overlapping weaker one is dropped
+    kept: list[tuple[int, int, int, int, float]] = []
+    for e in events:
+        if all(e[2] < o[0] or e[0] > o[2] for o in kept):
+            kept.append(e)
+    out = {}
+    for k, name in enumerate(GESTURE_KINDS):
+        rows = sorted((a, p, b) for a, p, b, kk, _ in kept if kk == k)
+        out[name] = np.array(rows, dtype=np.int64).reshape(-1, 3)
+    return out
+
+
+def find_nods(motion: Motion, *, min_peak_rad: float = 4.0 * _DEG, noise_factor: float = 4.0,
+              min_separation_s: float = 0.8, window_s: float = 1.0,
+              max_length_s: float = 1.2) -> np.ndarray:
+    """Down-nods in a motion: ``(K, 3)`` int frames ``(onset, peak, end)``.
+
+    A nod is a peak of the top-hat of the head pitch (relative to the upper torso, positive
+    looking down) of at least ``max(min_peak_rad, noise_factor * noise)``, where ``noise`` is
+    the 75th percentile of that signal over the frames between candidate nods
+    (:func:`_noise_level`: the listener's own idle head movement, also when it nods every
+    second); peaks closer than ``min_separation_s`` count as one (the higher); onset and end
+    as in :func:`_excursions` (a double nod is one gesture). Other kinds of gesture:
+    :func:`find_gestures`.
+    """
+    sig = tophat(head_pitch(motion), motion.fps, window_s)
+    return _excursions(sig, motion.fps, min_peak_rad=min_peak_rad, noise_factor=noise_factor,
+                       min_separation_s=min_separation_s, max_length_s=max_length_s)
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,87 +200,126 @@ class GestureLibrary:
         Delta rotations (identity-padded after each clip's length).
     lengths : ndarray of int, shape (n,)
         Frames of each clip.
+    kinds : ndarray of int, shape (n,), optional
+        Each clip's kind, an index into :data:`GESTURE_KINDS` (default: every clip a nod).
     """
 
     joints: np.ndarray
     clips: np.ndarray
     lengths: np.ndarray
+    kinds: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         j = np.asarray(self.joints, dtype=np.int64).reshape(-1)
         c = np.asarray(self.clips, dtype=float)
         n = np.asarray(self.lengths, dtype=np.int64).reshape(-1)
+        k = (np.zeros(n.size, dtype=np.int64) if self.kinds is None
+             else np.asarray(self.kinds, dtype=np.int64).reshape(-1))
         if c.ndim != 4 or c.shape[2] != j.size or c.shape[3] != 4 or c.shape[0] != n.size:
             raise KinesicsError(f"gesture clips must have shape (n, L, {j.size}, 4) for "
                                 f"{n.size} lengths, got {c.shape}")
         if n.size and (n.min() < 1 or n.max() > c.shape[1]):
             raise KinesicsError("gesture clip lengths outside 1..clip frames")
+        if k.size != n.size or (k.size and (k.min() < 0 or k.max() >= len(GESTURE_KINDS))):
+            raise KinesicsError(f"gesture kinds must be {n.size} codes in "
+                                f"0..{len(GESTURE_KINDS) - 1} ({', '.join(GESTURE_KINDS)})")
         if not np.all(np.isfinite(c)):
             raise KinesicsError("gesture clips hold NaN or infinity")
-        for name, a in (("joints", j), ("clips", c), ("lengths", n)):
-            a = a.view()
-            a.flags.writeable = False
-            object.__setattr__(self, name, a)
+        for name, arr in (("joints", j), ("clips", c), ("lengths", n), ("kinds", k)):
+            arr = arr.view()
+            arr.flags.writeable = False
+            object.__setattr__(self, name, arr)
 
     @property
     def n_gestures(self) -> int:
         return int(self.lengths.size)
 
+    def of_kind(self, kind: str) -> np.ndarray:
+        """Indices of the clips of one kind (a name in :data:`GESTURE_KINDS`)."""
+        return np.flatnonzero(self.kinds == GESTURE_KINDS.index(kind))
+
+    def counts(self) -> dict[str, int]:
+        """Clips per kind, for the kinds present."""
+        return {name: int(np.sum(self.kinds == i)) for i, name in enumerate(GESTURE_KINDS)
+                if np.any(self.kinds == i)}
+
     @classmethod
-    def from_motions(cls, motions: Sequence[Motion], nods: Sequence[np.ndarray],
+    def from_motions(cls, motions: Sequence[Motion],
+                     gestures: Sequence[np.ndarray | dict[str, np.ndarray]],
                      max_clips: int = 48, seed: int = 0
                      ) -> tuple[GestureLibrary, list[Motion]]:
-        """Cut every nod ``(onset, peak, end)`` of each motion into an additive clip on the
-        neck and head joints (:func:`find_body_map`); keep at most ``max_clips`` (a seeded
-        random subset).
+        """Cut every gesture ``(onset, peak, end)`` of each motion into an additive clip on the
+        neck and head joints (:func:`find_body_map`); keep at most ``max_clips`` of each kind
+        (a seeded random subset).
+
+        Parameters
+        ----------
+        motions : sequence of Motion
+        gestures : sequence
+            Per motion, either a ``(K, 3)`` array of nods or a dict ``kind -> (K, 3)`` as
+            :func:`find_gestures` gives it.
 
         Returns
         -------
         library : GestureLibrary
         cleaned : list of Motion
-            The motions with their nods taken out (``q ref^-1 ... `` : each nod frame's neck and
-            head rotations replaced by the slerp from onset to end), for the motion graph: the
-            graph then carries posture and idle motion, and nods come from the layer alone.
+            The motions with their gestures taken out (each gesture frame's neck and head
+            rotations replaced by the slerp from onset to end), for the motion graph: the
+            graph then carries posture and idle motion, and gestures come from the layer alone.
         """
         if not motions:
             raise KinesicsError("no motion to cut gestures from")
         bm = find_body_map(motions[0].skeleton)
         joints = np.array(tuple(bm.neck) + (bm.head,), dtype=np.int64)
-        cuts, cleaned = [], []
-        for m, nd in zip(motions, nods, strict=True):
+        cuts: dict[int, list[np.ndarray]] = {}
+        cleaned = []
+        for m, g in zip(motions, gestures, strict=True):
+            by_kind = g if isinstance(g, dict) else {"nod": g}
             r = np.array(m.rotations)
-            for a, _, b in np.asarray(nd, dtype=np.int64).reshape(-1, 3):
-                seg = r[a:b + 1][:, joints]  # (L, G, 4)
-                s = np.linspace(0.0, 1.0, seg.shape[0])[:, None]
-                ref = quat.slerp(np.broadcast_to(seg[0], seg.shape),
-                                 np.broadcast_to(seg[-1], seg.shape), s)
-                cuts.append(quat.normalize(quat.mul(quat.conj(ref), seg)))
-                r[a:b + 1, joints] = ref
+            for name, rows in by_kind.items():
+                if name not in GESTURE_KINDS:
+                    raise KinesicsError(f"unknown gesture kind {name!r}; known: "
+                                        f"{', '.join(GESTURE_KINDS)}")
+                kind = GESTURE_KINDS.index(name)
+                for a, _, b in np.asarray(rows, dtype=np.int64).reshape(-1, 3):
+                    seg = r[a:b + 1][:, joints]  # (L, G, 4)
+                    s = np.linspace(0.0, 1.0, seg.shape[0])[:, None]
+                    ref = quat.slerp(np.broadcast_to(seg[0], seg.shape),
+                                     np.broadcast_to(seg[-1], seg.shape), s)
+                    cuts.setdefault(kind, []).append(
+                        quat.normalize(quat.mul(quat.conj(ref), seg)))
+                    r[a:b + 1, joints] = ref
             cleaned.append(Motion(m.skeleton, m.translations, r, m.fps))
         if not cuts:
-            return (cls(joints, np.zeros((0, 1, joints.size, 4)), np.zeros(0, dtype=np.int64)),
-                    cleaned)
-        if len(cuts) > max_clips:
-            rng = np.random.default_rng(seed)
-            keep = np.sort(rng.choice(len(cuts), max_clips, replace=False))
-            cuts = [cuts[i] for i in keep]
-        L = max(c.shape[0] for c in cuts)
-        clips = np.zeros((len(cuts), L, joints.size, 4))
+            return (cls(joints, np.zeros((0, 1, joints.size, 4)), np.zeros(0, dtype=np.int64),
+                        np.zeros(0, dtype=np.int64)), cleaned)
+        rng = np.random.default_rng(seed)
+        flat, kinds = [], []
+        for kind in sorted(cuts):
+            c = cuts[kind]
+            if len(c) > max_clips:
+                keep = np.sort(rng.choice(len(c), max_clips, replace=False))
+                c = [c[i] for i in keep]
+            flat += c
+            kinds += [kind] * len(c)
+        L = max(c.shape[0] for c in flat)
+        clips = np.zeros((len(flat), L, joints.size, 4))
         clips[..., 0] = 1.0
-        for i, c in enumerate(cuts):
+        for i, c in enumerate(flat):
             clips[i, :c.shape[0]] = c
-        return cls(joints, clips, np.array([c.shape[0] for c in cuts], dtype=np.int64)), cleaned
+        return (cls(joints, clips, np.array([c.shape[0] for c in flat], dtype=np.int64),
+                    np.array(kinds, dtype=np.int64)), cleaned)
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         return {"joints": np.asarray(self.joints), "clips": np.asarray(self.clips),
-                "lengths": np.asarray(self.lengths)}
+                "lengths": np.asarray(self.lengths), "kinds": np.asarray(self.kinds)}
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> GestureLibrary:
         missing = [k for k in ("joints", "clips", "lengths") if k not in arrays]
         if missing:
             raise KinesicsError(f"gesture arrays are missing {', '.join(missing)}")
-        return cls(arrays["joints"], arrays["clips"], arrays["lengths"])
+        return cls(arrays["joints"], arrays["clips"], arrays["lengths"], arrays.get("kinds"))
 
 
 def tree_predict(tree: dict[str, np.ndarray], x: np.ndarray) -> np.ndarray:
@@ -395,3 +544,71 @@ class NodTrigger:
         self.fps_ = float(arrays["fps"])
         self.train_f1_ = float(arrays.get("train_f1", np.nan))
         return self
+
+
+class GestureTriggers:
+    """One :class:`NodTrigger` per kind of gesture the listener makes (its own voice cue
+    each: a listener may nod at a pause after a pitch fall and shake its head at loud speech).
+
+    Parameters
+    ----------
+    triggers : dict
+        Kind name (:data:`GESTURE_KINDS`) -> fitted trigger.
+    """
+
+    def __init__(self, triggers: dict[str, NodTrigger]):
+        unknown = [k for k in triggers if k not in GESTURE_KINDS]
+        if unknown:
+            raise KinesicsError(f"unknown gesture kind(s) {unknown}; known: "
+                                f"{', '.join(GESTURE_KINDS)}")
+        self.triggers = {k: triggers[k] for k in GESTURE_KINDS if k in triggers}
+
+    @classmethod
+    def fit(cls, features: Sequence[np.ndarray], gestures: Sequence[dict[str, np.ndarray]],
+            fps: float, seed: int = 0) -> GestureTriggers:
+        """A trigger for every kind present in ``gestures`` (per take: kind -> ``(K, 3)``
+        frames as :func:`find_gestures` gives them), each learned from that kind's onsets;
+        with no gesture at all, one nod trigger that never fires."""
+        kinds = [k for k in GESTURE_KINDS if any(len(g.get(k, ())) for g in gestures)]
+        kinds = kinds or ["nod"]  # none found: a nod trigger that never fires says so
+        return cls({k: NodTrigger(seed=seed).fit(
+            features, [np.asarray(g.get(k, np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)[:, 0]
+                       for g in gestures], fps) for k in kinds})
+
+    @property
+    def kinds(self) -> tuple[str, ...]:
+        return tuple(self.triggers)
+
+    @property
+    def fires_(self) -> bool:
+        """Whether any kind's trigger can fire."""
+        return any(t.fires_ for t in self.triggers.values())
+
+    def firing(self) -> dict[str, NodTrigger]:
+        """The triggers that can fire, by kind."""
+        return {k: t for k, t in self.triggers.items() if t.fires_}
+
+    @property
+    def refractory_frames_(self) -> int:
+        """The least refractory time over the kinds that fire (frames)."""
+        f = self.firing()
+        return min((t.refractory_frames_ for t in f.values()), default=0)
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {f"{kind}.{k}": v for kind, t in self.triggers.items()
+                for k, v in t.to_arrays().items()}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> GestureTriggers:
+        """Inverse of :meth:`to_arrays`; arrays without a kind prefix (model format 1, nods
+        only) are one nod trigger."""
+        if arrays and not any("." in k for k in arrays):
+            return cls({"nod": NodTrigger.from_arrays(arrays)})
+        parts: dict[str, dict[str, np.ndarray]] = {}
+        for key, v in arrays.items():
+            kind, _, rest = key.partition(".")
+            if kind not in GESTURE_KINDS or not rest:
+                raise KinesicsError(f"gesture trigger array {key!r}: expected KIND.NAME with a "
+                                    f"kind in {', '.join(GESTURE_KINDS)}")
+            parts.setdefault(kind, {})[rest] = v
+        return cls({k: NodTrigger.from_arrays(a) for k, a in parts.items()})

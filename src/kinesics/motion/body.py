@@ -300,14 +300,50 @@ def find_body_map(skeleton: Skeleton,
                    bone_dir=bone)
 
 
+def head_angles(motion, joint_map: Mapping[str, str | Sequence[str]] | None = None
+                ) -> np.ndarray:
+    """Head direction relative to the upper torso per frame, radians, shape ``(F, 3)``.
+
+    Columns, all from the rig's own forward kinematics (the head's rest forward and up
+    directions, rotated by its global rotation, measured in the frame of the upper torso's
+    rotated rest forward, up and left):
+
+    - ``pitch``: positive when the face turns down (a down-nod), negative for a chin lift;
+    - ``yaw``: positive when the face turns to the body's left (a shake swings both ways);
+    - ``roll``: positive when the head tips towards the body's left shoulder (a tilt).
+
+    Parameters
+    ----------
+    motion : Motion
+    joint_map : mapping, optional
+        Role overrides for :func:`find_body_map`.
+    """
+    from kinesics.motion import quat
+
+    bm = find_body_map(motion.skeleton, joint_map)
+    _, rot = motion.forward_kinematics()
+    head = rot[:, bm.head]
+    v = quat.rotate(head, bm.forward)
+    w = quat.rotate(head, bm.up)
+    top = rot[:, bm.torso[-1]]
+    f = quat.rotate(top, bm.forward)
+    u = quat.rotate(top, bm.up)
+    left = quat.rotate(top, bm.left)
+    vf, vu, vl = (np.sum(v * a, axis=1) for a in (f, u, left))
+    pitch = np.arctan2(-vu, vf)
+    yaw = np.arctan2(vl, vf)
+    roll = np.arctan2(np.sum(w * left, axis=1), np.sum(w * u, axis=1))
+    return np.stack([pitch, yaw, roll], axis=1)
+
+
 def head_pitch(motion, joint_map: Mapping[str, str | Sequence[str]] | None = None,
                relative: bool = True) -> np.ndarray:
     """Head pitch per frame, radians, positive when looking down.
 
     The head's rest forward direction, rotated by the head's global rotation, measured in the
     sagittal frame of the upper torso (its rotated rest forward and up) when ``relative`` (the
-    default: a nod is the head moving on the body, and a whole-torso lean is not a nod), else
-    against the world horizontal.
+    default: a nod is the head moving on the body, and a whole-torso lean is not a nod; the
+    first column of :func:`head_angles`), else against the world horizontal.
 
     Parameters
     ----------
@@ -321,15 +357,12 @@ def head_pitch(motion, joint_map: Mapping[str, str | Sequence[str]] | None = Non
     """
     from kinesics.motion import quat
 
+    if relative:
+        return head_angles(motion, joint_map)[:, 0]
     bm = find_body_map(motion.skeleton, joint_map)
     _, rot = motion.forward_kinematics()
     v = quat.rotate(rot[:, bm.head], bm.forward)
-    if not relative:
-        return -np.arcsin(np.clip(v @ bm.up, -1.0, 1.0))
-    top = rot[:, bm.torso[-1]]
-    f = quat.rotate(top, bm.forward)
-    u = quat.rotate(top, bm.up)
-    return np.arctan2(-np.sum(v * u, axis=1), np.sum(v * f, axis=1))
+    return -np.arcsin(np.clip(v @ bm.up, -1.0, 1.0))
 
 
 def tophat(signal: np.ndarray, fps: float, window_s: float = 1.0) -> np.ndarray:

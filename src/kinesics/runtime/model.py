@@ -109,9 +109,10 @@ class RuntimeModel:
     continuation_position : ndarray of int64, shape (N,)
         Position of each node's continuation edge among its out-edges (-1: none).
     gestures : GestureLibrary or None
-        The listener's recorded nods as additive clips (:mod:`kinesics.learn.gestures`).
-    trigger : NodTrigger or None
-        When to play one, from the raw voice features.
+        The listener's recorded head gestures (nods, chin lifts, shakes, tilts) as additive
+        clips (:mod:`kinesics.learn.gestures`).
+    trigger : GestureTriggers or None
+        When to play one of each kind, from the raw voice features.
     meta : dict
         What the model was: software version, takes, settings (for ``/healthz`` and reports).
     """

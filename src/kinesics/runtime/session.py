@@ -219,14 +219,14 @@ class ListenerSession:
         self._gesture_rng = np.random.default_rng([seed, 1])  # nods never shift posture choices
         self._gesture = -1  # gesture playing, and the frame it started at
         self._gesture_start = 0
-        self._last_nod = -10**9
+        self._last_gesture: dict[str, int] = {}  # per kind: the frame it last started at
 
     def snapshot(self) -> dict:
         """An opaque copy of the session's state; :meth:`restore` returns to it."""
         keep = ("_extractor", "_rng", "_player", "_node", "_combination", "_features", "_edge",
                 "_edge_node", "_clip_t", "_clip_r", "_pos", "_frame", "_n_decisions",
                 "_pending", "_decisions", "_values", "_gesture_rng", "_gesture",
-                "_gesture_start", "_last_nod")
+                "_gesture_start", "_last_gesture")
         state = {}
         for k in keep:
             v = getattr(self, k)
@@ -340,14 +340,18 @@ class ListenerSession:
 
     # ------------------------------------------------------------------ gestures
     def _layer_gestures(self, block: FrameBlock, x: np.ndarray) -> FrameBlock:
-        """Start nods where the trigger fires (causal: from this block's features) and play
-        every active one on top of the block's frames (``q = q_base delta``)."""
+        """Start gestures where a kind's trigger fires (causal: from this block's features)
+        and play every active one on top of the block's frames (``q = q_base delta``). One
+        gesture plays at a time (one head); each kind keeps its own refractory time, and a
+        clip of the kind that fired is chosen at random."""
         from kinesics.motion import quat
 
         rt = self.runtime
-        lib, trig = rt.gestures, rt.trigger
+        lib = rt.gestures
         start, n = block.start, len(block)
-        prob = trig.probability(x)
+        kinds = [(k, t, lib.of_kind(k)) for k, t in rt.trigger.firing().items()]
+        kinds = [(k, t, c) for k, t, c in kinds if len(c)]
+        fire = [t.probability(x) >= t.threshold_ for _, t, _ in kinds]
         gid = np.full(n, -1, dtype=np.int64)
         rot = block.rotations.copy()
         i = 0
@@ -366,14 +370,20 @@ class ListenerSession:
                 if k + m >= L:
                     self._gesture = -1
                 continue
-            fires = np.flatnonzero(prob[i:] >= trig.threshold_)
-            fires = fires[start + i + fires - self._last_nod >= trig.refractory_frames_]
-            if not len(fires):
+            first, which = n, -1  # the earliest frame from i where some kind may start
+            for j, (kind, t, _) in enumerate(kinds):
+                f = np.flatnonzero(fire[j][i:])
+                last = self._last_gesture.get(kind, -10**9)
+                f = f[start + i + f - last >= t.refractory_frames_]
+                if len(f) and i + int(f[0]) < first:
+                    first, which = i + int(f[0]), j
+            if which < 0:
                 break
-            i += int(fires[0])
-            self._gesture = int(self._gesture_rng.integers(lib.n_gestures))
+            i = first
+            kind, _, clips = kinds[which]
+            self._gesture = int(clips[self._gesture_rng.integers(len(clips))])
             self._gesture_start = start + i
-            self._last_nod = start + i
+            self._last_gesture[kind] = start + i
         on = np.flatnonzero(gid >= 0)
         if len(on):
             sel = np.ix_(on, lib.joints)

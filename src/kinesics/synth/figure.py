@@ -397,7 +397,7 @@ def _assemble(sk: Skeleton, fps: float, ang: dict[str, np.ndarray],
 
 def _layer_rotvecs(bm: BodyMap, n_joints: int, t: np.ndarray, fps: float,
                    posture: np.ndarray, nods: np.ndarray, fidget: np.ndarray, seed: int,
-                   st: dict[str, float]) -> np.ndarray:
+                   st: dict[str, float], gesture: str = "nod") -> np.ndarray:
     """Extra local rotations ``(F, J, 3)`` (rotation vectors, rest-pose axes) realising the
     posture states, nods and fidgets on the body roles of ``bm``."""
     F = len(t)
@@ -438,21 +438,38 @@ def _layer_rotvecs(bm: BodyMap, n_joints: int, t: np.ndarray, fps: float,
         if np.linalg.norm(prot_ax) > 0.3:
             rv[:, j] += np.outer(4.0 * sl * w_sl, prot_ax / np.linalg.norm(prot_ax))
 
-    # Nods: a head pitch bump each (80% head, 20% neck); some are double nods.
+    # Head gestures (80% head, 20% neck), of the listener's kind: a down-nod is a head pitch
+    # bump (some are double nods), a chin lift the same upwards (a little smaller), a shake a
+    # yaw swing to one side and back through the other, a tilt a roll bump to either shoulder.
     r = _rng(seed, 20)
     k = len(nods)
     d1 = st["nod_s"] * r.uniform(0.85, 1.1, k)
     amp = st["nod_deg"] * _DEG * r.uniform(0.85, 1.15, k)
     double = r.random(k) < st["double_nod_share"]
-    pitch = _bumps(t, fps, nods, d1 / 2, np.zeros(k), amp)
-    on2 = nods[double] + 0.8 * d1[double]
-    pitch += _bumps(t, fps, on2, 0.4 * d1[double], np.zeros(len(on2)), 0.6 * amp[double])
-    if bm.neck:
-        rv[:, bm.head] += np.outer(0.8 * pitch, L)
-        for j in bm.neck:
-            rv[:, j] += np.outer(0.2 * pitch / len(bm.neck), L)
+    axis = L
+    if gesture in ("nod", "lift"):
+        curve = _bumps(t, fps, nods, d1 / 2, np.zeros(k), amp)
+        on2 = nods[double] + 0.8 * d1[double]
+        curve += _bumps(t, fps, on2, 0.4 * d1[double], np.zeros(len(on2)), 0.6 * amp[double])
+        if gesture == "lift":
+            curve = -0.8 * curve  # the rest pose's left axis: positive pitches the face down
+    elif gesture == "shake":
+        axis = U
+        side = np.where(r.random(k) < 0.5, 1.0, -1.0)
+        curve = (_bumps(t, fps, nods, d1 / 3, np.zeros(k), side * amp)
+                 + _bumps(t, fps, nods + 2 * d1 / 3, d1 / 3, np.zeros(k), -side * amp))
+    elif gesture == "tilt":
+        axis = Fw
+        side = np.where(r.random(k) < 0.5, 1.0, -1.0)
+        curve = _bumps(t, fps, nods, d1 / 2, np.zeros(k), side * amp)
     else:
-        rv[:, bm.head] += np.outer(pitch, L)
+        raise KinesicsError(f"unknown gesture {gesture!r}; known: nod, lift, shake, tilt")
+    if bm.neck:
+        rv[:, bm.head] += np.outer(0.8 * curve, axis)
+        for j in bm.neck:
+            rv[:, j] += np.outer(0.2 * curve / len(bm.neck), axis)
+    else:
+        rv[:, bm.head] += np.outer(curve, axis)
 
     # Fidgets: hand / forearm / upper-arm activity and a restless torso while the flag is on.
     g = _smooth_steps(fidget.astype(float), fps, 0.5) * st["fidget"]
@@ -572,13 +589,14 @@ def idle_motion(seconds: float, fps: float = 30.0, seed: int = 0, **style: float
 
 
 def _procedural(t: np.ndarray, fps: float, seed: int, st: dict[str, float],
-                posture: np.ndarray, nods: np.ndarray, fidget: np.ndarray) -> Motion:
+                posture: np.ndarray, nods: np.ndarray, fidget: np.ndarray,
+                gesture: str = "nod") -> Motion:
     sk = standing_skeleton()
     gate = _smooth_steps(fidget.astype(float), fps, 0.5)
     ang, root = _idle_curves(t, fps, seed, st, gate)
     m = _assemble(sk, fps, ang, root)
     bm = find_body_map(sk)
-    rv = _layer_rotvecs(bm, sk.n_joints, t, fps, posture, nods, fidget, seed, st)
+    rv = _layer_rotvecs(bm, sk.n_joints, t, fps, posture, nods, fidget, seed, st, gesture)
     return _apply_rotvecs(m, rv)
 
 
@@ -696,7 +714,7 @@ def _fit_length(m: Motion, n: int, crossfade_s: float, start: int) -> Motion:
 
 def realise(schedule: BehaviourSchedule, base: Motion | None = None, seed: int = 0, *,
             joint_map: Mapping[str, str | Sequence[str]] | None = None, start_s: float = 0.0,
-            **style: float) -> Motion:
+            gesture: str = "nod", **style: float) -> Motion:
     """Realise a behaviour schedule as motion.
 
     Parameters
@@ -718,6 +736,9 @@ def realise(schedule: BehaviourSchedule, base: Motion | None = None, seed: int =
         Role -> joint name(s) overrides for :func:`find_body_map`.
     start_s : float
         Where in ``base`` to start (seconds).
+    gesture : str
+        The head gesture made at each of the schedule's nod times: ``"nod"`` (the face dips),
+        ``"lift"`` (a chin lift), ``"shake"`` (a head shake), ``"tilt"`` (towards a shoulder).
     **style : float
         Overrides of :data:`STYLE_DEFAULTS` (the idle-only intervals are ignored).
 
@@ -744,7 +765,8 @@ def realise(schedule: BehaviourSchedule, base: Motion | None = None, seed: int =
         if joint_map is not None:
             raise KinesicsError("joint_map applies to a base motion; the built-in figure's "
                                 "joints are known")
-        return _procedural(t, fps, seed, st, schedule.posture, schedule.nods, schedule.fidget)
+        return _procedural(t, fps, seed, st, schedule.posture, schedule.nods, schedule.fidget,
+                           gesture)
     if not isinstance(base, Motion):
         raise KinesicsError(f"base must be a Motion or None, got {type(base).__name__}")
     if base.n_frames == 0:
@@ -760,5 +782,5 @@ def realise(schedule: BehaviourSchedule, base: Motion | None = None, seed: int =
         raise KinesicsError(f"start_s must be a finite number >= 0, got {start_s!r}")
     m = _fit_length(base, n, st["loop_crossfade_s"], int(round(start_s * fps)))
     rv = _layer_rotvecs(bm, m.n_joints, t, fps, schedule.posture, schedule.nods,
-                        schedule.fidget, seed, st)
+                        schedule.fidget, seed, st, gesture)
     return _apply_rotvecs(m, rv)

@@ -441,9 +441,55 @@ class PostureRule:
         return dataclasses.replace(self, low=low, high=max(high, low))
 
 
+#: Head gestures a scripted listener can make (the kinds :mod:`kinesics.learn.gestures` finds).
+NOD_KINDS = ("nod", "lift", "shake", "tilt")
+#: Voice cues a scripted gesture can follow.
+NOD_CUES = ("fall_pause", "loud")
+
+
+def loud_onsets(intensity_db: np.ndarray, pitch_hz: np.ndarray, fps: float, *,
+                quantile: float = 0.9, min_loud_s: float = 0.3, delay_s: float = 0.4,
+                refractory_s: float = 2.0) -> np.ndarray:
+    """Gesture onset times at loud speech: ``delay_s`` after the voiced intensity has stayed
+    above the take's ``quantile`` of voiced intensity for ``min_loud_s``.
+
+    Returns
+    -------
+    ndarray, shape (K,)
+        Onset times (s), increasing, all before ``T / fps``.
+    """
+    fps = _check_fps(fps)
+    inten = np.asarray(intensity_db, dtype=float)
+    f = np.asarray(pitch_hz, dtype=float)
+    if inten.shape != f.shape or inten.ndim != 1:
+        raise KinesicsError(f"intensity shape {inten.shape} != pitch shape {f.shape}")
+    voiced = np.isfinite(f) & (f > 0) & np.isfinite(inten)
+    T = inten.shape[0]
+    if voiced.sum() < 2:
+        return np.zeros(0)
+    level = float(np.quantile(inten[voiced], quantile))
+    loud = voiced & (inten >= level)
+    n = max(int(math.ceil(min_loud_s * fps - 1e-9)), 1)
+    run = np.zeros(T, dtype=np.int64)  # length of the loud run ending at each frame
+    for i in np.flatnonzero(loud):  # loud frames only: a small share of the take
+        run[i] = run[i - 1] + 1 if i > 0 else 1
+    out: list[float] = []
+    for i in np.flatnonzero(run == n):
+        t = (i + 1) / fps + delay_s
+        if t < T / fps and (not out or t - out[-1] >= refractory_s - 1e-9):
+            out.append(t)
+    return np.array(out, dtype=float)
+
+
 @dataclass(frozen=True)
 class NodRule:
-    """Rule (b): a nod after a pitch fall followed by a pause. See :func:`nod_onsets`.
+    """Rule (b): a head gesture at a voice cue; by default a down-nod after a pitch fall
+    followed by a pause (:func:`nod_onsets`).
+
+    ``kind`` is the gesture made (:data:`NOD_KINDS`: a down-nod, a chin lift, a head shake, a
+    tilt); ``cue`` what it answers: ``"fall_pause"`` (:func:`nod_onsets`) or ``"loud"``
+    (:func:`loud_onsets`: speech louder than the take's ``loud_quantile`` for
+    ``min_loud_s``).
 
     For a model fed ``kinesics.audio`` features to be able to time the nod, ``delay_s`` should
     exceed the features' latency (``kinesics.audio.describe_latency``: up to about 0.55 s with
@@ -456,10 +502,29 @@ class NodRule:
     delay_s: float = 0.3
     refractory_s: float = 1.5
     quiet_db: float | None = None
+    kind: str = "nod"
+    cue: str = "fall_pause"
+    loud_quantile: float = 0.9
+    min_loud_s: float = 0.3
+
+    def __post_init__(self) -> None:
+        if self.kind not in NOD_KINDS:
+            raise KinesicsError(f"NodRule kind must be one of {', '.join(NOD_KINDS)}, got "
+                                f"{self.kind!r}")
+        if self.cue not in NOD_CUES:
+            raise KinesicsError(f"NodRule cue must be one of {', '.join(NOD_CUES)}, got "
+                                f"{self.cue!r}")
 
     def onsets(self, pitch_hz: np.ndarray, fps: float,
                intensity_db: np.ndarray | None = None) -> np.ndarray:
-        """Nod onset times (K,) in seconds from a raw per-frame pitch track."""
+        """Gesture onset times (K,) in seconds from a raw per-frame pitch track (and the
+        intensity track, needed for ``cue="loud"``)."""
+        if self.cue == "loud":
+            if intensity_db is None:
+                raise KinesicsError("a gesture at loud speech needs the intensity track")
+            return loud_onsets(intensity_db, pitch_hz, fps, quantile=self.loud_quantile,
+                               min_loud_s=self.min_loud_s, delay_s=self.delay_s,
+                               refractory_s=self.refractory_s)
         return nod_onsets(pitch_hz, fps, fall_st=self.fall_st, fall_window_s=self.fall_window_s,
                           min_pause_s=self.min_pause_s, delay_s=self.delay_s,
                           refractory_s=self.refractory_s, intensity_db=intensity_db,

@@ -294,6 +294,7 @@ def build_capture(out_dir: str | os.PathLike,
     resolved = rule.resolve([f for f, _, _ in frames])
     schedules = [resolved.schedule(f, p, i) for f, p, i in frames]
     # 3. motion, files: built in a temporary folder beside out, renamed into place
+    gesture = resolved.nods.kind if resolved.nods is not None else "nod"
     ss = np.random.SeedSequence(int(seed))
     take_seeds = ss.spawn(len(items))
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
@@ -304,7 +305,7 @@ def build_capture(out_dir: str | os.PathLike,
             rng = np.random.default_rng(take_seeds[k])
             base, base_info = _base_for_take(base_motion, k, T, fps, rng)
             realise_seed = int(rng.integers(0, 2**31 - 1))
-            motion = realise(sched, base, seed=realise_seed)
+            motion = realise(sched, base, seed=realise_seed, gesture=gesture)
             if motion.n_frames != T:
                 raise KinesicsError(f"realise gave {motion.n_frames} frames for take {name!r}, "
                                     f"expected {T} (one per feature frame)")
