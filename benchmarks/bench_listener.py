@@ -123,6 +123,8 @@ def listeners():
     feature crosses a threshold (dwell 1 s, no smoothing): it measures the graph's reach time
     more than responsiveness.
     """
+    import dataclasses
+
     from kinesics.synth.rules import NodRule, PostureRule, ResponseRule
 
     def posture(feature, smooth_s, delay_s, dwell_s, log=False, split="two_means",
@@ -161,6 +163,29 @@ def listeners():
         "fast": ResponseRule("fast", posture("pitch_var", 0.0, 0.3, 1.0, log=True),
                              NodRule(fall_st=2.0, min_pause_s=0.2, delay_s=0.6,
                                      refractory_s=2.5)),
+        # listeners with dynamics of their own, and other gestures
+        "long_hold": ResponseRule("long_hold", posture("intensity_mean", 4.0, 0.5, 6.0,
+                                                      gaps=(0.3, 0.7), hysteresis=0.2),
+                                  NodRule(fall_st=2.0, min_pause_s=0.2, delay_s=0.5,
+                                          refractory_s=2.0)),
+        "sticky": ResponseRule("sticky", posture("pitch_var", 5.0, 0.5, 2.0, log=True,
+                                                 split="quantile", q=(0.3, 0.7),
+                                                 hysteresis=0.6),
+                               NodRule(fall_st=2.5, min_pause_s=0.25, delay_s=0.6,
+                                       refractory_s=2.5)),
+        "quick_in": ResponseRule("quick_in", dataclasses.replace(
+            posture("intensity_mean", 4.0, 1.5, 2.0, gaps=(0.3, 0.7), hysteresis=0.2),
+            delay_up_s=0.3),
+            NodRule(fall_st=2.0, min_pause_s=0.2, delay_s=0.5, refractory_s=2.0)),
+        "chin_lift": ResponseRule("chin_lift", posture("pitch_mean", 4.0, 0.4, 2.0,
+                                                       split="quantile", hysteresis=0.2),
+                                  NodRule(fall_st=2.0, min_pause_s=0.2, delay_s=0.5,
+                                          refractory_s=2.0, kind="lift")),
+        "head_shake": ResponseRule("head_shake", posture("voiced_share", 6.0, 0.6, 2.0,
+                                                         split="quantile", q=(0.3, 0.7),
+                                                         hysteresis=0.2),
+                                   NodRule(delay_s=0.4, refractory_s=3.0, kind="shake",
+                                           cue="loud", loud_quantile=0.9, min_loud_s=0.3)),
     }
 
 
@@ -212,6 +237,9 @@ def answer_stats(capture_dir) -> str:
 
 
 REALISTIC = ("loud", "lively", "high_voice", "talkative", "varied_loudness")
+#: Listeners with dynamics of their own (a long hold, strong hysteresis, quick to lean in and
+#: slow to slump) and other gestures (chin lifts; a head shake at loud speech).
+DYNAMIC = ("long_hold", "sticky", "quick_in", "chin_lift", "head_shake")
 
 
 def _mean(rep, row, key):
@@ -221,15 +249,21 @@ def _mean(rep, row, key):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--listeners", nargs="+", default=list(REALISTIC) + ["fast"])
+    ap.add_argument("--listeners", nargs="+", default=list(REALISTIC) + ["fast"] + list(DYNAMIC))
     ap.add_argument("--out", default=None, help="folder for the captures and reports")
-    ap.add_argument("--person", default="007", help="ReActIdle person id of the base motion")
-    ap.add_argument("--seeds", type=int, default=3, help="controller seeds per policy")
-    ap.add_argument("--capture-seeds", type=int, default=2,
-                    help="captures per listener (other base-motion cuts and realisations)")
-    ap.add_argument("--folds", type=int, default=None, help="default: leave one take out")
+    ap.add_argument("--persons", nargs="+", default=["007", "002"],
+                    help="ReActIdle person ids of the base motion (a capture each)")
+    ap.add_argument("--seeds", type=int, default=2, help="controller seeds per policy")
+    ap.add_argument("--capture-seeds", type=int, default=1,
+                    help="captures per listener and person (other base-motion cuts and "
+                         "realisations)")
+    ap.add_argument("--folds", type=int, default=3,
+                    help="folds over the 7 voices (7: leave one voice out)")
     ap.add_argument("--paper", action="store_true", help="also evaluate the paper's settings")
     ap.add_argument("--json", default=None, help="write every figure to this file")
+    ap.add_argument("--variant", action="append", default=[], metavar="NAME:FIELD=VALUE,...",
+                    help="also evaluate these TrainSettings overrides (a JSON value each, e.g. "
+                         "nodyn:dynamics_s=null)")
     ap.add_argument("--summary-of", default=None, metavar="DIR",
                     help="only print the summary of the reports an earlier run left in DIR")
     args = ap.parse_args(argv)
@@ -243,8 +277,8 @@ def main(argv=None) -> int:
     from kinesics.synth import build_capture
 
     speech = speech_takes()
-    base, base_names = base_motions(args.person)
-    if speech is None or not base:
+    bases = {p: base_motions(p) for p in args.persons}
+    if speech is None or not all(b for b, _ in bases.values()):
         print("skipped: shared speech or ReActIdle data not found (tests/conftest.py: "
               "KINESICS_SHARED_DATA or ../shared/data)")
         return 0
@@ -252,33 +286,41 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     folds = args.folds if args.folds else len(speech)
     rules = listeners()
-    print(f"base motion: {', '.join(base_names)}; speech takes: "
+    print(f"base motion: {'; '.join(', '.join(n) for _, n in bases.values())}; speech takes: "
           f"{', '.join(f'{n} ({a.duration_s:.0f} s)' for n, a in speech)}; {folds} folds; "
-          f"{args.capture_seeds} captures per listener; files in {out}", flush=True)
+          f"{args.capture_seeds} captures per listener and person; files in {out}", flush=True)
     results: dict[str, list] = {}
     variants = [("default", None)] + ([("paper", TrainSettings.paper())] if args.paper else [])
+    for v in args.variant:
+        vname, _, rest = v.partition(":")
+        kw = {k: json.loads(x) for k, x in (item.split("=", 1) for item in rest.split(",") if item)}
+        variants.append((vname, TrainSettings(**kw)))
     for name in args.listeners:
         if name not in rules:
             raise SystemExit(f"unknown listener {name!r}; known: {', '.join(rules)}")
-        for cs in range(args.capture_seeds):
-            t0 = time.perf_counter()
-            cap = build_capture(out / f"{name}_{cs}", speech, rule=rules[name],
-                                base_motion=base, fps=30.0, seed=cs, overwrite=True)
-            print(f"{name} (capture seed {cs}): {answer_stats(cap)}; the rule's own feature "
-                  f"and thresholds reach {rule_ceiling(cap):.2f}", flush=True)
-            for variant, settings in variants:
-                rep = evaluate_capture(cap, folds=folds, seed=cs, n_seeds=args.seeds,
-                                       settings=settings, diagnose=variant == "default",
-                                       progress=lambda m: print(m, file=sys.stderr, flush=True))
-                write_report(rep, out / f"{name}_{cs}_{variant}_report")
-                results.setdefault(f"{name}|{variant}", []).append(rep)
-                print(f"\n== {name} (capture seed {cs}, {variant}): "
-                      f"{time.perf_counter() - t0:.0f} s; features per fold: "
-                      + "; ".join(",".join(x["name"] for x in f["model"]["features"])
-                                  for f in rep["folds"]), flush=True)
-                _print_listener(rep)
-                if "diagnosis" in rep:
-                    print(format_diagnosis(rep["diagnosis"]))
+        for person, (base, _) in bases.items():
+            for cs in range(args.capture_seeds):
+                t0 = time.perf_counter()
+                tag = f"{name}_{person}_{cs}"
+                cap = build_capture(out / tag, speech, rule=rules[name], base_motion=base,
+                                    fps=30.0, seed=cs, overwrite=True)
+                print(f"{name} (person {person}, capture seed {cs}): {answer_stats(cap)}; the "
+                      f"rule's own feature and thresholds reach {rule_ceiling(cap):.2f}",
+                      flush=True)
+                for variant, settings in variants:
+                    rep = evaluate_capture(cap, folds=folds, seed=cs, n_seeds=args.seeds,
+                                           settings=settings, diagnose=variant == "default",
+                                           progress=lambda m: print(m, file=sys.stderr,
+                                                                    flush=True))
+                    write_report(rep, out / f"{tag}_{variant}_report")
+                    results.setdefault(f"{name}|{variant}", []).append(rep)
+                    print(f"\n== {name} (person {person}, capture seed {cs}, {variant}): "
+                          f"{time.perf_counter() - t0:.0f} s; features per fold: "
+                          + "; ".join(",".join(x["name"] for x in f["model"]["features"])
+                                      for f in rep["folds"]), flush=True)
+                    _print_listener(rep)
+                    if "diagnosis" in rep:
+                        print(format_diagnosis(rep["diagnosis"]))
     _print_summary(results)
     if args.json:
         from kinesics.fileio import clean_json
@@ -295,7 +337,8 @@ def _f(x, d=2):
 
 
 def _print_listener(rep) -> None:
-    keys = ("posture_bacc", "posture_share", "lag_s", "nod_f1", "nod_f1_chance",
+    keys = ("posture_bacc", "posture_share", "lag_s", "lag_up_s", "lag_down_s", "nod_f1",
+            "nod_f1_chance",
             "speed_ratio", "jerk_ratio", "transition_ratio")
     print("row     " + "".join(f"{k[:14]:>15}" for k in keys))
     for r in rep["rows"]:
@@ -318,14 +361,20 @@ def _pooled(rep, row):
     return float("nan") if v is None else float(v)
 
 
+def _kind(name: str) -> str:
+    rule = listeners().get(name)
+    return rule.nods.kind if rule is not None and rule.nods is not None else "-"
+
+
 def _print_summary(results) -> None:
     """One row per listener and settings: mean +- std over captures. Posture balanced
     accuracy pooled over every held-out frame of every fold (each capture: 7 voices left out
     in turn, several controller seeds); lag, nod F1 and naturalness are means over folds."""
     print("\n== summary (mean +- std over captures)")
     head = (f"{'listener':<16}{'settings':<9}{'value':>11}{'greedy':>11}{'random':>11}"
-            f"{'ceiling':>11}{'all feat.':>11}{'retention':>11}{'lag s':>11}{'nod F1':>11}"
-            f"{'nod rnd':>11}{'jerk x':>11}{'speed x':>11}")
+            f"{'ceiling':>11}{'all feat.':>11}{'retention':>11}{'lag s':>11}{'lag up':>11}"
+            f"{'lag down':>11}{'gesture F1':>11}{'gest. rnd':>11}{'jerk x':>11}{'speed x':>11}"
+            "  gesture")
     print(head)
     for key, reps in results.items():
         name, variant = key.split("|")
@@ -342,10 +391,13 @@ def _print_summary(results) -> None:
               f"{_spread(dg('all_features_ceiling')):>11}"
               f"{_spread(dg('retention')):>11}"
               f"{_spread([_mean(r, 'value', 'lag_s') for r in reps]):>11}"
+              f"{_spread([_mean(r, 'value', 'lag_up_s') for r in reps]):>11}"
+              f"{_spread([_mean(r, 'value', 'lag_down_s') for r in reps]):>11}"
               f"{_spread([_mean(r, 'value', 'nod_f1') for r in reps]):>11}"
               f"{_spread([_mean(r, 'value', 'nod_f1_chance') for r in reps]):>11}"
               f"{_spread([_mean(r, 'value', 'jerk_ratio') for r in reps]):>11}"
-              f"{_spread([_mean(r, 'value', 'speed_ratio') for r in reps]):>11}")
+              f"{_spread([_mean(r, 'value', 'speed_ratio') for r in reps]):>11}"
+              f"  {_kind(name)}")
     print("bars (realistic listeners, default settings): value >= 0.85 and >= random + 0.30; "
           "retention >= 0.9; lag <= 1.0 s; nod F1 >= 0.6; jerk and speed within 20 %")
 
@@ -355,7 +407,7 @@ def summary_from_reports(folder) -> None:
     results: dict[str, list] = {}
     for f in sorted(Path(folder).glob("*_report/report.json")):
         stem = f.parent.name[:-len("_report")]
-        name, cs, variant = stem.rsplit("_", 2)
+        name, _person, cs, variant = stem.rsplit("_", 3)
         results.setdefault(f"{name}|{variant}", []).append(json.loads(f.read_text()))
     _print_summary(results)
 

@@ -240,7 +240,17 @@ def test_cli_train_info_generate_refine(interest_capture, tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert summary["frames"] > 0 and summary["features"]
     assert main(["info", str(model)]) == 0
-    assert "transition edges" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "transition edges" in text
+    # why each selected feature was chosen, one line each, with its rank among the columns
+    why = [ln for ln in text.splitlines() if ln.strip().startswith("why")]
+    assert len(why) == len(summary["features"])
+    for ln, f in zip(why, summary["features"], strict=True):
+        assert f"{f['name']}:" in ln and "rank" in ln
+    # the gesture layer: one line per kind found
+    kinds = summary["gestures"]["kinds"]
+    for k, v in kinds.items():
+        assert f"  {k:<10} {v['found']} found" in text
     wav = next(interest_capture.glob("*.wav"))
     out = tmp_path / "gen.bvh"
     feats = tmp_path / "f.csv"

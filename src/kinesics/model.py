@@ -37,7 +37,9 @@ from kinesics.learn.value import (
     LABELS,
     ValueFunction,
     edge_table_from_graph,
+    level_given_code_pairs,
     level_given_codes,
+    state_match_values,
 )
 from kinesics.modelcheck import check_model_archive
 from kinesics.runtime import ArgmaxRule, ListenerSession, RatioRule, RuntimeModel
@@ -61,7 +63,11 @@ class TrainSettings:
     ``min_shift_s`` is the smallest circular shift of the quantizer's chance baseline, in
     seconds (turned into frames at the capture's rate). ``gestures`` (beyond the paper) learns
     the listener's nods from their own motion and when they happen from the voice, and plays
-    them as a layer on the running motion (:mod:`kinesics.learn.gestures`). ``graph`` is the
+    them as a layer on the running motion (:mod:`kinesics.learn.gestures`). ``dynamics_s``
+    (beyond the paper; None: off) values each edge by the listener's own dynamics: the voice
+    it answered given the code it moved to and the code it was in ``dynamics_s`` seconds
+    before, read from the node the edge leaves (:func:`kinesics.learn.value.state_match_values`).
+    ``graph`` is the
     motion graph's :class:`~kinesics.graph.GraphConfig`; ``prosody`` the voice-feature settings,
     or None for the capture's own (its capture.toml ``[prosody]`` table).
     """
@@ -91,6 +97,7 @@ class TrainSettings:
     choice_power: float = 3.0
     seed: int = 0
     gestures: bool = True
+    dynamics_s: float | None = None
     feature_bank: str | None = None
     graph: GraphConfig = field(default_factory=GraphConfig)
     prosody: ProsodyConfig | None = None
@@ -115,7 +122,7 @@ class TrainSettings:
                 "transition": "one_step", "expectation": "paper", "gamma": 0.2,
                 "half_life_s": None, "weigh_transitions": True, "gestures": False,
                 "n_levels": 2, "code_target": "kmeans", "feature_bank": "paper",
-                "refine_rate": None}
+                "refine_rate": None, "dynamics_s": None}
         base.update(overrides)
         return cls(**base)
 
@@ -363,14 +370,24 @@ class ListenerModel:
             # was answering (lagged as the response axis), instead of the clip's own frames
             lag = int(round(resp.lag_s * fps))
             v0_levels = level_given_codes(levels, target, quant.n_levels_, lag, groups)
-        vf.fit(table, v0_levels, quant.combinations_, index, groups)
         # each edge's motion as a histogram of the codes its frames have (refinement spreads a
-        # label to edges of alike motion)
+        # label to edges of alike motion; the listener's dynamics weigh edges by it)
         K = int(np.max(target)) + 1
         hist = np.zeros((table.n_edges, K))
         for k in range(K):  # one running count per code: memory O(frames)
             c = np.concatenate([[0], np.cumsum(target == k)])
             hist[:, k] = c[table.motion_stop] - c[table.motion_start]
+        V0 = None
+        if s.dynamics_s is not None and s.code_target == "response":
+            # the listener's own dynamics: what the voice was, given the code it moves to
+            # and the code it was in dynamics_s before; an edge is valued from the code of
+            # the node it leaves (the character's own state when it is chosen)
+            pairs = level_given_code_pairs(levels, target, quant.n_levels_, lag,
+                                           int(round(s.dynamics_s * fps)), groups)
+            src_code = target[graph.node_frame[table.src]]
+            shares = hist / np.maximum(hist.sum(axis=1, keepdims=True), 1.0)
+            V0 = state_match_values(pairs, shares, src_code, quant.combinations_)
+        vf.fit(table, v0_levels, quant.combinations_, index, groups, V0=V0)
         vf.set_edge_codes(hist)
         timings["value_s"] = time.perf_counter() - t0
         say(f"value: {vf.sweeps_} sweeps over {table.n_edges} edges x "

@@ -11,7 +11,10 @@ from kinesics.learn.value import (
     ValueFunction,
     choice_probability,
     feature_transition_matrix,
+    level_given_code_pairs,
+    level_given_codes,
     match_values,
+    state_match_values,
 )
 
 
@@ -244,3 +247,32 @@ def test_unconverged_iteration_warns():
 
     with pytest.warns(KinesicsWarning, match="without converging"):
         ValueFunction(gamma=0.9, max_sweeps=2).fit(toy_table(), LEVELS, COMBOS, LEVELS[:, 0])
+
+
+def test_code_pairs_learn_hysteresis_and_edges_are_valued_from_their_source():
+    """A listener with hysteresis: in code 0 it stays through the middle voice level 1 and
+    leaves for code 1 only at level 2; in code 1 it stays through level 1 too. Given where it
+    was, the middle level says 'stay'; the codes alone cannot say it. Hand-counted tables
+    (backoff 0), and an edge into code 1 is worth more from code 1 than from code 0 at the
+    middle level."""
+    codes = np.array([0, 0, 0, 1, 1, 1, 1, 0, 0])
+    levels = np.array([[1], [1], [2], [2], [1], [1], [0], [0], [1]])
+    tabs = level_given_code_pairs(levels, codes, np.array([3]), lag_frames=0, prev_frames=1,
+                                  backoff=0.0)
+    t = tabs[0]
+    assert t.shape == (2, 2, 3)
+    # now 1, before 0: only frame 3 (level 2)
+    np.testing.assert_allclose(t[1, 0], [0, 0, 1])
+    # now 1, before 1: frames 4, 5, 6 (levels 1, 1, 0)
+    np.testing.assert_allclose(t[1, 1], [1 / 3, 2 / 3, 0])
+    # now 0, before 0: frames 0 (before = itself), 1, 2, 8 -> levels 1, 1, 2, 1
+    np.testing.assert_allclose(t[0, 0], [0, 3 / 4, 1 / 4])
+    # backoff: a pair never seen reads as its code alone
+    b = level_given_code_pairs(levels, codes, np.array([3]), 0, 1, backoff=5.0)[0]
+    single = level_given_codes(levels, codes, np.array([3]))[0]
+    np.testing.assert_allclose(b[0, 1], single[np.flatnonzero(codes == 0)[0]], atol=0.15)
+    # an edge whose motion is all code 1, from a code-1 node vs a code-0 node, at level 1
+    comb = np.array([[0], [1], [2]])
+    V0 = state_match_values(tabs, np.array([[0.0, 1.0], [0.0, 1.0]]), np.array([1, 0]), comb)
+    np.testing.assert_allclose(V0[:, 1], [2 / 3, 0.0])
+    np.testing.assert_allclose(V0[:, 2], [0.0, 1.0])

@@ -235,3 +235,35 @@ def test_nods_on_synthetic_speech_follow_commanded_falls(rise_prob):
         assert np.max(np.abs(on - want)) < 0.07  # about two frames at 30 fps
     else:
         assert on.size == 0
+
+
+def test_posture_quick_one_way_slow_the_other():
+    """delay_up_s moves the changes towards leaning in by their own delay; delay_up_s equal
+    to delay_s is the plain delay."""
+    from kinesics.synth.rules import posture_states
+
+    x = np.r_[np.zeros(60), np.ones(120), np.zeros(120), np.ones(60)]
+    kw = dict(low=0.3, high=0.7, min_dwell_s=0.5)
+    plain = posture_states(x, 30.0, delay_s=1.0, **kw)
+    same = posture_states(x, 30.0, delay_s=1.0, delay_up_s=1.0, **kw)
+    quick = posture_states(x, 30.0, delay_s=1.0, delay_up_s=0.2, **kw)
+    np.testing.assert_array_equal(plain, same)
+    np.testing.assert_array_equal(np.flatnonzero(np.diff(plain)) + 1, [30, 90, 210, 330])
+    np.testing.assert_array_equal(np.flatnonzero(np.diff(quick)) + 1, [30, 66, 210, 306])
+
+
+def test_gesture_at_loud_speech_and_kinds_are_checked():
+    from kinesics.synth.rules import NodRule, loud_onsets
+
+    fps = 30.0
+    inten = np.full(300, 60.0)
+    inten[100:130] = 80.0  # one loud stretch of 1 s
+    pitch = np.full(300, 150.0)
+    on = loud_onsets(inten, pitch, fps, quantile=0.95, min_loud_s=0.3, delay_s=0.4)
+    np.testing.assert_allclose(on, [(100 + 9) / fps + 0.4])  # 9 loud frames = 0.3 s
+    rule = NodRule(kind="shake", cue="loud", loud_quantile=0.95, delay_s=0.4)
+    np.testing.assert_allclose(rule.onsets(pitch, fps, inten), on)
+    with pytest.raises(KinesicsError, match="kind"):
+        NodRule(kind="wave")
+    with pytest.raises(KinesicsError, match="cue"):
+        NodRule(cue="never")

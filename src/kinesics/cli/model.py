@@ -138,6 +138,34 @@ def _print(result: dict, as_json: bool, fmt) -> None:
         print(fmt(result))
 
 
+def _why_selected(dims: list[dict], sel: dict) -> list[str]:
+    """One line per selected voice feature saying why it was chosen: its score (MI minus its
+    chance level when the selection is chance-corrected, else the raw MI), its rank among all
+    candidate columns, whether it beats the chance p95, and the best column left out."""
+    corrected = bool(sel.get("chance_corrected"))
+
+    def score(r: dict) -> float:
+        if r.get("constant"):
+            return float("-inf")
+        c = r.get("chance_mean_bits")
+        return r["mi_bits"] - (c or 0.0) if corrected else r["mi_bits"]
+
+    ranked = sorted(dims, key=score, reverse=True)
+    rank = {r["name"]: i + 1 for i, r in enumerate(ranked)}
+    left_out = next((r for r in ranked if not r["selected"]), None)
+    what = "MI above chance" if corrected else "raw MI"
+    out = []
+    for r in (r for r in dims if r["selected"]):
+        beats = r.get("above_chance")
+        p95 = ("beats the chance p95" if beats else "does not beat the chance p95"
+               if beats is not None else "no chance baseline")
+        out.append(f"  why        {r['name']}: {what} {score(r):.4f} bits, rank "
+                   f"{rank[r['name']]} of {len(dims)} columns; {p95}"
+                   + (f"; best left out {left_out['name']} {score(left_out):.4f}"
+                      if left_out is not None else ""))
+    return out
+
+
 def format_summary(s: dict) -> str:
     """Human-readable training / info summary."""
     lines = [
@@ -167,6 +195,7 @@ def format_summary(s: dict) -> str:
             lines.append(f"selection    {sel.get('kind')} ({sel.get('rule')} rule): joint MI "
                          f"{sel.get('joint_mi_bits', 0):.4f} bits, chance "
                          f"{sel.get('joint_chance_mean_bits') or 0:.4f}")
+            lines += _why_selected(dims, sel)
     g = s.get("gestures")
     if g is not None:
         per = g.get("found_per_take")

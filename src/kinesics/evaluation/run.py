@@ -53,7 +53,10 @@ FIGURES: dict[str, tuple[str, str]] = {
     "posture_constant": ("responsiveness", "share of the best constant posture"),
     "nod_precision": ("responsiveness", "detected nods within 0.5 s of an answer nod"),
     "nod_recall": ("responsiveness", "answer nods matched within 0.5 s"),
-    "nod_f1": ("responsiveness", "F1 of nod timing within 0.5 s"),
+    "nod_f1": ("responsiveness", "F1 of nod timing within 0.5 s (of the answer's gesture kind: "
+                                 "nods, chin lifts, shakes or tilts)"),
+    "lag_up_s": ("responsiveness", "median lag of changes towards leaning in (s)"),
+    "lag_down_s": ("responsiveness", "median lag of changes towards slumping (s)"),
     "nod_rate_per_min": ("responsiveness", "detected nods per minute"),
     "nod_f1_chance": ("responsiveness", "nod F1 of random timing with the same number of nods "
                       "(uniform onsets, mean of 20 draws): the random-timing baseline"),
@@ -171,6 +174,12 @@ def _motion_figures(motion, combos, codes, real_codes, n_codes, answer, th, fps,
         fr, st = M.change_points(sched.posture)
         lag = M.response_lags(states, fr, st, fps)
         f["lag_s"], f["lag_reached"] = lag["median_s"], lag["reached_share"]
+        # per direction: towards leaning in (a higher posture code) and towards slumping
+        prev = np.asarray(sched.posture)[np.maximum(fr - 1, 0)]
+        lags = np.asarray(lag["lags_s"], dtype=float)
+        for key, sel in (("lag_up_s", st > prev), ("lag_down_s", st < prev)):
+            ok = sel & np.isfinite(lags)
+            f[key] = float(np.median(lags[ok])) if ok.any() else _nan()
         segs = (meta.get("speech") or {}).get("segments")
         if segs:
             fr, st = M.segment_changes(segs, sched.posture, fps)

@@ -29,6 +29,7 @@ best edge (``P_max = 1``).
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -281,6 +282,92 @@ def level_given_codes(levels: np.ndarray, codes: np.ndarray, n_levels: np.ndarra
     return out
 
 
+def level_given_code_pairs(levels: np.ndarray, codes: np.ndarray, n_levels: np.ndarray,
+                           lag_frames: int, prev_frames: int, groups: np.ndarray | None = None,
+                           backoff: float = 20.0, prior: float = 1.0) -> list[np.ndarray]:
+    """The listener's own dynamics as a voice model: per dimension ``P(level_s (lag earlier)
+    | code now, code prev_frames earlier)``, shape ``(K, K, L_s)`` indexed ``[now, before]``.
+
+    A listener that holds its posture (dwell) or needs more voice to leave a posture than to
+    stay in it (hysteresis) answers the same voice differently depending on where it is:
+    while it stays in a posture, the levels it hears include those of the band it does not
+    react to; when it has just moved there from another, they are the levels that move it.
+    Each cell is backed off to ``P(level | code now)`` (:func:`level_given_codes`) with the
+    weight of ``backoff`` frames, so a pair seen rarely reads as its code alone.
+
+    Parameters
+    ----------
+    levels : ndarray of int, shape (T, S)
+    codes : ndarray of int, shape (T,)
+    n_levels : ndarray of int, shape (S,)
+    lag_frames : int
+        The voice a frame answers is this many frames earlier (inside its take).
+    prev_frames : int
+        How far back the code "before" is (inside its take; the take's first frame before
+        that).
+    groups : ndarray, shape (T,), optional
+        Take of every frame (takes contiguous).
+
+    Returns
+    -------
+    list of S ndarrays, shape (K, K, n_levels[s])
+    """
+    levels = np.asarray(levels, dtype=np.int64)
+    codes = np.asarray(codes, dtype=np.int64)
+    T, S = levels.shape
+    first = np.zeros(T, dtype=np.int64)
+    if groups is not None:
+        g = np.asarray(groups)
+        if not np.all(np.diff(g) >= 0):
+            raise KinesicsError("groups must be contiguous and increasing")
+        first = np.searchsorted(g, g, side="left")
+    src = np.maximum(np.arange(T) - int(lag_frames), first)
+    before = codes[np.maximum(np.arange(T) - int(prev_frames), first)]
+    K = int(codes.max(initial=0)) + 1
+    out = []
+    for s in range(S):
+        L = int(n_levels[s])
+        single = np.full((K, L), float(prior))
+        np.add.at(single, (codes, levels[src, s]), 1.0)
+        single /= single.sum(axis=1, keepdims=True)
+        counts = np.zeros((K, K, L))
+        np.add.at(counts, (codes, before, levels[src, s]), 1.0)
+        counts += float(backoff) * single[:, None, :]
+        out.append(counts / counts.sum(axis=2, keepdims=True))
+    return out
+
+
+def state_match_values(tables: Sequence[np.ndarray], edge_codes: np.ndarray,
+                       source_code: np.ndarray, combinations: np.ndarray) -> np.ndarray:
+    """``V0[e, f]`` given the character's own state: the expected share of dimensions of
+    ``f`` matched by edge ``e``'s motion when it is taken from a node whose code is
+    ``source_code[e]`` (tables of :func:`level_given_code_pairs`).
+
+    Parameters
+    ----------
+    tables : sequence of S ndarrays, shape (K, K, L_s)
+    edge_codes : ndarray, shape (E, K)
+        Share of each code among the frames of each edge's motion (rows sum to 1).
+    source_code : ndarray of int, shape (E,)
+        Code of the frame of each edge's source node.
+    combinations : ndarray of int, shape (n_f, S)
+
+    Returns
+    -------
+    ndarray, shape (E, n_f), values in [0, 1]
+    """
+    H = np.asarray(edge_codes, dtype=float)
+    c0 = np.asarray(source_code, dtype=np.int64)
+    comb = np.asarray(combinations, dtype=np.int64)
+    V0 = np.zeros((H.shape[0], len(comb)))
+    for s, tab in enumerate(tables):
+        # P(level | code now = k, before = source code of e), per edge: (E, K, L)
+        per = np.transpose(tab[:, c0, :], (1, 0, 2))
+        share = np.einsum("ek,ekl->el", H, per)  # (E, L)
+        V0 += share[:, comb[:, s]]
+    return V0 / max(len(tables), 1)
+
+
 def choice_probability(best: np.ndarray, cont: np.ndarray, power: float = 1.0) -> np.ndarray:
     """Probability ``P_max`` of taking the best edge (score ``best = p_t V[max]``) over the
     continuation (score ``cont = V[cont]``). Defined for any sign; always in [0, 1].
@@ -395,7 +482,8 @@ class ValueFunction:
             raise KinesicsError(f"sigma must be positive, got {self.sigma}")
 
     def fit(self, table: EdgeTable, levels, combinations: np.ndarray,
-            feature_index: np.ndarray, groups: np.ndarray | None = None) -> ValueFunction:
+            feature_index: np.ndarray, groups: np.ndarray | None = None,
+            V0: np.ndarray | None = None) -> ValueFunction:
         """Compute ``V0``, ``P`` and solve ``V*``.
 
         Parameters
@@ -410,12 +498,20 @@ class ValueFunction:
             Combination index per frame (``levels`` encoded).
         groups : ndarray of int, shape (T,), optional
             Take id per frame (no feature transition is counted across takes).
+        V0 : ndarray, shape (E, n_f), optional
+            ``V0`` made another way (e.g. :func:`state_match_values`); ``levels`` is then
+            not read.
         """
         self._check_params()
         self.table_ = table
         combinations = np.asarray(combinations, dtype=np.int64)
         self.n_combinations_ = len(combinations)
-        self.V0_ = match_values(levels, combinations, table.motion_start, table.motion_stop)
+        if V0 is None:
+            V0 = match_values(levels, combinations, table.motion_start, table.motion_stop)
+        elif np.shape(V0) != (table.n_edges, len(combinations)):
+            raise KinesicsError(f"V0 has shape {np.shape(V0)}, expected "
+                                f"({table.n_edges}, {len(combinations)})")
+        self.V0_ = np.asarray(V0, dtype=float)
         self.V0_base_ = self.V0_.copy()  # before any refinement
         self.P_ = feature_transition_matrix(feature_index, self.n_combinations_, groups,
                                             self.prior)

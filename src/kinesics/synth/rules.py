@@ -115,7 +115,7 @@ def _run_length(mask: np.ndarray) -> np.ndarray:
 def posture_states(values: np.ndarray, fps: float, *, low: float, high: float,
                    hysteresis: float = 0.1, smooth_s: float = 0.0, delay_s: float = 0.5,
                    min_dwell_s: float = 1.0, high_state: int = 1, low_state: int = -1,
-                   initial: int = 0) -> np.ndarray:
+                   initial: int = 0, delay_up_s: float | None = None) -> np.ndarray:
     """Posture state per frame from one feature: the state machine of :class:`PostureRule`.
 
     Parameters
@@ -141,6 +141,10 @@ def posture_states(values: np.ndarray, fps: float, *, low: float, high: float,
         Posture codes (-1 slump, 0 neutral, +1 lean in) for the high and low levels.
     initial : int
         Posture before the first change and during the delay.
+    delay_up_s : float, optional
+        The reaction delay of changes towards leaning in (a higher posture code); ``delay_s``
+        is then that of changes towards slumping (a listener quick one way, slow the other).
+        None: ``delay_s`` both ways.
 
     Returns
     -------
@@ -182,7 +186,34 @@ def posture_states(values: np.ndarray, fps: float, *, low: float, high: float,
             level, since = new, 0
         since += 1
         out[t] = codes[level]
-    return _delay(out, _frames(delay_s, fps), np.int8(initial))
+    if delay_up_s is None:
+        return _delay(out, _frames(delay_s, fps), np.int8(initial))
+    return _delay_per_direction(out, _frames(delay_up_s, fps), _frames(delay_s, fps),
+                                np.int8(initial))
+
+
+def _delay_per_direction(states: np.ndarray, up: int, down: int, initial) -> np.ndarray:
+    """``states`` with each change moved later by ``up`` frames when it raises the code and by
+    ``down`` when it lowers it; a change overtaken by the next one's shifted time is lost."""
+    prior = np.r_[np.asarray(initial, dtype=states.dtype), states]
+    ch = np.flatnonzero(np.diff(prior))  # frames of states where the code changes
+    new = states[ch]
+    old = prior[ch]
+    at = ch + np.where(new > old, up, down)
+    out = np.full(states.shape, initial, dtype=states.dtype)
+    keep = np.ones(len(ch), dtype=bool)
+    for i in range(len(ch) - 2, -1, -1):  # changes only: a few per minute
+        nxt = np.flatnonzero(keep[i + 1:])
+        if len(nxt) and at[i] >= at[i + 1 + nxt[0]]:
+            keep[i] = False
+    prev = 0
+    level = initial
+    for c, v in zip(at[keep], new[keep], strict=True):
+        c = min(int(c), len(states))
+        out[prev:c] = level
+        level, prev = v, c
+    out[prev:] = level
+    return out
 
 
 # ---------------------------------------------------------------------------------- nods
@@ -379,6 +410,7 @@ class PostureRule:
     min_dwell_s: float = 1.0
     min_voiced_share: float = 0.2
     initial: int = 0
+    delay_up_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.split not in ("two_means", "quantile"):
@@ -418,7 +450,7 @@ class PostureRule:
                               high=self.high, hysteresis=self.hysteresis, smooth_s=self.smooth_s,
                               delay_s=self.delay_s, min_dwell_s=self.min_dwell_s,
                               high_state=self.high_state, low_state=self.low_state,
-                              initial=self.initial)
+                              initial=self.initial, delay_up_s=self.delay_up_s)
 
     def resolve(self, tracks: Sequence) -> PostureRule:
         """A copy with missing thresholds chosen from the smoothed feature of ``tracks``."""
