@@ -3,8 +3,9 @@ held-out real voices; value vs greedy vs random (and the paper), with the ceilin
 
 Captures (built under ``--out``, default a temporary folder):
 
-- motion: the shared ReActIdle clips of one person (``--person``, default 007: acted + genuine,
-  4.7 min), the scripted behaviours (posture, nods, fidgets) layered on them;
+- motion: the shared ReActIdle clips of each person in ``--persons`` (default 007 and 002:
+  acted + genuine, 4.7 and 3.3 min; a capture per person, so nothing is tuned to one body),
+  the scripted behaviours (posture, head gestures, fidgets) layered on them;
 - speech, one take per recording (all real, no synthetic speech):
   ``beat_1``, ``beat_2`` (BEAT speaker 2, ~60 s each), ``zeggs_speech``, ``zeggs_flirty``
   (ZEGGS, 69 s / 90 s), ``emodb_a``, ``emodb_b`` (EMO-DB speaker 03, German: clips of high
@@ -14,20 +15,26 @@ Captures (built under ``--out``, default a temporary folder):
 - listeners (:func:`listeners`): five realistic scripted listeners that hold a posture >= 2 s
   and react 0.3-0.6 s after the voice, each following another feature (loudness, pitch
   variability, mean pitch, talkativeness, loudness variability) on its own time scale, with
-  its own thresholds and nod rule; and ``fast``, a stress case that switches whenever the 1 s
-  feature crosses a threshold.
+  its own thresholds and nod rule; ``fast``, a stress case that switches whenever the 1 s
+  feature crosses a threshold; and five with dynamics or gestures of their own
+  (:data:`DYNAMIC`): ``long_hold`` (holds a posture >= 6 s), ``sticky`` (a hysteresis band
+  of 0.6 of the threshold gap), ``quick_in`` (leans in 0.3 s after the voice, slumps 1.5 s
+  after), ``chin_lift`` (acknowledges with chin lifts), ``head_shake`` (shakes its head at
+  loud speech).
 
-Each capture is evaluated leave-one-take-out (7 folds: every take's voice -- file, speaker or
-corpus -- is unseen in training), with 3 controller seeds per policy, diagnosed per fold
-(:mod:`kinesics.evaluation.diagnose`: feature ceiling, retention, ...), and built with
-``--capture-seeds`` seeds (other base-motion cuts and realisations). Usage::
+Each capture is evaluated over ``--folds`` folds of the 7 voices (default 3, so the default
+run stays bounded; 7 = leave one voice out: every take's voice -- file, speaker or corpus --
+is unseen in training), with ``--seeds`` controller seeds per policy, diagnosed per fold
+(:mod:`kinesics.evaluation.diagnose`: feature ceiling, retention, ...). Gesture F1 is that
+of the listener's own gesture kind. Usage::
 
     .venv/bin/python benchmarks/bench_listener.py [--listeners loud lively ...] [--paper]
-        [--out DIR] [--seeds 3] [--capture-seeds 2] [--folds 7] [--json FILE]
+        [--persons 007 002] [--out DIR] [--seeds 2] [--capture-seeds 1] [--folds 3]
+        [--variant NAME:FIELD=VALUE,...] [--json FILE]
 
 Bars (realistic listeners, default settings): posture balanced accuracy of ``value`` >= 0.85
-and >= random + 0.30, retention >= 0.9, median lag <= 1.0 s, nod F1 >= 0.6 (the random-timing
-baseline beside it). Skips (exit 0, message) when the shared data is absent.
+and >= random + 0.30, retention >= 0.9, median lag <= 1.0 s, gesture F1 >= 0.6 (the
+random-timing baseline beside it). Skips (exit 0, message) when the shared data is absent.
 """
 
 from __future__ import annotations
@@ -398,6 +405,18 @@ def _print_summary(results) -> None:
               f"{_spread([_mean(r, 'value', 'jerk_ratio') for r in reps]):>11}"
               f"{_spread([_mean(r, 'value', 'speed_ratio') for r in reps]):>11}"
               f"  {_kind(name)}")
+    print("\n== which voice each listener answers: share of folds (over captures, persons and "
+          "folds) selecting each feature set")
+    for key, reps in results.items():
+        name, variant = key.split("|")
+        sets = [",".join(x["name"] for x in f["model"]["features"])
+                for r in reps for f in r["folds"]]
+        if not sets:
+            continue
+        uniq, n = np.unique(sets, return_counts=True)
+        order = np.argsort(-n)
+        print(f"{name:<16}{variant:<9}" + "; ".join(f"{uniq[i]} {n[i] / len(sets):.0%}"
+                                                    for i in order))
     print("bars (realistic listeners, default settings): value >= 0.85 and >= random + 0.30; "
           "retention >= 0.9; lag <= 1.0 s; nod F1 >= 0.6; jerk and speed within 20 %")
 
