@@ -27,7 +27,7 @@ from kinesics.fileio import (
     save_archive,
     settings_from_dict,
 )
-from kinesics.graph import GraphConfig, MotionGraph, build_graph
+from kinesics.graph import GraphConfig, MotionGraph
 from kinesics.graph.graph import CONTINUATION, TRANSITION
 from kinesics.learn import MIQuantizer, MotionCodes
 from kinesics.learn.codes import ResponseAxis
@@ -297,6 +297,8 @@ class ListenerModel:
                 + ", ".join(f"{n} {k}" for n, k in self.gestures_found_.items())
                 + (f"), trigger F1 on the training takes {self.trigger_.train_f1_:.2f}"
                    if self.trigger_.fires_ else "), no trigger"))
+
+        from kinesics.graph.build import build_graph  # training only (scipy.sparse)
 
         t0 = time.perf_counter()
         say(f"graph: building from {len(motions)} takes, "
@@ -588,7 +590,7 @@ class ListenerModel:
         """Read a model file; refuses damaged, truncated, foreign or unknown-version files."""
         meta, arrays, _ = load_archive(path, MODEL_KIND, (MODEL_VERSION,))
         # every field and array, its type, shape, range and cross-references, before use
-        check_model_archive(path, meta, arrays, TrainSettings)
+        checked = check_model_archive(path, meta, arrays, TrainSettings)
         require(arrays, path, ["value.V0_base", "value.V0", "value.V", "value.P",
                                "value.sigma", "value.sweeps",
                                "value.train_index", "feedback.edge", "feedback.combination",
@@ -596,7 +598,8 @@ class ListenerModel:
         try:
             settings = TrainSettings.from_dict(meta["settings"])
             model = cls(settings)
-            graph = MotionGraph.from_arrays(meta["graph"], _prefixed(arrays, "graph."), path)
+            graph = MotionGraph.from_arrays(meta["graph"], _prefixed(arrays, "graph."), path,
+                                            "graph.", checked=checked)
             codes = MotionCodes.from_arrays(_prefixed(arrays, "codes."))
             quant = MIQuantizer.from_arrays(_prefixed(arrays, "quant."))
             table = edge_table_from_graph(graph)

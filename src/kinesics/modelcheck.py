@@ -47,8 +47,9 @@ _SELECTIONS = ("single", "pitch+intensity", "greedy", "pair")
 
 
 def check_model_archive(path: str | os.PathLike, meta: Any, arrays: dict[str, np.ndarray],
-                        settings_type: type | None = None) -> None:
-    """Check a model archive completely; return quietly when it is sound.
+                        settings_type: type | None = None) -> dict[str, Any]:
+    """Check a model archive completely; return the checked graph fields
+    (:func:`~kinesics.graph.graph.check_graph_arrays`) when it is sound.
 
     Parameters
     ----------
@@ -260,6 +261,7 @@ def check_model_archive(path: str | os.PathLike, meta: Any, arrays: dict[str, np
             raise f.fail("fps", f"the model's frame rate ({fps:g})", repr(float(tfps)))
         if f.has("train_f1"):
             _finite_or_nan(f, "train_f1", ())
+    return graph
 
 
 def _part(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:

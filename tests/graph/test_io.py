@@ -77,3 +77,31 @@ def test_inconsistent_arrays_are_refused(graph, tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(ModelFileError, match="no such file"):
         MotionGraph.load(tmp_path / "nope")
+
+
+def test_reachable_agrees_with_scipys_strong_components(rng):
+    """The numpy reachability behind the file check: a graph is strongly connected exactly
+    when scipy says it has one strong component."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from kinesics.graph.graph import reachable
+
+    for trial in range(60):
+        n = int(rng.integers(1, 40))
+        e = int(rng.integers(0, 3 * n + 1))
+        src, dst = rng.integers(0, n, e), rng.integers(0, n, e)
+        if trial % 3 == 0:  # a ring through every node, so some graphs are connected
+            src = np.concatenate((src, np.arange(n)))
+            dst = np.concatenate((dst, (np.arange(n) + 1) % n))
+        fwd = reachable(n, src, dst)
+        n_strong, _ = connected_components(coo_matrix((np.ones(len(src)), (src, dst)),
+                                                      shape=(n, n)).tocsr(), directed=True,
+                                           connection="strong")
+        both = fwd.all() and reachable(n, dst, src).all()
+        assert both == (n_strong == 1), (n, src, dst)
+        # every node reached has a path: a node is reached iff some reached node points at it
+        reached_by_edge = np.zeros(n, bool)
+        reached_by_edge[dst[fwd[src]]] = True
+        reached_by_edge[0] = True
+        assert np.array_equal(fwd, reached_by_edge)

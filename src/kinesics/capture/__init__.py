@@ -7,37 +7,39 @@
   fitting offset and clock drift, and cutting an aligned take (:func:`align_take`).
 """
 
-from kinesics.capture.countdown import cue_waveform, make_stimulus
-from kinesics.capture.sync import (
-    ClockFit,
-    MotionEvent,
-    MotionEventConfig,
-    SyncFit,
-    SyncReport,
-    align_take,
-    detect_audio_cues,
-    detect_motion_events,
-    find_audio_cues,
-    find_motion_events,
-    fit_clock,
-    fit_sync,
-    joint_speed,
-    motion_event_candidates,
-    motion_speed,
-    pair_events,
-    resample_clock,
-)
-from kinesics.capture.take import (
-    Capture,
-    Take,
-    audio_on_motion_clock,
-    load_capture,
-    read_capture_toml,
-    save_audio,
-    save_take,
-    take_features,
-    write_capture_toml,
-)
+from kinesics._lazy import lazy_exports
+
+#: Public name -> the module it lives in (imported on first use).
+_EXPORTS = {
+    "cue_waveform": "kinesics.capture.countdown",
+    "make_stimulus": "kinesics.capture.countdown",
+    "ClockFit": "kinesics.capture.sync",
+    "MotionEvent": "kinesics.capture.sync",
+    "MotionEventConfig": "kinesics.capture.sync",
+    "SyncFit": "kinesics.capture.sync",
+    "SyncReport": "kinesics.capture.sync",
+    "align_take": "kinesics.capture.sync",
+    "detect_audio_cues": "kinesics.capture.sync",
+    "detect_motion_events": "kinesics.capture.sync",
+    "find_audio_cues": "kinesics.capture.sync",
+    "find_motion_events": "kinesics.capture.sync",
+    "fit_clock": "kinesics.capture.sync",
+    "fit_sync": "kinesics.capture.sync",
+    "joint_speed": "kinesics.capture.sync",
+    "motion_event_candidates": "kinesics.capture.sync",
+    "motion_speed": "kinesics.capture.sync",
+    "pair_events": "kinesics.capture.sync",
+    "resample_clock": "kinesics.capture.sync",
+    "Capture": "kinesics.capture.take",
+    "Take": "kinesics.capture.take",
+    "audio_on_motion_clock": "kinesics.capture.take",
+    "load_capture": "kinesics.capture.take",
+    "read_capture_toml": "kinesics.capture.take",
+    "save_audio": "kinesics.capture.take",
+    "save_take": "kinesics.capture.take",
+    "take_features": "kinesics.capture.take",
+    "write_capture_toml": "kinesics.capture.take",
+}
 
 __all__ = [
     "Capture",
@@ -69,3 +71,5 @@ __all__ = [
     "take_features",
     "write_capture_toml",
 ]
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

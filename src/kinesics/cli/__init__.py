@@ -199,8 +199,6 @@ def _signals_as_interrupts():
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``kinesics`` command; returns the exit code."""
-    from kinesics.fileio import output_group
-
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -209,6 +207,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return 2
+    from kinesics.fileio import output_group  # numpy: not needed for --help
+
     group = output_group() if getattr(args, "group_outputs", True) else contextlib.nullcontext()
     try:
         with _signals_as_interrupts(), group:

@@ -9,20 +9,21 @@
 - :mod:`kinesics.evaluation.demo` -- :func:`run_demo`, the built-in scenarios end to end.
 """
 
-from kinesics.evaluation.run import FIGURES, evaluate_capture, evaluate_split, fold_takes
+from kinesics._lazy import lazy_exports
+
+#: Public name -> the module it lives in (imported on first use: evaluating, reporting
+#: (matplotlib) and the demo each need their own libraries).
+_EXPORTS = {
+    "FIGURES": "kinesics.evaluation.run",
+    "evaluate_capture": "kinesics.evaluation.run",
+    "evaluate_split": "kinesics.evaluation.run",
+    "fold_takes": "kinesics.evaluation.run",
+    "format_table": "kinesics.evaluation.report",
+    "write_report": "kinesics.evaluation.report",
+    "run_demo": "kinesics.evaluation.demo",
+}
 
 __all__ = ["FIGURES", "evaluate_capture", "evaluate_split", "fold_takes", "format_table",
            "run_demo", "write_report"]
 
-
-def __getattr__(name: str):
-    # report (matplotlib) and demo are imported on first use: evaluating needs neither
-    if name in ("write_report", "format_table"):
-        from kinesics.evaluation import report
-
-        return getattr(report, name)
-    if name == "run_demo":
-        from kinesics.evaluation.demo import run_demo
-
-        return run_demo
-    raise AttributeError(f"module 'kinesics.evaluation' has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

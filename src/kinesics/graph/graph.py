@@ -258,9 +258,11 @@ class MotionGraph:
 
     @classmethod
     def from_arrays(cls, meta: dict, z: dict[str, np.ndarray],
-                    path: str | os.PathLike = "<arrays>", prefix: str = "") -> MotionGraph:
+                    path: str | os.PathLike = "<arrays>", prefix: str = "",
+                    checked: dict[str, Any] | None = None) -> MotionGraph:
         """Rebuild a graph from :meth:`to_arrays` output, checking every field first
-        (:func:`check_graph_arrays`).
+        (:func:`check_graph_arrays`; ``checked``: what that check already returned for these
+        arrays, when the caller ran it, so that a file is checked once).
 
         Raises
         ------
@@ -268,7 +270,7 @@ class MotionGraph:
             A missing, mistyped, out-of-range or inconsistent field; the message names
             ``path`` and the field (``prefix`` + its name).
         """
-        v = check_graph_arrays(meta, z, path, prefix)
+        v = checked if checked is not None else check_graph_arrays(meta, z, path, prefix)
         try:
             sk = Skeleton(names=v["names"], parents=v["parents"], offsets=v["offsets"],
                           channels=v["channels"], end_site_parents=v["end_parents"],
@@ -282,6 +284,29 @@ class MotionGraph:
                    edge_kind=v["edge_kind"], edge_distance=v["edge_distance"],
                    edge_yaw=v["edge_yaw"], edge_shift=v["edge_shift"],
                    blend_frames=v["blend_frames"], stats=v["stats"], config=v["config"])
+
+
+def reachable(n_nodes: int, src: np.ndarray, dst: np.ndarray, start: int = 0) -> np.ndarray:
+    """Bool mask ``(n_nodes,)`` of the nodes a walk from ``start`` reaches along the edges
+    ``src -> dst`` (breadth first, one numpy step per level; no graph library to import)."""
+    order = np.argsort(src, kind="stable")
+    ptr = np.zeros(n_nodes + 1, dtype=np.int64)
+    np.cumsum(np.bincount(src, minlength=n_nodes), out=ptr[1:])
+    succ = np.asarray(dst)[order]
+    seen = np.zeros(n_nodes, dtype=bool)
+    seen[start] = True
+    frontier = np.array([start], dtype=np.int64)
+    while frontier.size:
+        lo, hi = ptr[frontier], ptr[frontier + 1]
+        counts = hi - lo
+        if not counts.sum():
+            break
+        idx = np.repeat(lo - np.concatenate(([0], np.cumsum(counts)[:-1])), counts) \
+            + np.arange(int(counts.sum()))
+        nxt = np.unique(succ[idx])
+        frontier = nxt[~seen[nxt]]
+        seen[frontier] = True
+    return seen
 
 
 #: Largest magnitude of a length (offsets, translations) in a graph file, as in BVH.
@@ -413,14 +438,11 @@ def check_graph_arrays(meta: Any, z: dict[str, np.ndarray], path: str | os.PathL
     if np.any(n_out == 0):
         raise f.fail("edge_src", "an edge leaving every node (a walk must never get stuck)",
                      f"node {int(np.argmin(n_out))} without one")
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    n_comp, _ = connected_components(
-        coo_matrix((np.ones(E), (src, dst)), shape=(N, N)).tocsr(), directed=True,
-        connection="strong")
-    if n_comp != 1:
-        raise f.fail("edge_dst", "a strongly connected graph", f"{n_comp} components")
+    fwd, back = reachable(N, src, dst), reachable(N, dst, src)
+    if not (fwd.all() and back.all()):
+        n = int(np.count_nonzero(fwd & back))
+        raise f.fail("edge_dst", "a strongly connected graph",
+                     f"{N - n} of {N} nodes not on a cycle through node 0")
     return {"fps": fps, "blend_frames": int(k), "stats": stats, "config": config,
             "names": names_t, "parents": parents, "offsets": offsets, "channels": channels,
             "end_parents": end_parents, "end_offsets": end_offsets,

@@ -2,15 +2,23 @@
 feature selection, information measures (and the value function, in ``kinesics.learn.value``).
 """
 
-from kinesics.learn.codes import MotionCodes, heading, motion_features
-from kinesics.learn.mi import (
-    conditional_entropy,
-    contingency,
-    entropy,
-    joint_labels,
-    mutual_information,
-)
-from kinesics.learn.quantize import MIQuantizer, best_threshold, best_thresholds, levels_of
+from kinesics._lazy import lazy_exports
+
+#: Public name -> the module it lives in (imported on first use).
+_EXPORTS = {
+    "MotionCodes": "kinesics.learn.codes",
+    "heading": "kinesics.learn.codes",
+    "motion_features": "kinesics.learn.codes",
+    "conditional_entropy": "kinesics.learn.mi",
+    "contingency": "kinesics.learn.mi",
+    "entropy": "kinesics.learn.mi",
+    "joint_labels": "kinesics.learn.mi",
+    "mutual_information": "kinesics.learn.mi",
+    "MIQuantizer": "kinesics.learn.quantize",
+    "best_threshold": "kinesics.learn.quantize",
+    "best_thresholds": "kinesics.learn.quantize",
+    "levels_of": "kinesics.learn.quantize",
+}
 
 __all__ = [
     "MIQuantizer",
@@ -26,3 +34,5 @@ __all__ = [
     "motion_features",
     "mutual_information",
 ]
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

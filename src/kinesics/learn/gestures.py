@@ -27,7 +27,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import find_peaks
 
 from kinesics.errors import KinesicsError, NotFittedError
 from kinesics.motion import quat
@@ -53,6 +52,8 @@ def find_nods(motion: Motion, *, min_peak_rad: float = 4.0 * _DEG, noise_factor:
     back); the end the first such frame after the last rise above 30% of the peak within
     ``max_length_s`` of the onset (so a double nod is one gesture).
     """
+    from scipy.signal import find_peaks  # scipy.signal costs 0.6 s to import: on use
+
     sig = tophat(head_pitch(motion), motion.fps, window_s)
     if sig.size < 3:
         return np.zeros((0, 3), dtype=np.int64)

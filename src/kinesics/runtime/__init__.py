@@ -8,16 +8,25 @@
 - :class:`PoseEncoder`: poses to BVH channel values chunk by chunk, Euler angles continuous.
 """
 
-from kinesics.motion.bvh import PoseEncoder
-from kinesics.runtime.choice import ArgmaxRule, ChoiceRule, RandomRule, RatioRule, rule_from_dict
-from kinesics.runtime.model import POLICIES, Policy, RuntimeModel
-from kinesics.runtime.session import (
-    Decision,
-    Frame,
-    FrameBlock,
-    ListenerSession,
-    SessionState,
-)
+from kinesics._lazy import lazy_exports
+
+#: Public name -> the module it lives in (imported on first use).
+_EXPORTS = {
+    "PoseEncoder": "kinesics.motion.bvh",
+    "ArgmaxRule": "kinesics.runtime.choice",
+    "ChoiceRule": "kinesics.runtime.choice",
+    "RandomRule": "kinesics.runtime.choice",
+    "RatioRule": "kinesics.runtime.choice",
+    "rule_from_dict": "kinesics.runtime.choice",
+    "POLICIES": "kinesics.runtime.model",
+    "Policy": "kinesics.runtime.model",
+    "RuntimeModel": "kinesics.runtime.model",
+    "Decision": "kinesics.runtime.session",
+    "Frame": "kinesics.runtime.session",
+    "FrameBlock": "kinesics.runtime.session",
+    "ListenerSession": "kinesics.runtime.session",
+    "SessionState": "kinesics.runtime.session",
+}
 
 __all__ = [
     "POLICIES",
@@ -35,3 +44,5 @@ __all__ = [
     "SessionState",
     "rule_from_dict",
 ]
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

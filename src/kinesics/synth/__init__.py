@@ -8,24 +8,28 @@
   (:func:`build_capture`, :func:`load_answer`, :func:`builtin_scenario`).
 """
 
-from kinesics.synth.rules import FidgetRule, NodRule, PostureRule, ResponseRule
-from kinesics.synth.scripted import (
-    SCENARIOS,
-    Scenario,
-    answer_path,
-    build_capture,
-    builtin_scenario,
-    load_answer,
-    scenario_rule,
-)
-from kinesics.synth.speech import (
-    STYLES,
-    SpeechSample,
-    SpeechStyle,
-    StyleSegment,
-    synthesize,
-    synthesize_script,
-)
+from kinesics._lazy import lazy_exports
+
+#: Public name -> the module it lives in (imported on first use).
+_EXPORTS = {
+    "FidgetRule": "kinesics.synth.rules",
+    "NodRule": "kinesics.synth.rules",
+    "PostureRule": "kinesics.synth.rules",
+    "ResponseRule": "kinesics.synth.rules",
+    "SCENARIOS": "kinesics.synth.scripted",
+    "Scenario": "kinesics.synth.scripted",
+    "answer_path": "kinesics.synth.scripted",
+    "build_capture": "kinesics.synth.scripted",
+    "builtin_scenario": "kinesics.synth.scripted",
+    "load_answer": "kinesics.synth.scripted",
+    "scenario_rule": "kinesics.synth.scripted",
+    "STYLES": "kinesics.synth.speech",
+    "SpeechSample": "kinesics.synth.speech",
+    "SpeechStyle": "kinesics.synth.speech",
+    "StyleSegment": "kinesics.synth.speech",
+    "synthesize": "kinesics.synth.speech",
+    "synthesize_script": "kinesics.synth.speech",
+}
 
 __all__ = [
     "SCENARIOS",
@@ -46,3 +50,5 @@ __all__ = [
     "synthesize",
     "synthesize_script",
 ]
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
