@@ -267,17 +267,25 @@ def test_runtime_is_frozen_and_compiling_leaves_the_model_alone(interest_model, 
     model = interest_model[0]
     before = {k: v.copy() for k, v in model.graph_.to_arrays()[1].items()}
     rt = model.compile()
-    for a in (rt.p_t, rt.blend_index, rt.blend_translations, rt.blend_rotations,
-              rt.values["value"], rt.values["greedy"], rt.continuation_position):
+    for a in (rt.p_t, rt.values["value"], rt.values["greedy"], rt.continuation_position):
         assert not a.flags.writeable
     with pytest.raises(ValueError):
         rt.values["value"][0, 0] = 5.0
     for k, v in model.graph_.to_arrays()[1].items():
         np.testing.assert_array_equal(v, before[k])
     tr = np.flatnonzero(rt.table.kind == TRANSITION)
+    assert len(rt.blends) == 0  # blends are made when first played
     t, r = rt.edge_clip(int(tr[0]))
+    assert len(rt.blends) == 1 and rt.edge_clip(int(tr[0]))[0] is t  # once, then shared
+    assert not t.flags.writeable and not r.flags.writeable
     t2, r2 = model.graph_.edge_clip(int(tr[0]))
     np.testing.assert_array_equal(t, t2)
+    # the same arrays as making every blend at once
+    index, bt, br = model.graph_.blends()
+    for e in tr[:: max(1, len(tr) // 20)]:
+        te, re_ = rt.edge_clip(int(e))
+        np.testing.assert_array_equal(te, bt[index[e]])
+        np.testing.assert_array_equal(re_, br[index[e]])
     np.testing.assert_array_equal(r, r2)
     # refining the model afterwards does not reach into a compiled runtime
     v = rt.values["value"].copy()

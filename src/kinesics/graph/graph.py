@@ -197,10 +197,16 @@ class MotionGraph:
         r_all = np.empty((tr.shape[0], k, J, 4))
         for a in range(0, tr.shape[0], chunk):
             es = tr[a:a + chunk]
-            t_all[a:a + len(es)], r_all[a:a + len(es)] = blend_clips(
-                self._trans, self._rots, self.node_frame[self.edge_src[es]],
-                self.node_frame[self.edge_dst[es]], k, self.edge_yaw[es], self.edge_shift[es])
+            t_all[a:a + len(es)], r_all[a:a + len(es)] = self.transition_blends(es)
         return index, t_all, r_all
+
+    def transition_blends(self, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The blend clips of the transition edges ``edges`` (n,), vectorised:
+        ``(n, blend_frames, J, 3)`` translations and ``(..., 4)`` rotations."""
+        es = np.asarray(edges, dtype=np.int64)
+        return blend_clips(self._trans, self._rots, self.node_frame[self.edge_src[es]],
+                           self.node_frame[self.edge_dst[es]], self.blend_frames,
+                           self.edge_yaw[es], self.edge_shift[es])
 
     def __repr__(self) -> str:
         n_t = int(np.sum(self.edge_kind == TRANSITION))

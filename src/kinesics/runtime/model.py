@@ -11,6 +11,7 @@ and sessions; per-listener state lives in :class:`kinesics.runtime.ListenerSessi
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -19,7 +20,7 @@ import numpy as np
 
 from kinesics.audio import ProsodyConfig
 from kinesics.errors import KinesicsError
-from kinesics.graph.graph import CONTINUATION, MotionGraph
+from kinesics.graph.graph import CONTINUATION, TRANSITION, MotionGraph
 from kinesics.learn.value import EdgeTable
 from kinesics.runtime.choice import ChoiceRule, RandomRule, RatioRule
 
@@ -36,6 +37,41 @@ def _frozen(a: np.ndarray, dtype=None) -> np.ndarray:
     out = out.view()
     out.flags.writeable = False
     return out
+
+
+class BlendCache:
+    """The clips edges play: a continuation's frames straight from the graph, a transition's
+    blend made on first use by :meth:`MotionGraph.transition_blends` (what makes them all at
+    once, so the arrays are the same) and kept, read-only. Thread-safe: a
+    lock guards the store, and a blend is a pure function of the graph, so sessions in any
+    thread see the same arrays.
+
+    Parameters
+    ----------
+    graph : MotionGraph
+    """
+
+    def __init__(self, graph: MotionGraph):
+        self.graph = graph
+        self._clips: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._lock = threading.Lock()
+
+    def __len__(self) -> int:
+        """How many blends are made so far."""
+        return len(self._clips)
+
+    def clip(self, e: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(translations (L, J, 3), rotations (L, J, 4))`` of edge ``e``, read-only."""
+        g = self.graph
+        if int(g.edge_kind[e]) != TRANSITION:
+            return g.edge_clip(e)
+        got = self._clips.get(e)
+        if got is not None:
+            return got
+        t, r = g.transition_blends(np.array([e]))
+        got = (_frozen(t[0]), _frozen(r[0]))
+        with self._lock:
+            return self._clips.setdefault(e, got)
 
 
 def _value_tables(values: Mapping[str, np.ndarray], n_edges: int) -> dict[str, np.ndarray]:
@@ -101,11 +137,11 @@ class RuntimeModel:
         The feature settings the model was trained with (live audio must use them).
     rule : ChoiceRule
         The default choice rule of the ``value`` and ``greedy`` policies.
-    blend_index : ndarray of int64, shape (E,)
-        Row of each transition's blend in ``blend_translations``/``blend_rotations`` (-1 for a
-        continuation).
-    blend_translations, blend_rotations : ndarray
-        ``(n_transitions, blend_frames, J, 3)`` and ``(..., 4)``.
+    blends : BlendCache
+        Every transition's blend clip, made the first time any session plays it (the same
+        arrays as making them all up front, at a fraction of the start-up: a model of the 60k
+        frame corpus holds 24,000 blends, a minute of listening plays a few dozen), then kept
+        read-only and shared.
     continuation_position : ndarray of int64, shape (N,)
         Position of each node's continuation edge among its out-edges (-1: none).
     gestures : GestureLibrary or None
@@ -124,9 +160,7 @@ class RuntimeModel:
     feature_names: tuple[str, ...]
     prosody: ProsodyConfig
     rule: ChoiceRule
-    blend_index: np.ndarray
-    blend_translations: np.ndarray
-    blend_rotations: np.ndarray
+    blends: BlendCache
     continuation_position: np.ndarray
     gestures: Any = None
     trigger: Any = None
@@ -153,7 +187,6 @@ class RuntimeModel:
         if p.shape != (E,) or not np.all(np.isfinite(p)):
             raise KinesicsError(f"p_t must be {E} finite numbers, got shape {p.shape}")
         vals = _value_tables(values, E)
-        index, bt, br = graph.blends()
         cont = table.continuation
         pos = np.full(table.n_nodes, -1, dtype=np.int64)
         has = cont >= 0
@@ -173,8 +206,7 @@ class RuntimeModel:
         return cls(graph=graph, table=table, values=vals, p_t=_frozen(p), quantizer=quantizer,
                    feature_names=tuple(feature_names), prosody=prosody,
                    rule=rule if rule is not None else RatioRule(1.0),
-                   blend_index=_frozen(index), blend_translations=_frozen(bt),
-                   blend_rotations=_frozen(br), continuation_position=_frozen(pos),
+                   blends=BlendCache(graph), continuation_position=_frozen(pos),
                    gestures=gestures, trigger=trigger, meta=dict(meta or {}))
 
     def with_values(self, values: Mapping[str, np.ndarray], p_t: np.ndarray | None = None,
@@ -192,10 +224,8 @@ class RuntimeModel:
             quantizer=self.quantizer if quantizer is None else quantizer,
             feature_names=self.feature_names if feature_names is None else tuple(feature_names),
             prosody=self.prosody, rule=self.rule if rule is None else rule,
-            blend_index=self.blend_index, blend_translations=self.blend_translations,
-            blend_rotations=self.blend_rotations,
-            continuation_position=self.continuation_position, gestures=self.gestures,
-            trigger=self.trigger, meta=self.meta)
+            blends=self.blends, continuation_position=self.continuation_position,
+            gestures=self.gestures, trigger=self.trigger, meta=self.meta)
 
     # ------------------------------------------------------------------ queries
     @property
@@ -216,10 +246,7 @@ class RuntimeModel:
     def edge_clip(self, e: int) -> tuple[np.ndarray, np.ndarray]:
         """Raw clip of edge ``e`` (read-only): a continuation's frames or a transition's blend.
         """
-        b = int(self.blend_index[e])
-        if b < 0:
-            return self.graph.edge_clip(e)
-        return self.blend_translations[b], self.blend_rotations[b]
+        return self.blends.clip(e)
 
     def policy(self, policy: str | Policy | ChoiceRule) -> tuple[np.ndarray | None, ChoiceRule,
                                                                  str]:
