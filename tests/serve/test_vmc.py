@@ -239,7 +239,13 @@ def test_vmc_follows_the_oldest_live_session_at_the_frame_rate(make_live, speech
             await asyncio.sleep(max(0.0, t0 + (k + 1) * 0.1 - loop.time()))
             await a.push(x[k * 1600:(k + 1) * 1600])
             await b.push(x[k * 1600:(k + 1) * 1600])
-        await asyncio.sleep(0.3)
+        # the sender paces frames in real time: wait for a's last one (a loaded machine may
+        # lag behind), then a little more, in which nothing else may come
+        want = n_frames_for_12_blocks(live.runtime.fps)
+        deadline = loop.time() + 10.0
+        while sender.sent < want and loop.time() < deadline:
+            await asyncio.sleep(0.02)
+        await asyncio.sleep(0.1)
         n_a = sender.sent
         live.close_session(a)
         assert follow.current is b
