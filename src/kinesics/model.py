@@ -27,7 +27,7 @@ from kinesics.fileio import (
     save_archive,
     settings_from_dict,
 )
-from kinesics.graph import GraphConfig, MotionGraph, build_graph
+from kinesics.graph import GraphConfig, MotionGraph
 from kinesics.graph.graph import CONTINUATION, TRANSITION
 from kinesics.learn import MIQuantizer, MotionCodes
 from kinesics.learn.codes import ResponseAxis
@@ -313,6 +313,8 @@ class ListenerModel:
                                           trig[k].fires_ else " (no trigger)")
                              for k, c in self.gesture_kinds_found_.items() if c)
                    or "no trigger"))
+
+        from kinesics.graph.build import build_graph  # training only (scipy.sparse)
 
         t0 = time.perf_counter()
         say(f"graph: building from {len(motions)} takes, "
@@ -629,7 +631,7 @@ class ListenerModel:
         """Read a model file; refuses damaged, truncated, foreign or unknown-version files."""
         meta, arrays, _ = load_archive(path, MODEL_KIND, (1, MODEL_VERSION))
         # every field and array, its type, shape, range and cross-references, before use
-        check_model_archive(path, meta, arrays, TrainSettings)
+        checked = check_model_archive(path, meta, arrays, TrainSettings)
         require(arrays, path, ["value.V0_base", "value.V0", "value.V", "value.P",
                                "value.sigma", "value.sweeps",
                                "value.train_index", "feedback.edge", "feedback.combination",
@@ -637,7 +639,8 @@ class ListenerModel:
         try:
             settings = TrainSettings.from_dict(meta["settings"])
             model = cls(settings)
-            graph = MotionGraph.from_arrays(meta["graph"], _prefixed(arrays, "graph."), path)
+            graph = MotionGraph.from_arrays(meta["graph"], _prefixed(arrays, "graph."), path,
+                                            "graph.", checked=checked)
             codes = MotionCodes.from_arrays(_prefixed(arrays, "codes."))
             quant = MIQuantizer.from_arrays(_prefixed(arrays, "quant."))
             table = edge_table_from_graph(graph)

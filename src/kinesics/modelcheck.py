@@ -48,8 +48,9 @@ _SELECTIONS = ("single", "pitch+intensity", "greedy", "pair")
 
 
 def check_model_archive(path: str | os.PathLike, meta: Any, arrays: dict[str, np.ndarray],
-                        settings_type: type | None = None) -> None:
-    """Check a model archive completely; return quietly when it is sound.
+                        settings_type: type | None = None) -> dict[str, Any]:
+    """Check a model archive completely; return the checked graph fields
+    (:func:`~kinesics.graph.graph.check_graph_arrays`) when it is sound.
 
     Parameters
     ----------
@@ -253,6 +254,7 @@ def check_model_archive(path: str | os.PathLike, meta: Any, arrays: dict[str, np
         for kind, part in by_kind.items():
             prefix = "trig." if part is trig else f"trig.{kind}."
             _check_trigger(ArchiveFields(path, part, prefix), Dq, fps)
+    return graph
 
 
 def _check_trigger(f: ArchiveFields, Dq: int, fps: float) -> None:

@@ -27,7 +27,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import find_peaks
 
 from kinesics.errors import KinesicsError, NotFittedError
 from kinesics.motion import quat
@@ -56,6 +55,8 @@ def _noise_level(sig: np.ndarray, fps: float, min_peak: float, min_separation_s:
     percentile is then a gesture's height and nothing passes it. The frames between the
     candidates are the listener's own idle head movement. When the candidates cover nearly
     the whole take (under 20 % left) the take's 25th percentile stands in."""
+    from scipy.signal import find_peaks  # scipy.signal costs 0.6 s to import: on use
+
     peaks, _ = find_peaks(sig, height=min_peak,
                           distance=max(1, int(round(min_separation_s * fps))))
     if not len(peaks):
@@ -80,6 +81,8 @@ def _excursions(sig: np.ndarray, fps: float, *, min_peak_rad: float, noise_facto
     rise above 30 % of the peak within ``max_length_s`` of the onset (a double nod, or a
     shake's swing back, is one gesture), and never past the lowest point before the next
     peak (a listener who nods every second makes one gesture a second)."""
+    from scipy.signal import find_peaks  # scipy.signal costs 0.6 s to import: on use
+
     if sig.size < 3:
         return np.zeros((0, 3), dtype=np.int64)
     noise = _noise_level(sig, fps, float(min_peak_rad), min_separation_s, max_length_s)
