@@ -121,9 +121,15 @@ ARRAY_CASES = {
     "gestures without trigger": (lambda a: {k: v for k, v in a.items()
                                             if not k.startswith("trig.")},
                                  r"field trig\.\*: expected the nod trigger and the nod clips"),
-    "tree with a cycle": (lambda a: _set(a, "trig.tree_left",
+    "tree with a cycle": (lambda a: _set(a, "trig.nod.tree_left",
                                          lambda x: np.where(np.arange(x.size) == 1, 0, x)),
-                          r"field trig\.tree_left: expected a decision tree"),
+                          r"field trig\.nod\.tree_left: expected a decision tree"),
+    "clip kind without a trigger": (
+        lambda a: _set(a, "gest.kinds", lambda x: np.full_like(x, 3)),
+        r"field gest\.kinds: expected a trigger for every kind of clip, found clips of tilt"),
+    "trigger of an unknown kind": (
+        lambda a: {**a, "trig.wave.threshold": np.array(0.5)},
+        r"field trig\.wave\.threshold: expected KIND\.NAME with a kind in nod, lift"),
     "gesture joint": (lambda a: _set(a, "gest.joints", lambda x: x + 1000),
                       r"field gest\.joints: expected gesture joints <= \d+"),
 }
