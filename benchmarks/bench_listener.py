@@ -191,8 +191,8 @@ def listeners():
         "head_shake": ResponseRule("head_shake", posture("voiced_share", 6.0, 0.6, 2.0,
                                                          split="quantile", q=(0.3, 0.7),
                                                          hysteresis=0.2),
-                                   NodRule(delay_s=0.4, refractory_s=3.0, kind="shake",
-                                           cue="loud", loud_quantile=0.9, min_loud_s=0.3)),
+                                   NodRule(delay_s=0.4, refractory_s=2.5, kind="shake",
+                                           cue="loud", loud_quantile=0.75, min_loud_s=0.2)),
     }
 
 

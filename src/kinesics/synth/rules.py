@@ -480,10 +480,10 @@ NOD_CUES = ("fall_pause", "loud")
 
 
 def loud_onsets(intensity_db: np.ndarray, pitch_hz: np.ndarray, fps: float, *,
-                quantile: float = 0.9, min_loud_s: float = 0.3, delay_s: float = 0.4,
+                quantile: float = 0.75, min_loud_s: float = 0.2, delay_s: float = 0.4,
                 refractory_s: float = 2.0) -> np.ndarray:
-    """Gesture onset times at loud speech: ``delay_s`` after the voiced intensity has stayed
-    above the take's ``quantile`` of voiced intensity for ``min_loud_s``.
+    """Gesture onset times at loud speech: ``delay_s`` after the voiced intensity has been
+    above the take's ``quantile`` of voiced intensity for 70 % of the last ``min_loud_s``.
 
     Returns
     -------
@@ -502,11 +502,12 @@ def loud_onsets(intensity_db: np.ndarray, pitch_hz: np.ndarray, fps: float, *,
     level = float(np.quantile(inten[voiced], quantile))
     loud = voiced & (inten >= level)
     n = max(int(math.ceil(min_loud_s * fps - 1e-9)), 1)
-    run = np.zeros(T, dtype=np.int64)  # length of the loud run ending at each frame
-    for i in np.flatnonzero(loud):  # loud frames only: a small share of the take
-        run[i] = run[i - 1] + 1 if i > 0 else 1
+    # loud for most (70 %) of the last min_loud_s: a syllable's dip does not reset it
+    c = np.r_[0, np.cumsum(loud)]
+    share = (c[n:] - c[:-n]) / n  # window ending at frame n-1 .. T-1
+    on = np.r_[np.zeros(n - 1, dtype=bool), share >= 0.7]
     out: list[float] = []
-    for i in np.flatnonzero(run == n):
+    for i in np.flatnonzero(on & ~np.r_[False, on[:-1]]):  # rising edges only
         t = (i + 1) / fps + delay_s
         if t < T / fps and (not out or t - out[-1] >= refractory_s - 1e-9):
             out.append(t)
@@ -536,8 +537,8 @@ class NodRule:
     quiet_db: float | None = None
     kind: str = "nod"
     cue: str = "fall_pause"
-    loud_quantile: float = 0.9
-    min_loud_s: float = 0.3
+    loud_quantile: float = 0.75
+    min_loud_s: float = 0.2
 
     def __post_init__(self) -> None:
         if self.kind not in NOD_KINDS:
