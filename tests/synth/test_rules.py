@@ -261,7 +261,7 @@ def test_gesture_at_loud_speech_and_kinds_are_checked():
     pitch = np.full(300, 150.0)
     on = loud_onsets(inten, pitch, fps, quantile=0.95, min_loud_s=0.3, delay_s=0.4)
     np.testing.assert_allclose(on, [(100 + 7) / fps + 0.4])  # 7 of the last 9 frames loud
-    rule = NodRule(kind="shake", cue="loud", loud_quantile=0.95, delay_s=0.4)
+    rule = NodRule(kind="shake", cue="loud", loud_quantile=0.95, min_loud_s=0.3, delay_s=0.4)
     np.testing.assert_allclose(rule.onsets(pitch, fps, inten), on)
     with pytest.raises(KinesicsError, match="kind"):
         NodRule(kind="wave")
