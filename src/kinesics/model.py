@@ -63,7 +63,8 @@ class TrainSettings:
     ``min_shift_s`` is the smallest circular shift of the quantizer's chance baseline, in
     seconds (turned into frames at the capture's rate). ``gestures`` (beyond the paper) learns
     the listener's nods from their own motion and when they happen from the voice, and plays
-    them as a layer on the running motion (:mod:`kinesics.learn.gestures`). ``dynamics_s``
+    them as a layer on the running motion (:mod:`kinesics.learn.gestures`), each kind of head
+    gesture it makes at least ``min_gestures_per_min`` times a minute (and 3 times). ``dynamics_s``
     (beyond the paper; None: off) values each edge by the listener's own dynamics: the voice
     it answered given the code it moved to and the code it was in ``dynamics_s`` seconds
     before, read from the node the edge leaves (:func:`kinesics.learn.value.state_match_values`).
@@ -97,6 +98,7 @@ class TrainSettings:
     choice_power: float = 3.0
     seed: int = 0
     gestures: bool = True
+    min_gestures_per_min: float = 1.0
     dynamics_s: float | None = None
     feature_bank: str | None = None
     graph: GraphConfig = field(default_factory=GraphConfig)
@@ -296,14 +298,21 @@ class ListenerModel:
             # per kind)
             t0 = time.perf_counter()
             found = [find_gestures(m) for m in motions]
+            # keep the kinds the listener really makes: at least min_gestures_per_min over the
+            # capture (an idle person's odd chin lift or tilt, one or two a take, is idle
+            # motion: left to the graph, not given a trigger fitted to a handful of events)
+            minutes = sum(m.duration_s for m in motions) / 60.0
+            kinds_found = {k: int(sum(len(g[k]) for g in found)) for k in GESTURE_KINDS}
+            keep = [k for k, n in kinds_found.items()
+                    if n >= max(3, s.min_gestures_per_min * minutes)]
+            found = [{k: g[k] for k in keep} for g in found]
             self.gestures_, motions = GestureLibrary.from_motions(motions, found, seed=s.seed)
             self.trigger_ = GestureTriggers.fit([t.features.values for t in takes], found, fps,
                                                 seed=s.seed)
             timings["gestures_s"] = time.perf_counter() - t0
             self.gestures_found_ = {n: int(sum(len(v) for v in g.values()))
                                     for n, g in zip(names, found, strict=True)}
-            self.gesture_kinds_found_ = {k: int(sum(len(g[k]) for g in found))
-                                         for k in GESTURE_KINDS}
+            self.gesture_kinds_found_ = kinds_found
             total = sum(self.gestures_found_.values())
             trig = self.trigger_.triggers
             say(f"gestures: {total} found ("

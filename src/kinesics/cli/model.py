@@ -208,7 +208,9 @@ def format_summary(s: dict) -> str:
         for kind, k in (g.get("kinds") or {}).items():
             kt = (f"trigger F1 {k['trigger_train_f1']:.2f} on the training takes"
                   if k["trigger_fires"] and k.get("trigger_train_f1") is not None
-                  else "trigger fires" if k["trigger_fires"] else "no trigger (never played)")
+                  else "trigger fires" if k["trigger_fires"]
+                  else "too rare to be the listener's own (left to the graph)"
+                  if k["found"] and not k["clips"] else "no trigger (never played)")
             lines.append(f"  {kind:<10} {k['found']} found, {k['clips']} clips, {kt}")
     lines.append(f"value        {s['sweeps']} sweeps, sigma {s['sigma']:.4g}; feedback "
                  f"{s.get('feedback_active', 0)} active of {s.get('feedback', 0)}")
