@@ -199,7 +199,9 @@ def _meta_keys(meta: dict, prefix: tuple[str, ...] = ()) -> list[tuple[str, ...]
 
 @pytest.fixture(scope="module")
 def model_parts(interest_model):
-    meta, arrays, _ = load_archive(interest_model[1], "model", (1,))
+    from kinesics.model import MODEL_VERSION
+
+    meta, arrays, _ = load_archive(interest_model[1], "model", (MODEL_VERSION,))
     return meta, arrays
 
 
@@ -210,7 +212,9 @@ def test_structured_model_damage_is_caught_by_the_checks(work, model_parts, data
     edits = data.draw(archive_edits(sorted(arrays), sorted(_meta_keys(meta))))
     m, a = _apply(meta, arrays, edits)
     path = work / "s.kin"
-    save_archive(path, "model", 1, m, a)
+    from kinesics.model import MODEL_VERSION
+
+    save_archive(path, "model", MODEL_VERSION, m, a)
     try:
         _load_model(path)
     except ModelFileError as exc:
