@@ -128,6 +128,7 @@ from __future__ import annotations
 import functools
 import heapq
 import math
+from collections import deque
 from dataclasses import dataclass, replace
 from typing import ClassVar
 
@@ -189,6 +190,11 @@ _INTENSITY_WINDOW = 6.4  # Praat's intensity window is 6.4 / minimum pitch long 
 _INTENSITY_CENTRE_DB = 60.0  # shift for numerically safe sums of squares
 _SILENCE_THRESHOLD = 0.03  # Praat's standard, relative to the loudest recent audio
 _PEAK_MEMORY_S = 30.0  # how long a loud moment sets the silence level
+_RUN_SEGMENTS = 40  # segments analysed together (10 s at the default hop): bounded memory
+#: Start times tried for a run's sound, so that Praat puts its pitch frames on the same samples
+#: as in each segment (module notes); the first that does so for a run length is used.
+_RUN_START_TIMES = (0.001, 0.0, 1024.0, *(0.001 * k for k in range(2, 64)), 512.0, 2048.0)
+_LOG2E = 1.442695040888963407359924681001892137  # Praat's NUMlog2e
 
 
 @dataclass(frozen=True)
@@ -473,6 +479,97 @@ class _Plan:
         self.length = self.context + self.hop + self.look  # analysis samples per segment
         # latency of the features: from a boundary to the time its segment is complete
         self.lookahead_s = ((self.look - 1) * q + self.offset + len(self.h)) / sr
+        self._frame_constants()
+        self._runs: dict[int, tuple[float, int, int, float] | None] = {}
+        self._shared_checked: bool | None = None
+
+    # ---------------------------------------------------------------- shared pitch frames
+    def _frame_constants(self) -> None:
+        """Praat's per-frame constants of ``to_pitch_ac`` (Sound_to_Pitch.cpp, AC method)."""
+        cfg = self.config
+        dx = 1.0 / self.rate
+        self.nsamp_period = math.floor(1.0 / dx / cfg.pitch_floor_hz)
+        half_period = self.nsamp_period // 2 + 1
+        half_window = math.floor(_PERIODS_PER_WINDOW / cfg.pitch_floor_hz / dx) // 2 - 1
+        n_window = 2 * half_window
+        window = np.array([0.5 - 0.5 * math.cos(i * 2 * math.pi / (n_window + 1))
+                           for i in range(1, n_window + 1)])
+        j0 = max(1, half_window + 1 - half_period)
+        j1 = min(n_window, half_window + half_period)
+        # frame sample j (1-based) is input sample left - half_window + j (0-based left)
+        self.peak_offsets = np.arange(j0, j1 + 1) - half_window
+        self.peak_window = window[j0 - 1:j1]
+        self.ceiling = min(cfg.pitch_ceiling_hz, 0.5 / dx)
+        seg = self._pitch_grid(self.length, 0.0)
+        self.seg_left = None if seg is None else seg[1]
+
+    def _pitch_grid(self, nx: int, start: float) -> tuple[float, np.ndarray] | None:
+        """Praat's pitch frame grid for ``nx`` samples starting at ``start`` s: the first
+        frame's time and each frame's left sample (0-based), or ``None`` when a frame time
+        falls so near a sample that its rounding is in doubt (Sampled_shortTermAnalysis,
+        Sampled_indexToX and Sampled_xToLowIndex, replicated operation by operation)."""
+        dx = 1.0 / self.rate
+        x1 = start + 0.5 * dx
+        duration = dx * nx
+        n = math.floor((duration - _PERIODS_PER_WINDOW / self.config.pitch_floor_hz)
+                       / self.dt) + 1
+        if n < 1:
+            return None
+        t1 = x1 - 0.5 * dx + 0.5 * duration - 0.5 * (n * self.dt) + 0.5 * self.dt
+        left = np.empty(n, dtype=np.int64)
+        for i in range(n):
+            v = (t1 + i * self.dt - x1) / dx
+            a = math.floor(v)
+            if a != math.floor(v + 1.0) - 1:
+                return None  # the two forms of Praat's floor disagree: in doubt
+            left[i] = a
+        return t1, left
+
+    def pitch_run(self, n: int) -> tuple[float, int, int, float] | None:
+        """How one Praat pitch analysis of a run of ``n`` segments gives every segment's own
+        frames (module notes): ``(start_time, first, n_frames, t1)``: the run's sound starts at
+        ``start_time`` s, segment ``i``'s frames are the run's frames from ``first + i * m``
+        on, it has ``n_frames`` frames, the first at ``t1``. ``None``: analyse one by one."""
+        if n in self._runs:
+            return self._runs[n]
+        found = None
+        m, step = self.m, self.hop // self.m
+        if n > 1 and self.seg_left is not None and self.hop % m == 0 \
+                and np.all(np.diff(self.seg_left) == step):
+            want = (np.arange(n)[:, None] * self.hop + self.seg_left[None, :])
+            for start in _RUN_START_TIMES:
+                g = self._pitch_grid((n - 1) * self.hop + self.length, start)
+                if g is None or np.any(np.diff(g[1]) != step):
+                    continue
+                first = (int(self.seg_left[0]) - int(g[1][0])) // step
+                idx = first + np.arange(n)[:, None] * m + np.arange(len(self.seg_left))
+                if first >= 0 and idx.max() < len(g[1]) and np.array_equal(g[1][idx], want):
+                    found = (start, first, len(g[1]), g[0])
+                    break
+        self._runs[n] = found
+        return found
+
+    def shared_pitch_ok(self) -> bool:
+        """Whether the shared analysis reproduces the one-segment analysis here: checked once
+        per layout on a test signal (a chirp with noise and pauses), bit for bit."""
+        if self._shared_checked is None:
+            self._shared_checked = False  # while checking, and if the check fails
+            n = 6
+            if self.pitch_run(n) is not None:
+                rng = np.random.default_rng(0)
+                length = (n - 1) * self.hop + self.length
+                t = np.arange(length) / self.rate
+                f0 = 0.5 * (self.config.pitch_floor_hz + self.ceiling) * \
+                    (1.0 + 0.3 * np.sin(2 * np.pi * 1.3 * t))
+                x = 0.3 * np.sin(2 * np.pi * np.cumsum(f0) / self.rate) \
+                    * (np.sin(2 * np.pi * 1.7 * t) > -0.4) + 0.01 * rng.standard_normal(length)
+                silence = np.linspace(0.02, 0.09, n)
+                shared = _shared_pitch(self, x, n, silence)
+                one = np.concatenate([_one_pitch(self, x[i * self.hop:i * self.hop
+                                                       + self.length], silence[i])
+                                      for i in range(n)])
+                self._shared_checked = shared is not None and np.array_equal(shared, one)
+        return self._shared_checked
 
     def _template(self, look: int) -> bool:
         length = self.context + self.hop + look
@@ -495,7 +592,27 @@ class _Plan:
         self.pitch_idx, self.intensity_idx = sel
         # centre of the first kept pitch frame of segment 1, in absolute time
         self.first_centre = float(pt[sel[0][0]]) - self.context / self.rate
+        # Intensity frames are local: Praat centres each on the sample nearest its time, so a
+        # run of segments analysed at once gives the kept frames' values exactly when they sit
+        # on the same samples, i.e. when the kept centres fall on whole samples (no rounding
+        # tie) and a hop holds a whole number of samples per frame.
+        pos = np.asarray(it)[self.intensity_idx] * self.rate - 0.5  # sample positions
+        self.intensity_pos = pos
+        self.run_intensity = bool(np.all(np.abs(pos - np.rint(pos)) < 1e-6)
+                                  and self.hop % self.m == 0)
         return True
+
+    def run_intensity_frames(self, xs: np.ndarray, n: int) -> np.ndarray | None:
+        """Indices into the frames (centres ``xs``, seconds from the run's start) of one Praat
+        intensity analysis of a run of ``n`` segments that hold each segment's kept frames, in
+        order; ``None`` if any of them is not on the same sample."""
+        pos = xs * self.rate - 0.5
+        want = (np.arange(n)[:, None] * self.hop + self.intensity_pos[None, :]).ravel()
+        step = self.hop // self.m
+        j = np.rint((want - pos[0]) / step).astype(np.int64)
+        if j.min() < 0 or j.max() >= len(pos) or np.any(np.abs(pos[j] - want) > 1e-6):
+            return None
+        return j
 
     # ---------------------------------------------------------------- segment bookkeeping
     def need(self, k: int) -> int:
@@ -517,6 +634,134 @@ class _Plan:
         stop = (a0 + self.length - 1) * self.q + self.offset + len(self.h)
         return start, stop
 
+
+
+def _one_pitch(plan: _Plan, x: np.ndarray, silence: float) -> np.ndarray:
+    """F0 (Hz, 0 when unvoiced) of one segment's kept frames ``(m,)``: Praat on the segment."""
+    import parselmouth
+
+    cfg = plan.config
+    snd = parselmouth.Sound(x, sampling_frequency=plan.rate)
+    pitch = snd.to_pitch_ac(time_step=plan.dt, pitch_floor=cfg.pitch_floor_hz,
+                            pitch_ceiling=cfg.pitch_ceiling_hz, silence_threshold=silence)
+    return pitch.selected_array["frequency"][plan.pitch_idx]
+
+
+def _shared_pitch(plan: _Plan, x: np.ndarray, n: int, silence: np.ndarray
+                  ) -> np.ndarray | None:
+    """F0 of the kept frames of a run of ``n`` segments ``(n * m,)``, the same values as
+    :func:`_one_pitch` on each segment with its ``silence[i]``, from one Praat analysis.
+
+    Praat's pitch tracker computes each frame's candidates (frequency, strength) from the
+    frame's own samples, then chooses a path through them for the whole sound (Viterbi,
+    Pitch_pathFinder). The frames of a segment are frames of the run's analysis when they sit
+    on the same samples (:meth:`_Plan.pitch_run`); what depends on the segment is only the
+    path and the frames' intensity relative to the segment's peak (which sets the cost of
+    "unvoiced"). Both are computed here as Praat computes them, operation by operation.
+    ``None`` when Praat's frame grid is not the one predicted (then analyse one by one).
+    """
+    import parselmouth
+
+    geo = plan.pitch_run(n)
+    if geo is None:
+        return None
+    start, first, n_frames, t1 = geo
+    cfg, m, hop, length = plan.config, plan.m, plan.hop, plan.length
+    pitch = parselmouth.Sound(x, sampling_frequency=plan.rate, start_time=start).to_pitch_ac(
+        time_step=plan.dt, pitch_floor=cfg.pitch_floor_hz, pitch_ceiling=cfg.pitch_ceiling_hz)
+    if pitch.n_frames != n_frames or pitch.t1 != t1:  # pragma: no cover - a safety net
+        return None
+    # each segment's peak as Praat finds it (its own mean subtracted, Praat's NUMmean)
+    peaks = np.empty(n)
+    for i in range(n):
+        snd = parselmouth.Sound(x[i * hop:i * hop + length], sampling_frequency=plan.rate)
+        snd.subtract_mean()
+        peaks[i] = np.max(np.abs(snd.values))
+    f0 = np.zeros((n, m))
+    live = peaks > 0  # Praat gives no candidates (all unvoiced) for a silent sound
+    if not live.any():
+        return f0.ravel()
+    cand = pitch.to_array()  # (C, frames), NaN-padded, the run's path moved to row 0
+    freq, strength = cand["frequency"], cand["strength"]
+    cols = np.arange(freq.shape[1])
+    z = np.argmax(freq == 0.0, axis=0)  # where the path finder put the unvoiced candidate
+    for a in (freq, strength):
+        row0, moved = a[0].copy(), a[z, cols]
+        a[0] = moved
+        a[z, cols] = row0
+    # the frames' local peaks (Sound_into_PitchFrame): samples minus the local mean (a plain
+    # running sum over one longest period each side), Hanning-windowed, around the centre
+    n_seg = len(plan.seg_left)
+    frames = first + np.arange(n)[:, None] * m + np.arange(n_seg)  # (n, n_seg) run frames
+    f_lo, f_hi = int(frames.min()), int(frames.max()) + 1
+    step = hop // m
+    left = np.arange(f_lo, f_hi) * step + (plan.seg_left[0] - first * step)
+    acc = np.zeros(f_hi - f_lo)
+    base = int(left[0]) + 1 - plan.nsamp_period
+    stop = base + step * len(acc)
+    for q in range(2 * plan.nsamp_period):
+        acc += x[base + q:stop + q:step]
+    mean = acc / (2 * plan.nsamp_period)
+    lo = int(left[0] + plan.peak_offsets[0])  # a view: frame i's samples from lo + i * step
+    span = np.lib.stride_tricks.as_strided(x[lo:], shape=(len(left), len(plan.peak_offsets)),
+                                           strides=(x.strides[0] * step, x.strides[0]),
+                                           writeable=False)
+    local = np.max(np.abs((span - mean[:, None]) * plan.peak_window[None, :]), axis=1)
+    return _path(plan, freq[:, f_lo:f_hi], strength[:, f_lo:f_hi], frames - f_lo, local,
+                 peaks, silence, live)
+
+
+def _path(plan: _Plan, freq: np.ndarray, strength: np.ndarray, frames: np.ndarray,
+          local: np.ndarray, peaks: np.ndarray, silence: np.ndarray, live: np.ndarray
+          ) -> np.ndarray:
+    """Praat's Pitch_pathFinder on each segment's frames at once; the kept frames' F0.
+
+    ``freq``, ``strength`` ``(C, F)`` candidates of the run's frames (NaN-padded, in Praat's
+    order), ``frames (n, N)`` each segment's frames among them, ``local (F,)`` their local
+    peaks, ``peaks``, ``silence``, ``live`` ``(n,)`` each segment's peak, silence threshold
+    and whether it has any sound. Every operation is Praat's, in Praat's order (with the
+    default voicing threshold and costs of ``to_pitch_ac``), so the choices are bit for bit.
+    """
+    vt, oc, ojc, vuc = 0.45, 0.01, 0.35, 0.14
+    correction = 0.01 / plan.dt
+    ojc, vuc = ojc * correction, vuc * correction
+    ceiling = plan.ceiling
+    f, st = freq.T, strength.T  # (F, C): frames first, candidates contiguous
+    valid = ~np.isnan(f)
+    voiced = valid & (f > 0.0) & (f < ceiling)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d_voiced = st - oc * (np.log(ceiling / f) * _LOG2E)
+    # transition cost from candidate c1 of frame j to candidate c2 of frame j + 1
+    v1, v2 = voiced[:-1, None, :], voiced[1:, :, None]
+    both = v1 & v2
+    cost = np.where(v1 | v2, vuc, 0.0)  # (F - 1, C2, C1)
+    j, c2, c1 = np.nonzero(both)
+    cost[j, c2, c1] = ojc * np.abs(np.log(f[j, c1] / f[j + 1, c2]) * _LOG2E)
+    peaks_safe = np.where(live, peaks, 1.0)
+    intensity = np.where(local[frames] > peaks_safe[:, None], 1.0,
+                         local[frames] / peaks_safe[:, None])  # (n, N)
+    unvoiced = 2.0 - intensity / (silence[:, None] / (1.0 + vt))
+    unvoiced = vt + np.maximum(0.0, unvoiced)
+    delta = np.where(voiced[frames], d_voiced[frames], unvoiced[:, :, None])  # (n, N, C)
+    ok = valid[frames]
+    delta = np.where(ok, delta, -np.inf)
+    n, n_frames = frames.shape
+    psi = np.zeros((n_frames, n, f.shape[1]), dtype=np.int64)
+    cur = delta[:, 0]  # (n, C)
+    for i in range(1, n_frames):
+        # value = prevDelta - transitionCost + curDelta; the first maximum wins
+        value = (cur[:, None, :] - cost[frames[:, i - 1]]) + delta[:, i, :, None]
+        psi[i] = np.argmax(value, axis=2)
+        cur = np.where(ok[:, i], value.max(axis=2), -np.inf)
+    place = np.argmax(cur, axis=1)  # (n,)
+    segs = np.arange(n)
+    chosen = np.empty((n, n_frames), dtype=np.int64)
+    for i in range(n_frames - 1, -1, -1):
+        chosen[:, i] = place
+        place = psi[i][segs, place]
+    out = f[frames, chosen]  # (n, N)
+    out = np.where(live[:, None], out, 0.0)
+    return out[:, plan.pitch_idx].ravel()
 
 
 @functools.lru_cache(maxsize=64)
@@ -551,8 +796,8 @@ class _Segments:
         self.medians = [math.nan]  # log2 median (shifted) after segment k; index 0 = none
         self.median_base = 0  # segment index of medians[0]
         self.keep_raw = keep_raw
-        self.peaks: list[float] = []  # peak amplitude of recent segments
         self.peak_memory = max(1, int(round(_PEAK_MEMORY_S / plan.hop_time)))
+        self.peaks: deque[float] = deque(maxlen=self.peak_memory)  # of the recent segments
         self.raw_pitch: list[np.ndarray] = []
         self.raw_intensity: list[np.ndarray] = []
         self._last: tuple[int, np.ndarray] | None = None  # last window end and its row (1, D)
@@ -564,33 +809,73 @@ class _Segments:
 
     def analyse(self, segment: np.ndarray) -> None:
         """Analyse the next segment from its input samples (length ``plan.input_range``)."""
+        self.analyse_run(segment, 1)
+
+    def analyse_run(self, x: np.ndarray, n: int) -> None:
+        """Analyse the next ``n`` segments from their joint input samples.
+
+        ``x`` is the input from the start of segment ``k + 1`` to the end of segment ``k + n``
+        (``plan.input_range``; ``(n - 1) * hop * q`` samples more than one segment). Each
+        segment is still given to Praat's pitch tracker alone (its path finder looks at the
+        whole sound it is given), but the parts whose values do not depend on the segment are
+        done once for the run: the decimation, Praat's intensity (local to each frame: the
+        run's frames at the same sample positions hold the same values, see
+        :attr:`_Plan.run_intensity`) and the per-frame bookkeeping. The values are bit for bit
+        those of ``n`` calls on one segment each.
+        """
         plan, cfg = self.plan, self.plan.config
-        x = segment
+        import parselmouth
+
         if plan.q > 1:
             from scipy.signal import upfirdn
 
-            n = len(plan.h)
-            pad = (-(n - 1)) % plan.q
+            nh = len(plan.h)
+            pad = (-(nh - 1)) % plan.q
             y = upfirdn(plan.h, np.concatenate([np.zeros(pad), x]), 1, plan.q)
-            first = (n - 1 + pad) // plan.q
-            x = y[first:first + plan.length]
-        import parselmouth
-
-        # Praat judges silence relative to the peak of the sound it is given; make that the
-        # loudest audio of the last _PEAK_MEMORY_S seconds instead of this segment's own peak,
-        # or a segment of faint noise would be "voiced" (causal, so batch and stream agree).
-        peak = float(np.max(np.abs(x - np.mean(x))))
-        self.peaks.append(peak)
-        if len(self.peaks) > self.peak_memory:
-            self.peaks.pop(0)
-        loudest = max(self.peaks)
-        silence = _SILENCE_THRESHOLD * (loudest / peak) if peak > 0 else _SILENCE_THRESHOLD
-        snd = parselmouth.Sound(x, sampling_frequency=plan.rate)
-        pitch = snd.to_pitch_ac(time_step=plan.dt, pitch_floor=cfg.pitch_floor_hz,
-                                pitch_ceiling=cfg.pitch_ceiling_hz, silence_threshold=silence)
-        f0 = np.asarray(pitch.selected_array["frequency"], dtype=np.float64)[plan.pitch_idx]
-        inten = snd.to_intensity(minimum_pitch=cfg.pitch_floor_hz, time_step=plan.dt)
-        db = np.asarray(inten.values, dtype=np.float64)[0, plan.intensity_idx]
+            first = (nh - 1 + pad) // plan.q
+            x = y[first:first + (n - 1) * plan.hop + plan.length]
+        m, hop, length = plan.m, plan.hop, plan.length
+        f0 = np.empty(n * m)
+        db = np.empty(n * m)
+        run_intensity = n > 1 and plan.run_intensity
+        if run_intensity:
+            inten = parselmouth.Sound(x, sampling_frequency=plan.rate).to_intensity(
+                minimum_pitch=cfg.pitch_floor_hz, time_step=plan.dt)
+            j = plan.run_intensity_frames(np.asarray(inten.xs()), n)
+            if j is None:  # pragma: no cover - the plan checked the grid; a safety net
+                run_intensity = False
+            else:
+                db[:] = np.asarray(inten.values)[0, j]
+        silence = np.empty(n)
+        for i in range(n):
+            s = x[i * hop:i * hop + length]
+            # Praat judges silence relative to the peak of the sound it is given; make that
+            # the loudest audio of the last _PEAK_MEMORY_S seconds instead of this segment's
+            # own peak, or a segment of faint noise would be "voiced" (causal, so batch and
+            # stream agree).
+            peak = float(np.max(np.abs(s - np.mean(s))))
+            self.peaks.append(peak)  # the oldest falls out (maxlen)
+            loudest = max(self.peaks)
+            silence[i] = _SILENCE_THRESHOLD * (loudest / peak) if peak > 0 \
+                else _SILENCE_THRESHOLD
+        shared = None
+        if n > 1 and plan.pitch_run(n) is not None and plan.shared_pitch_ok():
+            shared = _shared_pitch(plan, x, n, silence)
+        if shared is not None:
+            f0[:] = shared
+        for i in range(n):
+            if shared is not None and run_intensity:
+                break
+            s = x[i * hop:i * hop + length]
+            snd = parselmouth.Sound(s, sampling_frequency=plan.rate)
+            if shared is None:
+                pitch = snd.to_pitch_ac(time_step=plan.dt, pitch_floor=cfg.pitch_floor_hz,
+                                        pitch_ceiling=cfg.pitch_ceiling_hz,
+                                        silence_threshold=silence[i])
+                f0[i * m:(i + 1) * m] = pitch.selected_array["frequency"][plan.pitch_idx]
+            if not run_intensity:
+                inten = snd.to_intensity(minimum_pitch=cfg.pitch_floor_hz, time_step=plan.dt)
+                db[i * m:(i + 1) * m] = np.asarray(inten.values)[0, plan.intensity_idx]
         db = np.maximum(np.nan_to_num(db, nan=cfg.intensity_floor_db), cfg.intensity_floor_db)
         voiced = np.isfinite(f0) & (f0 > 0)
         f0 = np.where(voiced, f0, 0.0)
@@ -599,34 +884,40 @@ class _Segments:
             logp[voiced] = np.log2(f0[voiced]) - plan.log_centre
         if cfg.semitones:
             p = logp
-            for v in p[voiced]:
-                self.median.push(float(v))
+            medians = []
+            for i in range(n):  # the running median after each segment
+                core = p[i * m:(i + 1) * m][voiced[i * m:(i + 1) * m]]
+                for v in core.tolist():
+                    self.median.push(v)
+                medians.append(self.median.value())
         else:
             p = np.where(voiced, f0 - plan.centre_hz, 0.0)
         di = db - _INTENSITY_CENTRE_DB
         vf = voiced.astype(np.float64)
         rows = [np.ones_like(p), vf, p, p * p, di, di * di]
         if plan.rich:
-            j = self.k * plan.m + np.arange(plan.m)  # absolute frame indices of the core
+            j = self.k * m + np.arange(n * m)  # absolute frame indices of the cores
             tau = (j % plan.epoch).astype(np.float64)
             vt = vf * tau
             rows += [vf * di, vf * di * di, logp, logp * logp, vt, vt * tau, logp * tau]
-        per = np.stack(rows)
-        r, m, n = len(rows), plan.m, self._n
-        self._reserve(m)
+        r, c, width = len(rows), self._n, n * m
+        self._reserve(width)
         buf = self._buf
-        buf[:r, n:n + m] = np.cumsum(np.concatenate([buf[:r, n - 1:n], per], axis=1),
-                                     axis=1)[:, 1:]
+        new = buf[:r, c - 1:c + width]  # the last total, then the new frames' quantities
+        for row, values in zip(new, rows, strict=True):
+            row[1:] = values
+        np.cumsum(new, axis=1, out=new)  # sequential: the same sums in any grouping
         if plan.rich:
             # frame j ends a long gap when it and the gap_frames - 1 before it are unvoiced
             # (frames before 0 count as unvoiced): voiced count over [j + 1 - g, j + 1) is 0
             back = np.maximum(j + 1 - plan.gap_frames, 0) - self.base
-            ends = (buf[self.VOICED, n:n + m] == buf[self.VOICED, back]).astype(np.float64)
-            g = self.GAP_ENDS
-            buf[g, n:n + m] = np.cumsum(np.concatenate([buf[g, n - 1:n], ends]))[1:]
-        self._n += m
-        self.k += 1
-        self.medians.append(self.median.value())
+            ends = buf[self.VOICED, c:c + width] == buf[self.VOICED, back]
+            g = buf[self.GAP_ENDS, c - 1:c + width]
+            g[1:] = ends
+            np.cumsum(g, out=g)
+        self._n += width
+        self.k += n
+        self.medians.extend(medians if cfg.semitones else [math.nan] * n)
         if self.keep_raw:
             self.raw_pitch.append(np.where(voiced, f0, np.nan))
             self.raw_intensity.append(db)
@@ -954,8 +1245,10 @@ def _run(audio: Audio, fps: float, config: ProsodyConfig, raw: bool, check_lengt
     k_max = k_stats
     if raw:  # zero-padded segments up to the end of the file, for the raw values only
         k_max = max(k_stats, int(math.ceil(audio.duration_s / plan.hop_time + 1e-9)) + 1)
-    for k in range(1, k_max + 1):
-        seg.analyse(_segment_input(audio.samples, *plan.input_range(k)))
+    for k in range(1, k_max + 1, _RUN_SEGMENTS):
+        n_run = min(_RUN_SEGMENTS, k_max + 1 - k)
+        seg.analyse_run(_segment_input(audio.samples, plan.input_range(k)[0],
+                                       plan.input_range(k + n_run - 1)[1]), n_run)
     t = n_frames_for(n, audio.sample_rate, fps)
     kf = plan.complete_segments(samples_at_frames(np.arange(t), fps, audio.sample_rate))
     values = seg.stats(kf, np.arange(t) / fps)

@@ -7,6 +7,7 @@ import numpy as np
 from kinesics.audio.features import FeatureTrack, n_frames_for, samples_at_frames
 from kinesics.audio.io import _check_rate, check_finite, mixdown
 from kinesics.audio.prosody import (
+    _RUN_SEGMENTS,
     ProsodyConfig,
     _check_fps,
     _plan_for,
@@ -115,11 +116,14 @@ class StreamingExtractor:
         self._buf[self._buf_len:self._buf_len + len(x)] = x
         self._buf_len += len(x)
         self._received += len(x)
-        # run every segment whose audio is complete
+        # run every segment whose audio is complete, a run of them at a time
         plan, seg = self._plan, self._seg
         while plan.need(seg.k + 1) <= self._received:
-            start, stop = plan.input_range(seg.k + 1)
-            seg.analyse(self._slice(start, stop))
+            n = 1
+            while n < _RUN_SEGMENTS and plan.need(seg.k + n + 1) <= self._received:
+                n += 1
+            seg.analyse_run(self._slice(plan.input_range(seg.k + 1)[0],
+                                        plan.input_range(seg.k + n)[1]), n)
         self._drop_old_samples()
         return self._emit()
 
@@ -136,7 +140,9 @@ class StreamingExtractor:
         k_max = max(int(plan.complete_segments(self._received)),
                     int(np.ceil(self._received / self.sample_rate / plan.hop_time + 1e-9)) + 1)
         while seg.k < k_max:
-            seg.analyse(self._slice(*plan.input_range(seg.k + 1)))
+            n = min(_RUN_SEGMENTS, k_max - seg.k)
+            seg.analyse_run(self._slice(plan.input_range(seg.k + 1)[0],
+                                        plan.input_range(seg.k + n)[1]), n)
 
     def raw(self, first: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
         """Raw pitch (Hz, NaN where unvoiced) and intensity (dB) at frames ``first`` to

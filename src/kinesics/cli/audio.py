@@ -74,10 +74,13 @@ def _fmt(v: float) -> str:
 
 
 def _csv_rows(times: np.ndarray, track, pitch_hz: np.ndarray, intensity_db: np.ndarray) -> str:
-    return "".join(
-        ",".join([f"{times[i]:.6f}", _fmt(pitch_hz[i]), _fmt(intensity_db[i]),
-                  *(_fmt(v) for v in track.values[i])]) + "\r\n"
-        for i in range(track.n_frames))
+    """CSV lines: the time (``%.6f``), raw pitch and intensity (``%.6g``, empty when not
+    finite) and the track's values (``%.6g``; a FeatureTrack is always finite). One format
+    operation per line (a call per value cost the 1 h ``features`` run seconds)."""
+    line = "%.6f,%s,%s" + ",%.6g" * track.n_features + "\r\n"
+    return "".join([line % (t, _fmt(p), _fmt(i), *v) for t, p, i, v in
+                    zip(np.asarray(times).tolist(), np.asarray(pitch_hz).tolist(),
+                        np.asarray(intensity_db).tolist(), track.values.tolist(), strict=True)])
 
 
 def write_features_csv(path: str | Path, track, pitch_hz: np.ndarray,
