@@ -81,3 +81,29 @@ def test_features_errors_exit_2(tmp_path, wav, capsys):
     assert "shorter than the 9 s feature window" in capsys.readouterr().err
     assert main(["features", str(wav), "--out", str(tmp_path / "no" / "x.csv")]) == 2
     assert not out.exists()
+
+
+def _old_csv_rows(times, track, pitch_hz, intensity_db) -> str:
+    """The CSV lines as written before issue 19 (a call per value), kept as the reference."""
+    def fmt(v: float) -> str:
+        return "" if not np.isfinite(v) else f"{v:.6g}"
+
+    return "".join(
+        ",".join([f"{times[i]:.6f}", fmt(pitch_hz[i]), fmt(intensity_db[i]),
+                  *(fmt(v) for v in track.values[i])]) + "\r\n"
+        for i in range(track.n_frames))
+
+
+def test_csv_lines_are_the_same_text_as_before(speech_dir):
+    from kinesics.audio import features_and_frames
+    from kinesics.cli.audio import _csv_rows
+
+    audio = read_audio(sorted((speech_dir / "beat").glob("*.wav"))[0])
+    track, pitch, inten = features_and_frames(audio, 30.0, ProsodyConfig())
+    track = track[:600]
+    pitch, inten = pitch[:600].copy(), inten[:600]
+    assert np.isnan(pitch).any() and np.isfinite(pitch).any()
+    pitch[3] = np.inf  # not finite: empty, as before
+    new = _csv_rows(track.times_s(), track, pitch, inten)
+    assert new == _old_csv_rows(track.times_s(), track, pitch, inten)
+    assert new.count("\r\n") == 600 and ",," in new

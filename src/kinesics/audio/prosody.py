@@ -30,6 +30,29 @@ defined as the same thing: Praat run on **fixed, overlapping segments on a fixed
   pitch by ~0.01% (median) on speech; intensity then ignores energy above the new Nyquist
   frequency (negligible for speech). ``analysis_rate_hz=None`` analyses at the file's own rate.
 
+Runs of segments (what it costs)
+--------------------------------
+A segment is ``context + hop + lookahead`` long (0.40 s for a 0.25 s hop), so analysing each
+alone costs Praat about 1.6 times the audio. When several segments are complete at once (a
+file, a long block), a *run* of up to 40 of them is analysed together with the same values,
+bit for bit (tests/audio/test_runs.py compares with the one-segment analysis on real speech):
+
+* Intensity: one ``to_intensity`` call on the run's audio. Praat centres every intensity frame
+  on its nearest sample and uses only that frame's samples, so the run's frames that sit on
+  the kept frames' samples hold their values exactly (used when the kept centres fall on whole
+  samples, so that no rounding tie is involved).
+* Pitch: Praat first computes each frame's candidates (frequency, strength) from the frame's
+  own samples, then chooses a path through them for the whole sound (a Viterbi search,
+  Pitch_pathFinder). One ``to_pitch_ac`` call on the run gives every frame's candidates when its
+  frames sit on the same samples as each segment's; the run's start time is chosen so that
+  they do (Praat's frame-grid arithmetic is replicated to check that every frame falls on the
+  same sample). What depends on the segment (each frame's peak relative to the segment's peak,
+  which prices "unvoiced", and the path itself) is then computed as Praat computes it,
+  operation by operation, for all segments of the run at once. This is checked once per layout
+  against the one-segment analysis on a test signal; layouts where the grids do not line up
+  (e.g. 22.05 kHz, or a hop that is not a whole number of samples per frame) and single
+  segments (live 100 ms blocks) are analysed one segment per call, as before.
+
 Threads and processes
 ---------------------
 parselmouth holds Python's GIL for the whole of each Praat call (measured by
@@ -167,7 +190,12 @@ def feature_names(config: ProsodyConfig | None = None) -> tuple[str, ...]:
     ``intensity_speech_mean``, per ``slope_windows_s`` ``pitch_slope``, and
     :data:`EVENT_NAMES`.
     """
-    cfg = config if config is not None else ProsodyConfig()
+    return _feature_names(config if config is not None else ProsodyConfig())
+
+
+@functools.lru_cache(maxsize=256)
+def _feature_names(cfg: ProsodyConfig) -> tuple[str, ...]:
+    """:func:`feature_names` of a config (cached: a stream asks at every push)."""
     names = list(FEATURE_NAMES)
     if cfg.long_window_s is not None:
         names += [n + LONG_SUFFIX for n in FEATURE_NAMES]

@@ -256,7 +256,7 @@ def open_audio_stream(path, channel: int | None = None):
 
 
 def stream_file_features(path, fps: float, config: ProsodyConfig | None = None,
-                         channel: int | None = None, block_s: float = 5.0,
+                         channel: int | None = None, block_s: float = 10.0,
                          keep_raw: bool = False):
     """The features of an audio file, read and analysed block by block (memory flat in the
     file's length), with values identical to :func:`~kinesics.audio.features_and_frames`.
@@ -268,7 +268,7 @@ def stream_file_features(path, fps: float, config: ProsodyConfig | None = None,
     config : ProsodyConfig, optional
     channel : int, optional
     block_s : float
-        Seconds of audio read at a time.
+        Seconds of audio read at a time (10 s: a run of 40 segments analysed together).
     keep_raw : bool
         Also give the raw pitch and intensity of every frame.
 
