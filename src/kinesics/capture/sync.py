@@ -337,15 +337,18 @@ class MotionEventConfig:
 
     The protocol (README, ``kinesics sync --help``): hold still for at least ``hold_s``
     through the countdown, then at the cue turn one joint sharply by about 20 degrees (a head
-    nod or turn, an arm raise, a turn of the body) within about 0.3 s. Thresholds on speed
-    are relative to the take's own motion; sizes are angles, so nothing depends on the file's
-    length unit.
+    nod or turn, an arm raise, a turn of the body) within about 0.3 s, the same move at both
+    cues. Thresholds on speed are relative to the take's own motion; sizes are angles, so
+    nothing depends on the file's length unit.
 
     Parameters
     ----------
     hold_s : float
-        The protocol's hold (s): a move after a shorter hold is still found and can be paired
-        with the audio cues, with a warning.
+        The protocol's hold (s): a pair whose holds are shorter (but at least ``pair_hold_s``)
+        is aligned with a warning.
+    pair_hold_s : float
+        Least hold (s) before either move of an accepted pair: below it the hold's own noise
+        cannot be told from the move's onset, and the pair is refused.
     min_hold_s : float
         Shortest hold (s) before a move counts as a candidate at all.
     hold_share : float
@@ -370,15 +373,26 @@ class MotionEventConfig:
         fraction as large (in degrees) as the largest one in the same half of the take.
     smooth_s : float
         Smoothing of the joint speeds (:func:`joint_speed`).
+    pre_s : float
+        Seconds of the hold before the move that the onset fit covers (its baseline and
+        trend).
+    noise_factor : float
+        Onset uncertainty from the hold's noise: ``noise_factor * noise_deg / angle_deg *
+        duration_s`` (s), added in quadrature to the fit's standard error. Calibrated on
+        simulated holds with smooth sway and real idle motion (``benchmarks/bench_sync.py``).
     timing_floor_frames, timing_floor_s : float
         Least timing uncertainty of an onset: the larger of this many frames and seconds.
-        Measured: on a clean move the sub-frame fit's error over where the move falls between
-        frames stays within 0.05 frames; on real idle motion (ReActIdle) with a 20-degree move
-        inserted, the idle motion that follows the move moves the onset by about 5 ms (sd) at
-        24 fps.
+    same_angle_ratio, same_duration_ratio : float
+        The end move must match the start move: its size and duration within these factors.
+    same_direction_deg : float
+        ... and its direction (the rotation axis in the joint's frame) within this angle.
+    return_s : float
+        A move of the same joint in the opposite direction within this time after a move is
+        that move's return (the end of a nod), not an event of its own.
     """
 
     hold_s: float = 1.5
+    pair_hold_s: float = 1.0
     min_hold_s: float = 0.5
     hold_share: float = 0.9
     still_factor: float = 1.0
@@ -390,8 +404,14 @@ class MotionEventConfig:
     rise_s: float = 0.3
     strength_fraction: float = 0.5
     smooth_s: float = 0.1
+    pre_s: float = 0.4
+    noise_factor: float = 40.0
     timing_floor_frames: float = 0.05
-    timing_floor_s: float = 0.005
+    timing_floor_s: float = 0.002
+    same_angle_ratio: float = 1.6
+    same_duration_ratio: float = 3.5
+    same_direction_deg: float = 45.0
+    return_s: float = 4.0
 
 
 @dataclass(frozen=True)
@@ -402,18 +422,33 @@ class MotionEvent:
     ----------
     time_s : float
         Onset of the move (s from motion frame 0), between frames: the start of a smooth
-        profile (:func:`_profile`) fitted to the moving joints' angle from the held pose.
+        profile (:func:`_profile`) fitted, over a baseline with a trend, to the moving joint's
+        rotation from the held pose along the move's direction.
     sigma_s : float
-        Its timing uncertainty (s): the fit's standard error, at least the config's floors
-        (``timing_floor_frames``, ``timing_floor_s``).
+        Its timing uncertainty (s): the fit's standard error and the share of the hold's
+        noise (``MotionEventConfig.noise_factor``) in quadrature, at least the config's
+        floors.
     hold_s : float
         How long the figure held still before it (s).
     angle_deg : float
-        How far the moving joint(s) turned within ``move_window_s`` (degrees).
+        How far the moving joint turned within ``move_window_s`` (degrees).
     joint : str
         The joint that turned most.
     peak_deg_s : float
         Peak angular speed of the move (deg/s).
+    duration_s : float
+        The fitted profile's duration (s); 0 when unknown.
+    direction : tuple of float
+        Unit rotation axis of the move in the joint's held frame; zeros when unknown.
+    noise_deg : float
+        RMS deviation (degrees) of the joint along the move's direction from a straight line
+        over the hold's last second, or of the fit where larger: the noise the onset was
+        timed against.
+    is_return : bool
+        The move takes the joint back from a move just before it (a nod's return).
+    rank : int
+        0 for the joint that turned most out of this hold, 1, 2 for the next ones (each joint
+        that turned by at least ``min_angle_deg`` is a candidate of its own).
     """
 
     time_s: float
@@ -422,56 +457,130 @@ class MotionEvent:
     angle_deg: float
     joint: str
     peak_deg_s: float
+    duration_s: float = 0.0
+    direction: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    noise_deg: float = 0.0
+    is_return: bool = False
+    rank: int = 0
 
     def describe(self) -> str:
         """``"42.310 s (hold 2.3 s, neck 21 deg)"``."""
+        ret = ", a return" if self.is_return else ""
         return (f"{self.time_s:.3f} s (hold {self.hold_s:.1f} s, {self.joint} "
-                f"{self.angle_deg:.0f} deg)")
+                f"{self.angle_deg:.0f} deg{ret})")
 
 
-def _profile(u: np.ndarray, p: float) -> np.ndarray:
-    """The move's shape: the regularised incomplete beta function ``I_u(p, p)`` on ``[0, 1]``
-    (0 before, 1 after). ``p = 2`` is the smoothstep ``3u^2 - 2u^3``, ``p = 3`` the
-    minimum-jerk profile ``10u^3 - 15u^4 + 6u^5`` of a human reaching move."""
+def _profile(u: np.ndarray, p: float, q: float | None = None) -> np.ndarray:
+    """The move's shape: the regularised incomplete beta function ``I_u(p, q)`` on ``[0, 1]``
+    (0 before, 1 after; ``q = p`` when not given). ``p = q = 2`` is the smoothstep
+    ``3u^2 - 2u^3``, ``p = q = 3`` the minimum-jerk profile ``10u^3 - 15u^4 + 6u^5`` of a human
+    reaching move; ``p < q`` peaks early, ``p > q`` late."""
     from scipy.special import betainc
 
-    return betainc(p, p, np.clip(u, 0.0, 1.0))
+    return betainc(p, p if q is None else q, np.clip(u, 0.0, 1.0))
+
+
+class _Onset(NamedTuple):
+    t0: float
+    se: float
+    duration: float
+    amplitude: float
+    rms: float
 
 
 def _fit_onset(t: np.ndarray, theta: np.ndarray, t_guess: float, t_peak: float,
-               fps: float) -> tuple[float, float]:
-    """Onset ``t0`` (s) and its standard error of the curve ``b + A S((t - t0) / T; p)``
-    (:func:`_profile`) fitted by least squares to ``theta`` (degrees) at frame times ``t``.
+               fps: float) -> _Onset:
+    """Onset ``t0`` (s) and its standard error of the curve
+    ``b + c (t - t_guess) + A S((t - t0) / T; p)`` (:func:`_profile`) fitted by least squares
+    to ``theta`` (degrees) at frame times ``t``.
 
-    Variable projection: ``b`` and ``A`` are solved linearly for every ``(t0, T, p)``; the shape
-    ``p`` is free (1.2 to 6), so a smoothstep and a minimum-jerk move are both timed without
-    bias. The samples are the poses themselves (no differentiation), so the onset comes out
-    between frames.
+    Variable projection: ``b``, ``c`` and ``A`` are solved linearly for every
+    ``(t0, T, p, q)``; the trend ``c`` takes up the hold's slow sway; the shape ``p, q`` is free
+    (1.2 to 6 each), so a smoothstep, a minimum-jerk move and moves whose speed peaks early or
+    late are all timed without bias. The samples are the poses
+    themselves (no differentiation), so the onset comes out between frames.
     """
     from scipy.optimize import least_squares
 
+    def design(q: np.ndarray) -> np.ndarray:
+        return np.stack([np.ones_like(t), t - t_guess,
+                         _profile((t - q[0]) / q[1], q[2], q[3])], axis=1)
+
     def residual(q: np.ndarray) -> np.ndarray:
-        X = np.stack([np.ones_like(t), _profile((t - q[0]) / q[1], q[2])], axis=1)
+        X = design(q)
         coef, *_ = np.linalg.lstsq(X, theta, rcond=None)
         return X @ coef - theta
 
     T0 = max(2.0 / fps, t_peak - t_guess)
-    lo = np.array([t_guess - 0.5, 1.0 / fps, 1.2])
-    hi = np.array([t_peak, 3.0, 6.0])
+    lo = np.array([t_guess - 0.5, 1.0 / fps, 1.2, 1.2])
+    hi = np.array([t_peak, 3.0, 6.0, 6.0])
     best = None
     for p0 in (2.0, 3.0):  # two starts: the shape's likelihood surface can have two valleys
-        q0 = np.clip([t_guess, T0, p0], lo + 1e-9, hi - 1e-9)
-        res = least_squares(residual, q0, bounds=(lo, hi), x_scale=[1.0 / fps, T0, 1.0])
+        q0 = np.clip([t_guess, T0, p0, p0], lo + 1e-9, hi - 1e-9)
+        res = least_squares(residual, q0, bounds=(lo, hi), x_scale=[1.0 / fps, T0, 1.0, 1.0])
         if best is None or res.cost < best.cost:
             best = res
-    dof = max(1, t.size - 5)
+    dof = max(1, t.size - 7)
     sigma2 = 2.0 * float(best.cost) / dof
     try:
         cov = np.linalg.pinv(best.jac.T @ best.jac) * sigma2
         se = float(np.sqrt(max(cov[0, 0], 0.0)))
     except np.linalg.LinAlgError:  # pragma: no cover - degenerate fit
         se = 1.0 / fps
-    return float(best.x[0]), se
+    coef, *_ = np.linalg.lstsq(design(best.x), theta, rcond=None)
+    return _Onset(float(best.x[0]), se, float(best.x[1]), float(coef[2]), float(np.sqrt(sigma2)))
+
+
+def _detrended_rms(y: np.ndarray) -> float:
+    """RMS of ``y (n,)`` about its least-squares straight line (0 for n < 3)."""
+    if y.size < 3:
+        return 0.0
+    x = np.arange(y.size, dtype=float)
+    A = np.stack([np.ones_like(x), x], axis=1)
+    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    return float(np.sqrt(np.mean((y - A @ coef) ** 2)))
+
+
+def _joint_event(r: np.ndarray, theta: np.ndarray, frame_t: np.ndarray, t: np.ndarray, a: int,
+                 o: int, b: int, main: int, n_pre: int, fps: float, cfg: MotionEventConfig
+                 ) -> tuple[float, float, float, np.ndarray, float] | None:
+    """Onset of joint ``main``'s move after the hold ending at speed sample ``o``: ``(t0,
+    sigma, duration, direction, noise_deg)``, or None when there is too little to fit."""
+    # the fit covers the joint's first pulse of motion: from the hold to where its per-frame
+    # step falls below 30 % of its largest (idle motion that follows the sync move is left out)
+    th = theta[:, main]
+    k0 = o + 1 - a  # first frame after the hold, in theta's rows
+    step = np.diff(th[k0:])
+    if step.size < 2:
+        return None
+    top = int(np.argmax(step))
+    low = np.flatnonzero(step[top:] < 0.3 * step[top])
+    k_end = k0 + top + (int(low[0]) if low.size else step.size - top)
+    # the joint's rotation from the held pose, signed along the move's direction: sway
+    # across the move drops out, sway along it stays zero-mean (not rectified)
+    held = r[a:o + 1, main]
+    held = np.where((np.sum(held * held[-1], axis=-1) < 0)[..., None], -held, held)
+    q_hold = quat.normalize(held.mean(axis=0))
+    a_fit = max(0, o + 1 - n_pre)
+    rv = quat.to_rotvec(quat.mul(quat.conj(q_hold)[None], r[a_fit:b, main]))
+    u = rv[k_end + a - a_fit]
+    un = float(np.linalg.norm(u))
+    if un <= 0:
+        return None
+    u = u / un
+    proj = np.degrees(rv @ u)
+    t_sel = frame_t[a_fit:a + k_end + 1]
+    th_sel = proj[:t_sel.size]
+    if t_sel.size < 6:
+        return None
+    fit = _fit_onset(t_sel, th_sel, float(t[o]), float(frame_t[a + k_end]), fps)
+    rv_hold = quat.to_rotvec(quat.mul(quat.conj(q_hold)[None], r[a:o + 1, main]))
+    noise = max(_detrended_rms(np.degrees(rv_hold @ u)), fit.rms)
+    amp = max(abs(fit.amplitude), 1e-6)
+    se_noise = cfg.noise_factor * noise / amp * fit.duration
+    sigma = max(float(np.hypot(fit.se, se_noise)), cfg.timing_floor_frames / fps,
+                cfg.timing_floor_s)
+    return fit.t0, sigma, fit.duration, u, noise
 
 
 def motion_event_candidates(motion: Motion, config: MotionEventConfig | None = None
@@ -481,7 +590,8 @@ def motion_event_candidates(motion: Motion, config: MotionEventConfig | None = N
     Returns
     -------
     list of MotionEvent
-        Ascending in time.
+        Ascending in time. A move that takes a joint back from its move just before (a nod's
+        return) is marked ``is_return``.
     """
     cfg = config or MotionEventConfig()
     fps = motion.fps
@@ -497,6 +607,7 @@ def motion_event_candidates(motion: Motion, config: MotionEventConfig | None = N
     n_min_hold = max(1, int(round(cfg.min_hold_s * fps)))
     n_window = max(2, int(round(cfg.move_window_s * fps)))
     n_max_hold = int(round(30.0 * fps))
+    n_pre = max(3, int(round(cfg.pre_s * fps)))
     ups = np.flatnonzero(high[1:] & ~high[:-1]) + 1
     r = motion.rotations
     F = motion.n_frames
@@ -534,30 +645,24 @@ def motion_event_candidates(motion: Motion, config: MotionEventConfig | None = N
         if after.size == 0:
             continue
         peak_j = after.max(axis=0)
-        main = int(np.argmax(peak_j))
-        if peak_j[main] < cfg.min_angle_deg:
-            continue
-        # the fit covers the main joint's first pulse of motion: from the hold to where its
-        # per-frame step falls below 30 % of its largest (idle motion that follows the sync
-        # move is left out)
-        th = theta[:, main]
-        k0 = o + 1 - a  # first frame after the hold, in theta's rows
-        step = np.diff(th[k0:])
-        if step.size < 2:
-            continue
-        top = int(np.argmax(step))
-        low = np.flatnonzero(step[top:] < 0.3 * step[top])
-        k_end = k0 + top + (int(low[0]) if low.size else step.size - top)
-        sel = slice(max(0, k0 - int(round(0.3 * fps))), k_end + 1)
-        t_sel, th_sel = frame_t[a:b][sel], th[sel]
-        if t_sel.size < 5:
-            continue
-        t0, se = _fit_onset(t_sel, th_sel, float(t[o]), float(frame_t[a + k_end]), fps)
-        sigma = max(se, cfg.timing_floor_frames / fps, cfg.timing_floor_s)
-        if events and abs(events[-1].time_s - t0) < 0.5 * cfg.min_hold_s:
-            continue  # the same move seen twice
-        events.append(MotionEvent(t0, sigma, n_hold / fps, float(peak_j[main]), names[main],
-                                  peak))
+        # every joint that made a move of the protocol's size is a candidate of its own (idle
+        # motion resuming after the hold can move an arm more than the sync nod moves the neck)
+        movers = [int(j) for j in np.argsort(-peak_j)[:3] if peak_j[j] >= cfg.min_angle_deg]
+        for rank, main in enumerate(movers):
+            ev = _joint_event(r, theta, frame_t, t, a, o, b, main, n_pre, fps, cfg)
+            if ev is None:
+                continue
+            t0, sigma, dur, u, noise = ev
+            name = names[main]
+            if any(e.joint == name and abs(e.time_s - t0) < 0.5 * cfg.min_hold_s
+                   for e in events[-8:]):
+                continue  # the same move seen twice
+            is_return = any(p.joint == name and 0 < t0 - p.time_s < cfg.return_s
+                            and float(np.dot(p.direction, u)) < -0.5 for p in events)
+            events.append(MotionEvent(t0, sigma, n_hold / fps, float(peak_j[main]), name,
+                                      peak, dur, tuple(float(x) for x in u), noise,
+                                      bool(is_return), rank))
+    events.sort(key=lambda e: e.time_s)
     return events
 
 
@@ -566,7 +671,7 @@ def find_motion_events(motion: Motion, config: MotionEventConfig | None = None) 
     hold lasts at least ``hold_s``."""
     cfg = config or MotionEventConfig()
     return np.array([e.time_s for e in motion_event_candidates(motion, cfg)
-                     if e.hold_s >= cfg.hold_s])
+                     if e.hold_s >= cfg.hold_s and e.rank == 0])
 
 
 def _protocol(cfg: MotionEventConfig) -> str:
@@ -596,7 +701,7 @@ def detect_motion_events(motion: Motion,
         lists what was found.
     """
     cfg = config or MotionEventConfig()
-    cands = motion_event_candidates(motion, cfg)
+    cands = [e for e in motion_event_candidates(motion, cfg) if e.rank == 0]
     ev = [e for e in cands if e.hold_s >= cfg.hold_s]
     half = motion.duration_s / 2
     out = []
@@ -679,8 +784,10 @@ def fit_sync(audio_events: Any, motion_events: Any, *, max_drift: float = 0.01) 
 #: between samples, moves by well under this in noise down to 0 dB.
 AUDIO_SIGMA_S = 0.0005
 #: Clock drift the fit accepts at most (ppm): beyond it the two events disagree, which is a
-#: different reaction at the two cues or a wrong event, not drift.
-MAX_DRIFT_PPM = 1000.0
+#: different reaction at the two cues or a wrong event, not drift. Two devices' crystals differ
+#: by well under 100 ppm; a larger allowance lets a reaction that differs by tens of
+#: milliseconds pass as drift (66 ms over a 66 s take at 1000 ppm).
+MAX_DRIFT_PPM = 300.0
 #: Clock drift that is ordinary between two devices (ppm); a fitted drift beyond it is kept
 #: but warned about.
 USUAL_DRIFT_PPM = 200.0
@@ -710,6 +817,8 @@ class ClockFit:
         What to check (a large drift, events that disagree with ``drift="none"``).
     notes : tuple of str
         What was decided and why (drift not identifiable).
+    alignment_sigma_s : tuple of float
+        Per event, one standard deviation of the alignment there (s).
     """
 
     offset_s: float
@@ -722,11 +831,12 @@ class ClockFit:
     residuals_s: tuple[float, ...]
     warnings: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()
+    alignment_sigma_s: tuple[float, ...] = ()
 
 
 def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: str = "auto",
-              max_drift_ppm: float = MAX_DRIFT_PPM, usual_drift_ppm: float = USUAL_DRIFT_PPM
-              ) -> ClockFit:
+              max_drift_ppm: float = MAX_DRIFT_PPM, usual_drift_ppm: float = USUAL_DRIFT_PPM,
+              names: tuple[str, str] = ("the start move", "the end move")) -> ClockFit:
     """Offset, and drift where the events can tell it, with uncertainties.
 
     Parameters
@@ -743,6 +853,13 @@ def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: st
         three standard deviations) are refused.
     usual_drift_ppm : float
         A fitted drift beyond this is kept with a warning.
+    names : tuple of str
+        How the first and the last event are named in messages.
+
+    Uncertainty: with drift fitted, from the events' timing; without, the offset's sigma also
+    holds the unfitted drift's share, ``sqrt(d_hat^2 + d_sigma^2)`` times the distance from
+    the events' centroid, and ``drift_sigma_ppm`` is that root sum. ``alignment_sigma_s``
+    gives the resulting uncertainty of the alignment at each event.
 
     Raises
     ------
@@ -773,19 +890,21 @@ def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: st
     explainable = max_drift_ppm * 1e-6 * abs(span) + 3.0 * pair_sigma
     if drift != "none" and abs(disagreement) > explainable:
         raise CaptureError(
-            f"the sync events disagree: the end move comes {-1000 * disagreement:+.0f} ms later "
-            f"after its cue than the start move after the start cue ({span:.1f} s apart), which "
+            f"the sync events disagree: {names[1]} comes {-1000 * disagreement:+.0f} ms later "
+            f"after its cue than {names[0]} after its cue ({span:.1f} s apart), which "
             f"would need a clock drift of {d_hat:+.0f} ppm; clocks drift at most "
             f"{max_drift_ppm:g} ppm "
             f"({1000 * max_drift_ppm * 1e-6 * abs(span):.0f} ms here) and the events are "
             f"timed to +-{1000 * pair_sigma:.0f} ms. Most likely the actor reacted later at "
-            f"one cue than at the other (or a wrong move was taken). Align by the offset alone "
-            f"with '--drift none' (then the ends are off by up to "
-            f"{500 * abs(disagreement):.0f} ms), or record the take again")
+            f"one cue than at the other (or a wrong move was taken). Record the take again; "
+            f"align by the offset alone with '--drift none' (then the ends are off by up to "
+            f"{500 * abs(disagreement):.0f} ms); or mark the right moves by hand with "
+            f"'--start-move S --end-move S'")
     identifiable = bool(abs(d_hat) > 2.0 * d_sig)
     fitted = bool(drift == "fit" or (drift == "auto" and identifiable))
     if fitted:
         offset, d, o_sig = float(coef[0]), float(d_hat), float(np.sqrt(cov[0, 0]))
+        align_var = cov[0, 0] + 2 * cov[0, 1] * m + cov[1, 1] * m * m
         if abs(d) > usual_drift_ppm:
             warnings.append(
                 f"fitted clock drift {d:+.0f} +- {d_sig:.0f} ppm is larger than usual between "
@@ -795,7 +914,13 @@ def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: st
                 "start cue; check with '--drift none'")
     else:
         offset = float(np.sum(w * offs) / np.sum(w))
-        o_sig = float(1.0 / np.sqrt(np.sum(w)))
+        # the unfitted drift's share: the offset refers to motion time 0, the events' mean
+        # offset to their centroid; a drift d moves the alignment by d * (t - centroid)
+        m_bar = float(np.sum(w * m) / np.sum(w))
+        d_share = float(np.hypot(d_hat, d_sig)) * 1e-6
+        o_sig_c = float(1.0 / np.sqrt(np.sum(w)))
+        o_sig = float(np.hypot(o_sig_c, d_share * m_bar))
+        align_var = o_sig_c ** 2 + (d_share * (m - m_bar)) ** 2
         d = 0.0
         if drift == "auto":
             notes.append(
@@ -810,71 +935,140 @@ def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: st
                 f"{1000 * np.max(np.abs(offs - offset)):.0f} ms at the ends")
     res = a - (offset + (1 + d * 1e-6) * m)
     return ClockFit(offset, d, o_sig, d_sig, fitted, float(d_hat), disagreement,
-                    tuple(float(x) for x in res), tuple(warnings), tuple(notes))
+                    tuple(float(x) for x in res), tuple(warnings), tuple(notes),
+                    tuple(float(np.sqrt(v)) for v in align_var))
+
+
+def _mismatch(e0: MotionEvent, e1: MotionEvent, cfg: MotionEventConfig) -> str | None:
+    """Why ``e1`` is not the same move as ``e0`` (joint, size, direction, duration), or None."""
+    if e1.joint != e0.joint:
+        return f"it moved {e1.joint}, the start move {e0.joint}"
+    r = e1.angle_deg / max(e0.angle_deg, 1e-9)
+    if not 1.0 / cfg.same_angle_ratio <= r <= cfg.same_angle_ratio:
+        return f"{e1.angle_deg:.0f} deg against {e0.angle_deg:.0f} deg"
+    d0, d1 = np.asarray(e0.direction), np.asarray(e1.direction)
+    if np.any(d0) and np.any(d1):
+        ang = float(np.degrees(np.arccos(np.clip(np.dot(d0, d1), -1.0, 1.0))))
+        if ang > cfg.same_direction_deg:
+            return f"in another direction ({ang:.0f} deg from the start move's)"
+    if e0.duration_s > 0 and e1.duration_s > 0:
+        r = e1.duration_s / e0.duration_s
+        if not 1.0 / cfg.same_duration_ratio <= r <= cfg.same_duration_ratio:
+            return f"in {e1.duration_s:.2f} s against {e0.duration_s:.2f} s"
+    return None
+
+
+#: What to do when no pair of sync moves is consistent (one sentence, for refusals).
+REMEDY = ("Record the take again; or, if the actor did make both moves, mark them by hand with "
+          "'--start-move S --end-move S' (motion seconds of each move's onset); a reaction "
+          "that differs between the cues can be aligned by the offset alone with '--drift none'")
 
 
 def pair_events(audio_cues_s: tuple[float, float], events: list[MotionEvent],
                 config: MotionEventConfig | None = None, *,
-                max_drift_ppm: float = MAX_DRIFT_PPM, tolerance_s: float = 0.5
+                max_drift_ppm: float = MAX_DRIFT_PPM, tolerance_s: float = 2.0,
+                motion_duration_s: float | None = None
                 ) -> tuple[MotionEvent, MotionEvent, list[str]]:
     """The motion events that answer the start and the end cue.
 
-    Any pair of candidate moves whose separation matches the cues' separation (within the
-    largest drift plus ``tolerance_s`` for different reactions) can be the sync pair; among
-    those, pairs whose holds follow the protocol (``hold_s``) come first, then the closest
-    separation, then the largest moves. So a natural move elsewhere in the take is not taken
-    for a sync move, and a sync move after a short hold is still found (with a warning).
+    A pair is the same move twice (same joint, similar size, direction and duration:
+    :func:`_mismatch`), neither of them the return of a move just before it (the end of a
+    nod), both after a hold of at least ``pair_hold_s``, separated like the cues within
+    ``tolerance_s``. Among those, the closest separation wins (then protocol holds, then the
+    larger moves). Whether the separation is consistent with a clock drift is judged by
+    :func:`fit_clock`, which refuses it otherwise, naming the pair. So a natural move
+    elsewhere, a nod's return or another joint's move is never taken for a sync move.
 
     Returns
     -------
     start, end : MotionEvent
     warnings : list of str
+        A hold shorter than the protocol's ``hold_s``.
 
     Raises
     ------
     CaptureError
-        No pair fits; the message lists the cues and the moves found and says what the
-        protocol asks for.
+        No pair fits; the message names the move that has no partner, where its partner
+        should be, what was found there and why it does not match, and what to do.
     """
     cfg = config or MotionEventConfig()
     a0, a1 = audio_cues_s
     gap = a1 - a0
     drift_allow = max_drift_ppm * 1e-6 * abs(gap)
-    allow = drift_allow + tolerance_s
+    good = [e for e in events if not e.is_return and e.hold_s >= cfg.pair_hold_s]
     best, key = None, None
-    for i, e0 in enumerate(events):
-        for e1 in events[i + 1:]:
+    for i, e0 in enumerate(good):
+        for e1 in good[i + 1:]:
             miss = (e1.time_s - e0.time_s) - gap
-            if abs(miss) > allow:
+            if abs(miss) > tolerance_s or _mismatch(e0, e1, cfg) is not None:
                 continue
-            # protocol holds first; then separations a drift explains (in 50 ms steps beyond
-            # that); then the larger moves
-            k = (-(e0.hold_s >= cfg.hold_s) - (e1.hold_s >= cfg.hold_s),
-                 int(max(0.0, abs(miss) - drift_allow) / 0.05),
+            k = (int(max(0.0, abs(miss) - drift_allow) / 0.01),
+                 -(e0.hold_s >= cfg.hold_s) - (e1.hold_s >= cfg.hold_s),
                  -min(e0.angle_deg, e1.angle_deg))
             if key is None or k < key:
                 best, key = (e0, e1), k
     if best is None:
-        protocol = [e for e in events if e.hold_s >= cfg.hold_s]
-        hint = ""
-        if len(protocol) >= 2:
-            sep = protocol[-1].time_s - protocol[0].time_s
-            hint = (f" The protocol moves found are {sep:.2f} s apart, the cues {gap:.2f} s"
-                    f" (a clock ratio of {sep / gap if gap else float('nan'):.4f}, not a drift):"
-                    " a sync move is missing or was too small, too slow or after too short a "
-                    "hold.")
-        raise CaptureError(
-            f"no pair of sync moves in the motion matches the cues: the audio cues are "
-            f"{gap:.3f} s apart (at {a0:.3f} s and {a1:.3f} s), and no two moves in the motion "
-            f"are {gap:.3f} +- {allow:.2f} s apart. Moves after a hold found: {_list(events)}."
-            f"{hint} Expected: {_protocol(cfg)}.")
+        raise CaptureError(_no_pair_message((a0, a1), events, good, cfg, tolerance_s,
+                                            motion_duration_s))
     warnings = []
     for which, e in zip(("start", "end"), best, strict=True):
         if e.hold_s < cfg.hold_s:
             warnings.append(f"the {which} sync move at {e.time_s:.3f} s follows a hold of only "
-                            f"{e.hold_s:.1f} s (the protocol asks for {cfg.hold_s:g} s); it was "
-                            "taken because its separation from the other move matches the cues")
+                            f"{e.hold_s:.1f} s (the protocol asks for {cfg.hold_s:g} s)")
     return best[0], best[1], warnings
+
+
+def _no_pair_message(cues: tuple[float, float], events: list[MotionEvent],
+                     good: list[MotionEvent], cfg: MotionEventConfig, tolerance_s: float,
+                     duration_s: float | None) -> str:
+    a0, a1 = cues
+    gap = a1 - a0
+    head = (f"no pair of sync moves in the motion matches the cues: the audio cues are "
+            f"{gap:.3f} s apart (at {a0:.3f} s and {a1:.3f} s)")
+    # the move that has no partner: a protocol move whose partner would lie inside the take
+    dur = duration_s if duration_s is not None else float("inf")
+    anchors = []
+    for e in good:
+        for which, t in (("start", e.time_s + gap), ("end", e.time_s - gap)):
+            if 0.0 <= t <= dur:
+                anchors.append((e.hold_s >= cfg.hold_s, e.angle_deg, which, e, t))
+    if not anchors:
+        return (f"{head}, and no move after a hold of >= {cfg.pair_hold_s:g} s has room for a "
+                f"partner {gap:.2f} s away. Moves after a hold found: {_list(events)}. "
+                f"Expected: {_protocol(cfg)}. {REMEDY}.")
+    _, _, which, e, t = max(anchors, key=lambda x: (x[0], x[1]))
+    other = "end" if which == "start" else "start"
+    near = [x for x in events if x is not e and abs(x.time_s - t) <= tolerance_s]
+    why = []
+    for x in near:
+        if x.is_return:
+            r = "the return of the move before it"
+        elif x.hold_s < cfg.pair_hold_s:
+            r = (f"its hold lasts only {x.hold_s:.1f} s (at least {cfg.pair_hold_s:g} s, "
+                 f"the protocol {cfg.hold_s:g} s)")
+        else:
+            r = (_mismatch(e, x, cfg) if which == "start" else _mismatch(x, e, cfg)) or ""
+            r = r or "it is not the same move"
+        why.append(f"{x.describe()}: {r}")
+    found = ("; found there: " + "; ".join(why)) if why else "; no move after a hold there"
+    return (f"{head}. The {which} move {e.describe()} has no matching {other} move: it would be "
+            f"at {t:.2f} +- {tolerance_s:g} s in the motion{found}. The {other} move is missing, "
+            f"more than {tolerance_s:g} s off, too short a hold, or not the same move "
+            f"(same joint, size and direction). Expected: {_protocol(cfg)}. {REMEDY}.")
+
+
+def marked_event(motion: Motion, time_s: float, events: list[MotionEvent],
+                 window_s: float = 0.5) -> MotionEvent:
+    """The event at a hand-marked motion time: the detected move whose onset is nearest
+    ``time_s`` within ``window_s`` (its fitted onset and uncertainty), else the mark itself
+    with an uncertainty of one frame."""
+    near = [e for e in events if abs(e.time_s - time_s) <= window_s]
+    if near:
+        return min(near, key=lambda e: abs(e.time_s - time_s))
+    if not 0.0 <= time_s <= motion.duration_s:
+        raise CaptureError(f"the marked move at {time_s:.3f} s lies outside the motion "
+                           f"(0-{motion.duration_s:.3f} s)")
+    return MotionEvent(float(time_s), 1.0 / motion.fps, 0.0, 0.0, "marked", 0.0)
 
 
 @dataclass(frozen=True)
@@ -888,7 +1082,8 @@ class SyncReport:
     ``drift_fitted`` whether drift was fitted (:func:`fit_clock`), ``disagreement_s`` the end
     event's offset minus the start event's, ``residuals_s`` the alignment error at each event,
     ``moves`` what the actor moved (joint, degrees, hold seconds), ``warnings`` what to check,
-    ``notes`` what was decided and why.
+    ``notes`` what was decided and why, ``alignment_sigma_s`` one standard deviation of the
+    alignment at each event.
     """
 
     offset_s: float
@@ -914,6 +1109,7 @@ class SyncReport:
     moves: tuple[dict, ...] = ()
     warnings: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()
+    alignment_sigma_s: tuple[float, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable dict."""
@@ -925,7 +1121,8 @@ class SyncReport:
 def align_take(motion: Motion, audio: Any, sample_rate: float | None = None, *,
                trim_start_s: float = 0.0, trim_end_s: float = 0.0, reaction_s: float = 0.0,
                cue_threshold: float = 0.5, motion_config: MotionEventConfig | None = None,
-               drift: str = "auto", max_drift_ppm: float = MAX_DRIFT_PPM
+               drift: str = "auto", max_drift_ppm: float = MAX_DRIFT_PPM,
+               start_move_s: float | None = None, end_move_s: float | None = None
                ) -> tuple[Motion, np.ndarray, SyncReport]:
     """Find the sync events in both streams, fit the clocks, and cut one aligned take.
 
@@ -965,6 +1162,11 @@ def align_take(motion: Motion, audio: Any, sample_rate: float | None = None, *,
         See :func:`fit_clock`.
     max_drift_ppm : float
         See :func:`fit_clock`.
+    start_move_s, end_move_s : float, optional
+        Hand-marked onsets of the two sync moves (motion seconds), both or neither: for takes
+        where the actor did something unexpected. Each is the detected move nearest the mark
+        (within 0.5 s), else the mark itself (one frame's uncertainty); the moves are not
+        matched by shape, but the clock fit still refuses events that disagree.
 
     Returns
     -------
@@ -978,11 +1180,24 @@ def align_take(motion: Motion, audio: Any, sample_rate: float | None = None, *,
     x, sr = samples_of(audio, sample_rate)
     a0, a1 = detect_audio_cues(audio, sample_rate, threshold=cue_threshold)
     cands = motion_event_candidates(motion, cfg)
-    e0, e1, warn = pair_events((a0, a1), cands, cfg, max_drift_ppm=max_drift_ppm)
+    if (start_move_s is None) != (end_move_s is None):
+        raise CaptureError("mark both sync moves by hand (start_move_s and end_move_s) or "
+                           "neither")
+    if start_move_s is not None:
+        if not end_move_s > start_move_s:
+            raise CaptureError(f"the marked end move ({end_move_s} s) must come after the "
+                               f"marked start move ({start_move_s} s)")
+        e0 = marked_event(motion, float(start_move_s), cands)
+        e1 = marked_event(motion, float(end_move_s), cands)
+        warn = [f"sync moves marked by hand: {e0.describe()} and {e1.describe()}"]
+    else:
+        e0, e1, warn = pair_events((a0, a1), cands, cfg, max_drift_ppm=max_drift_ppm,
+                                   motion_duration_s=motion.duration_s)
     m0, m1 = e0.time_s, e1.time_s
     mev = np.array([m0, m1]) - reaction_s
     sig = np.sqrt(np.array([e0.sigma_s, e1.sigma_s]) ** 2 + AUDIO_SIGMA_S ** 2)
-    clock = fit_clock([a0, a1], mev, sig, drift=drift, max_drift_ppm=max_drift_ppm)
+    clock = fit_clock([a0, a1], mev, sig, drift=drift, max_drift_ppm=max_drift_ppm,
+                      names=(f"the start move {e0.describe()}", f"the end move {e1.describe()}"))
     # the cues on the motion clock, from the fit
     drift_ratio = clock_ratio(clock.drift_ppm)
     c0, c1 = ((np.array([a0, a1]) - clock.offset_s) / drift_ratio)
@@ -1011,5 +1226,6 @@ def align_take(motion: Motion, audio: Any, sample_rate: float | None = None, *,
         moves=tuple({"joint": e.joint, "angle_deg": e.angle_deg, "hold_s": e.hold_s,
                      "peak_deg_s": e.peak_deg_s} for e in (e0, e1)),
         warnings=tuple(warn) + clock.warnings, notes=clock.notes,
+        alignment_sigma_s=clock.alignment_sigma_s,
     )
     return out_motion, y, report

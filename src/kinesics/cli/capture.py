@@ -19,7 +19,9 @@ PROTOCOL = (
     "countdown lets the actor anticipate it; a constant reaction delay becomes part of the "
     "offset (give it with --reaction-s), and a different delay at the two cues is reported "
     "(the sync refuses when the two events disagree by more than clock drift and their "
-    "timing explain). The aligned take runs from the start cue to the end cue; with the "
+    "timing explain, when the end move is not the same move as the start move, or when a hold "
+    "is shorter than 1 s; exit status 2 with what is missing or late; --start-move and "
+    "--end-move mark the moves by hand). The aligned take runs from the start cue to the end cue; with the "
     "default stimulus, --trim-start 2 --trim-end 4 keep exactly the speech (settle_s after the "
     "start cue; gap_s + the 3 s closing countdown before the end cue; 'kinesics countdown' "
     "prints the values for its layout).")
@@ -73,9 +75,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="clock drift: 'auto' (default) fits it only when the two events can "
                         "tell it from their timing uncertainty, 'fit' always, 'none' never "
                         "(offset only, e.g. when the actor reacted differently at the cues)")
-    add_number(p, "--max-drift-ppm", lo=0.0, hi=10000.0, default=1000.0,
-               help="largest clock drift accepted (parts per million, default 1000); events "
+    add_number(p, "--max-drift-ppm", lo=0.0, hi=10000.0, default=300.0,
+               help="largest clock drift accepted (parts per million, default 300); events "
                     "that disagree by more are refused")
+    add_number(p, "--start-move", lo=0.0, hi=1e6, default=None, metavar="S",
+               help="hand-marked onset of the start sync move (seconds of motion); with "
+                    "--end-move, for takes where the actor did something unexpected")
+    add_number(p, "--end-move", lo=0.0, hi=1e6, default=None, metavar="S",
+               help="hand-marked onset of the end sync move (seconds of motion)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(func=sync_command)
 
@@ -119,6 +126,11 @@ def sync_command(args: argparse.Namespace) -> int:
     from kinesics.capture.take import save_take
     from kinesics.motion.bvh import read_bvh
 
+    from kinesics.errors import CaptureError
+
+    if (args.start_move is None) != (args.end_move is None):
+        raise CaptureError("--start-move and --end-move go together: mark both sync moves "
+                           "(motion seconds) or neither")
     out = Path(args.out)
     check_output_folder(out)
     motion = read_bvh(args.bvh)
@@ -128,7 +140,8 @@ def sync_command(args: argparse.Namespace) -> int:
     aligned, samples, report = align_take(
         motion, audio, trim_start_s=args.trim_start, trim_end_s=args.trim_end,
         reaction_s=args.reaction_s, cue_threshold=args.cue_threshold, drift=args.drift,
-        max_drift_ppm=args.max_drift_ppm)
+        max_drift_ppm=args.max_drift_ppm, start_move_s=args.start_move,
+        end_move_s=args.end_move)
     for w in report.warnings:
         progress(f"sync: warning: {w}")
     for w in report.notes:
@@ -160,7 +173,8 @@ def sync_command(args: argparse.Namespace) -> int:
                  f"drift not fitted (+- {report.drift_sigma_ppm:.0f} ppm from the events)")
         print(f"take {name}: offset {report.offset_s:+.4f} +- {report.offset_sigma_s * 1000:.1f} "
               f"ms, {drift}; alignment error at the events "
-              f"{', '.join(f'{r * 1000:+.1f}' for r in report.residuals_s)} ms")
+              f"{', '.join(f'{r * 1000:+.1f}' for r in report.residuals_s)} ms (+- "
+              f"{', '.join(f'{r * 1000:.1f}' for r in report.alignment_sigma_s)} ms)")
         print(f"  cues in audio at {report.audio_events_s[0]:.3f} s and "
               f"{report.audio_events_s[1]:.3f} s; moves in motion at "
               f"{report.motion_events_s[0]:.3f} s and {report.motion_events_s[1]:.3f} s")
