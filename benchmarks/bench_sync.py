@@ -120,6 +120,8 @@ def flaws(seeds: int, speech_s: float) -> None:
             if isinstance(rep, CaptureError):
                 refused += 1
                 named += message_ok(spec, str(rep))
+                if VERBOSE and not message_ok(spec, str(rep)):
+                    print(f"    not named right (seed {spec.seed}): {str(rep)[:600]}")
             else:
                 ok += 1
                 worst = max(worst, 1000 * float(np.max(np.abs(misalignment(tk, rep)))))

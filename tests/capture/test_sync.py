@@ -181,7 +181,8 @@ CASES = [
 @pytest.mark.parametrize(("offset", "drift", "fps"), CASES)
 def test_align_recovers_offset_and_drift_within_a_frame(speech, offset, drift, fps):
     tk = synthetic_take(speech, SR, offset_s=offset, drift=drift, fps=fps, seed=int(fps))
-    m, y, rep = align_take(tk.motion, tk.audio, SR)
+    # 800 ppm is beyond the default --max-drift-ppm (300): allowed here explicitly
+    m, y, rep = align_take(tk.motion, tk.audio, SR, max_drift_ppm=1000.0)
     frame = 1 / fps
     span = tk.motion_events_s[1] - tk.motion_events_s[0]
     assert abs(rep.offset_s - offset) < frame
@@ -191,9 +192,15 @@ def test_align_recovers_offset_and_drift_within_a_frame(speech, offset, drift, f
     assert rep.audio_events_s == pytest.approx(tk.audio_cues_s, abs=1 / SR)
     # the output: motion frames between the cues, audio on the motion clock, same length
     assert m.n_frames == rep.n_frames == rep.end_frame - rep.start_frame
-    # the kept frames run from the frame holding the start event to the one holding the end
-    assert 0 <= rep.motion_events_s[0] * fps - rep.start_frame < 1
-    assert 0 <= rep.motion_events_s[1] * fps - (rep.end_frame - 1) < 1
+    # the kept frames run from the frame holding the start cue to the one holding the end cue
+    # (the cues put on the motion clock by the fit; the events lie within the alignment's
+    # uncertainty of them)
+    ratio = 1 + rep.drift_ppm * 1e-6
+    c0, c1 = ((np.array(rep.audio_events_s) - rep.offset_s) / ratio)
+    assert 0 <= c0 * fps - rep.start_frame < 1
+    assert 0 <= c1 * fps - (rep.end_frame - 1) < 1
+    assert np.all(np.abs(np.array(rep.motion_events_s) - (c0, c1))
+                  <= 3 * np.array(rep.alignment_sigma_s))
     assert y.size == rep.n_samples
     assert int(np.floor(y.size * fps / SR + 1e-9)) == m.n_frames
     np.testing.assert_array_equal(m.rotations, tk.motion.rotations[rep.start_frame:rep.end_frame])

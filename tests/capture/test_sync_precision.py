@@ -4,6 +4,8 @@ paired with the cues by their separation."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -80,17 +82,21 @@ def _take_with_moves(m_events, offset=0.6, drift=1.0, fps=30.0, seed=3):
 
 def test_an_end_move_150_ms_late_is_refused_not_fitted_as_drift():
     tk, motion, _ = _take_with_moves(lambda e: [e[0], e[1] + 0.15])
-    with pytest.raises(CaptureError, match=r"the sync events disagree: the end move comes \+15\d "
-                                           r"ms later after its cue than the start move .*would "
-                                           r"need a clock drift of -\d+ ppm.*reacted later at "
-                                           r"one cue.*--drift none"):
+    # the message names both moves (the right partners) and the amount
+    with pytest.raises(CaptureError, match=r"the sync events disagree: the end move [\d.]+ s "
+                                           r"\(hold [\d.]+ s, RShoulder 70 deg\) comes \+15\d "
+                                           r"ms later after its cue than the start move [\d.]+ s "
+                                           r".*would need a clock drift of -\d+ ppm.*reacted "
+                                           r"later at one cue.*--drift none.*--start-move"):
         align_take(motion, tk.audio, SR)
     _, _, rep = align_take(motion, tk.audio, SR, drift="none")
     assert rep.drift_ppm == 0.0 and not rep.drift_fitted
     assert rep.disagreement_s == pytest.approx(-0.15, abs=0.003)
     # the offset is their mean: each end off by half the disagreement, and the report says so
-    assert np.abs(rep.residuals_s) == pytest.approx([0.075, 0.075], abs=0.003)
-    assert any("off by up to 75 ms" in w for w in rep.warnings)
+    # (a weighted mean: the events' uncertainties differ a little)
+    assert sum(np.abs(rep.residuals_s)) == pytest.approx(0.15, abs=0.003)
+    assert np.abs(rep.residuals_s) == pytest.approx([0.075, 0.075], abs=0.006)
+    assert any(re.search(r"off by up to 7\d ms", w) for w in rep.warnings)
 
 
 def test_two_events_of_a_short_take_cannot_tell_a_small_drift():
@@ -122,8 +128,9 @@ def test_fit_clock_rules_by_hand():
     # forced either way
     assert fit_clock([10.5, 70.503], [10.0, 70.0], sig, drift="fit").drift_fitted
     assert not fit_clock([1.0, 76.15], [1.0, 76.0], sig, drift="none").drift_fitted
-    # a large but possible drift is fitted with a warning
-    c = fit_clock([0.0, 600.0 * (1 + 500e-6)], [0.0, 600.0], sig)
+    # a large but possible drift is fitted with a warning (beyond the default 300 ppm limit:
+    # allowed explicitly)
+    c = fit_clock([0.0, 600.0 * (1 + 500e-6)], [0.0, 600.0], sig, max_drift_ppm=1000.0)
     assert c.drift_fitted and any("larger than usual" in w for w in c.warnings)
 
 
@@ -132,7 +139,7 @@ def test_a_natural_move_elsewhere_is_not_taken_for_a_sync_move():
     hold-then-move of each half) does not pair with either cue."""
     tk, motion, ev = _take_with_moves(lambda e: [e[0], e[0] + 0.37 * (e[1] - e[0]), e[1]])
     found = motion_event_candidates(motion)
-    assert len([e for e in found if e.hold_s >= 1.5]) == 3
+    assert len([e for e in found if e.hold_s >= 1.5 and e.rank == 0]) == 3
     _, _, rep = align_take(motion, tk.audio, SR)
     assert rep.motion_events_s == pytest.approx((ev[0], ev[2]), abs=0.005)
     assert abs(rep.offset_s - tk.offset_s) < 0.005
@@ -150,10 +157,11 @@ def test_a_short_hold_is_found_and_said():
 def test_when_no_pair_fits_the_message_says_what_was_wrong():
     tk, motion, ev = _take_with_moves(lambda e: [e[0], e[0] + 12.0])  # no move at the end cue
     with pytest.raises(CaptureError, match=r"no pair of sync moves in the motion matches the "
-                                           r"cues: the audio cues are [\d.]+ s apart.*Moves "
-                                           r"after a hold found: [\d.]+ s \(hold [\d.]+ s, "
-                                           r"\w+ \d+ deg\).*clock ratio.*Expected: the actor "
-                                           r"holds still for >= 1\.5 s"):
+                                           r"cues: the audio cues are [\d.]+ s apart.*The start "
+                                           r"move [\d.]+ s \(hold [\d.]+ s, \w+ \d+ deg\) has "
+                                           r"no matching end move: it would be at [\d.]+ \+- 2 s "
+                                           r"in the motion.*Expected: the actor holds still for "
+                                           r">= 1\.5 s.*--start-move S --end-move S"):
         align_take(motion, tk.audio, SR)
 
 
@@ -166,5 +174,11 @@ def test_pairing_prefers_protocol_holds_and_drift_sized_separations():
     cands = [ev(5.0, 0.8, 40.0), ev(5.2, 3.0), ev(65.21, 3.0), ev(65.0, 0.8, 40.0)]
     s, e, warn = pair_events((2.0, 62.0), sorted(cands, key=lambda x: x.time_s))
     assert (s.time_s, e.time_s) == (5.2, 65.21) and warn == []
-    s, e, warn = pair_events((2.0, 62.0), [ev(5.0, 0.8), ev(65.0, 3.0)], MotionEventConfig())
-    assert s.time_s == 5.0 and "hold of only 0.8 s" in warn[0]
+    # a hold shorter than the protocol's 1.5 s but >= pair_hold_s (1 s) is paired with a
+    # warning; a shorter one is refused (the old code paired a 0.8 s hold: that is how a
+    # nod's return after a 1 s dwell was taken for the end move)
+    s, e, warn = pair_events((2.0, 62.0), [ev(5.0, 1.2), ev(65.0, 3.0)], MotionEventConfig())
+    assert s.time_s == 5.0 and "hold of only 1.2 s" in warn[0]
+    with pytest.raises(CaptureError, match=r"its hold lasts only 0\.8 s"):
+        pair_events((2.0, 62.0), [ev(5.0, 3.0), ev(65.0, 0.8)], MotionEventConfig(),
+                    motion_duration_s=70.0)

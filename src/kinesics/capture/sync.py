@@ -447,8 +447,8 @@ class MotionEvent:
     is_return : bool
         The move takes the joint back from a move just before it (a nod's return).
     rank : int
-        0 for the joint that turned most out of this hold, 1, 2 for the next ones (each joint
-        that turned by at least ``min_angle_deg`` is a candidate of its own).
+        0 for the joint that turned most out of this hold, 1, 2, ... for the next ones (each of
+        the six joints that turned most, by at least ``min_angle_deg``, is a candidate).
     """
 
     time_s: float
@@ -527,6 +527,11 @@ def _fit_onset(t: np.ndarray, theta: np.ndarray, t_guess: float, t_peak: float,
         se = float(np.sqrt(max(cov[0, 0], 0.0)))
     except np.linalg.LinAlgError:  # pragma: no cover - degenerate fit
         se = 1.0 / fps
+    # residuals that run smooth (sway, idle motion resuming under the move) carry fewer
+    # independent samples than frames: inflate by the lag-1 autocorrelation's factor
+    e = best.fun
+    rho = float(np.clip(np.sum(e[1:] * e[:-1]) / max(float(np.sum(e * e)), 1e-30), 0.0, 0.95))
+    se *= float(np.sqrt((1 + rho) / (1 - rho)))
     coef, *_ = np.linalg.lstsq(design(best.x), theta, rcond=None)
     return _Onset(float(best.x[0]), se, float(best.x[1]), float(coef[2]), float(np.sqrt(sigma2)))
 
@@ -647,7 +652,7 @@ def motion_event_candidates(motion: Motion, config: MotionEventConfig | None = N
         peak_j = after.max(axis=0)
         # every joint that made a move of the protocol's size is a candidate of its own (idle
         # motion resuming after the hold can move an arm more than the sync nod moves the neck)
-        movers = [int(j) for j in np.argsort(-peak_j)[:3] if peak_j[j] >= cfg.min_angle_deg]
+        movers = [int(j) for j in np.argsort(-peak_j)[:6] if peak_j[j] >= cfg.min_angle_deg]
         for rank, main in enumerate(movers):
             ev = _joint_event(r, theta, frame_t, t, a, o, b, main, n_pre, fps, cfg)
             if ev is None:
@@ -939,10 +944,12 @@ def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: st
                     tuple(float(np.sqrt(v)) for v in align_var))
 
 
-def _mismatch(e0: MotionEvent, e1: MotionEvent, cfg: MotionEventConfig) -> str | None:
-    """Why ``e1`` is not the same move as ``e0`` (joint, size, direction, duration), or None."""
+def _mismatch(e0: MotionEvent, e1: MotionEvent, cfg: MotionEventConfig,
+              ref: str = "start") -> str | None:
+    """Why ``e1`` is not the same move as ``e0`` (joint, size, direction, duration), or None;
+    ``ref`` names ``e0`` in the message."""
     if e1.joint != e0.joint:
-        return f"it moved {e1.joint}, the start move {e0.joint}"
+        return f"it moved {e1.joint}, the {ref} move {e0.joint}"
     r = e1.angle_deg / max(e0.angle_deg, 1e-9)
     if not 1.0 / cfg.same_angle_ratio <= r <= cfg.same_angle_ratio:
         return f"{e1.angle_deg:.0f} deg against {e0.angle_deg:.0f} deg"
@@ -950,7 +957,7 @@ def _mismatch(e0: MotionEvent, e1: MotionEvent, cfg: MotionEventConfig) -> str |
     if np.any(d0) and np.any(d1):
         ang = float(np.degrees(np.arccos(np.clip(np.dot(d0, d1), -1.0, 1.0))))
         if ang > cfg.same_direction_deg:
-            return f"in another direction ({ang:.0f} deg from the start move's)"
+            return f"in another direction ({ang:.0f} deg from the {ref} move's)"
     if e0.duration_s > 0 and e1.duration_s > 0:
         r = e1.duration_s / e0.duration_s
         if not 1.0 / cfg.same_duration_ratio <= r <= cfg.same_duration_ratio:
@@ -1031,12 +1038,14 @@ def _no_pair_message(cues: tuple[float, float], events: list[MotionEvent],
     for e in good:
         for which, t in (("start", e.time_s + gap), ("end", e.time_s - gap)):
             if 0.0 <= t <= dur:
-                anchors.append((e.hold_s >= cfg.hold_s, e.angle_deg, which, e, t))
+                # the start role first: the flaws of a take are mostly at its end
+                anchors.append((e.hold_s >= cfg.hold_s, which == "start", e.angle_deg, which, e,
+                                t))
     if not anchors:
         return (f"{head}, and no move after a hold of >= {cfg.pair_hold_s:g} s has room for a "
                 f"partner {gap:.2f} s away. Moves after a hold found: {_list(events)}. "
                 f"Expected: {_protocol(cfg)}. {REMEDY}.")
-    _, _, which, e, t = max(anchors, key=lambda x: (x[0], x[1]))
+    _, _, _, which, e, t = max(anchors, key=lambda x: x[:3])
     other = "end" if which == "start" else "start"
     near = [x for x in events if x is not e and abs(x.time_s - t) <= tolerance_s]
     why = []
@@ -1047,7 +1056,7 @@ def _no_pair_message(cues: tuple[float, float], events: list[MotionEvent],
             r = (f"its hold lasts only {x.hold_s:.1f} s (at least {cfg.pair_hold_s:g} s, "
                  f"the protocol {cfg.hold_s:g} s)")
         else:
-            r = (_mismatch(e, x, cfg) if which == "start" else _mismatch(x, e, cfg)) or ""
+            r = _mismatch(e, x, cfg, which) or ""
             r = r or "it is not the same move"
         why.append(f"{x.describe()}: {r}")
     found = ("; found there: " + "; ".join(why)) if why else "; no move after a hold there"

@@ -21,8 +21,8 @@ PROTOCOL = (
     "(the sync refuses when the two events disagree by more than clock drift and their "
     "timing explain, when the end move is not the same move as the start move, or when a hold "
     "is shorter than 1 s; exit status 2 with what is missing or late; --start-move and "
-    "--end-move mark the moves by hand). The aligned take runs from the start cue to the end cue; with the "
-    "default stimulus, --trim-start 2 --trim-end 4 keep exactly the speech (settle_s after the "
+    "--end-move mark the moves by hand). The aligned take runs from the start cue to the end "
+    "cue; with the default stimulus, --trim-start 2 --trim-end 4 keep exactly the speech (settle_s after the "
     "start cue; gap_s + the 3 s closing countdown before the end cue; 'kinesics countdown' "
     "prints the values for its layout).")
 
@@ -124,9 +124,8 @@ def sync_command(args: argparse.Namespace) -> int:
     from kinesics.audio import read_audio
     from kinesics.capture.sync import align_take
     from kinesics.capture.take import save_take
-    from kinesics.motion.bvh import read_bvh
-
     from kinesics.errors import CaptureError
+    from kinesics.motion.bvh import read_bvh
 
     if (args.start_move is None) != (args.end_move is None):
         raise CaptureError("--start-move and --end-move go together: mark both sync moves "
