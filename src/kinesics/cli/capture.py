@@ -23,8 +23,8 @@ PROTOCOL = (
     "is shorter than 1 s; exit status 2 with what is missing or late; --start-move and "
     "--end-move mark the moves by hand). The aligned take runs from the start cue to the end "
     "cue; with the default stimulus, --trim-start 2 --trim-end 4 keep exactly the speech "
-    "(settle_s after the start cue; gap_s + the 3 s closing countdown before the end cue; 'kinesics countdown' "
-    "prints the values for its layout).")
+    "(settle_s after the start cue; gap_s + the 3 s closing countdown before the end cue; "
+    "'kinesics countdown' prints the values for its layout).")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
