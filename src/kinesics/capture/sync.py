@@ -354,11 +354,12 @@ class MotionEventConfig:
     hold_share : float
         Share of the hold that must be below the still level (tolerates blips).
     still_factor, still_fraction : float
-        Still level = the larger of ``still_factor`` x the take's median joint speed
-        (:func:`joint_speed`) and ``still_fraction`` x the move's peak speed.
+        Still level = the largest of ``still_factor`` x the take's median joint speed
+        (:func:`joint_speed`), ``still_factor`` x twice the median speed of its stillest second
+        (the hold's sensor noise) and ``still_fraction`` x the move's peak speed.
     move_factor : float
-        The move's speed must reach ``move_factor`` x the take's median joint speed, and at
-        least ``move_min_deg_s``.
+        The move's speed must reach ``move_factor`` x the smaller of the take's median joint
+        speed and twice that of its stillest second, and at least ``move_min_deg_s``.
     move_min_deg_s : float
         Least peak angular speed of the move (deg/s).
     min_angle_deg : float
@@ -387,8 +388,9 @@ class MotionEventConfig:
     same_direction_deg : float
         ... and its direction (the rotation axis in the joint's frame) within this angle.
     return_s : float
-        A move of the same joint in the opposite direction within this time after a move is
-        that move's return (the end of a nod), not an event of its own.
+        A move of the same joint in the opposite direction within this time after a move,
+        after a dwell shorter than ``hold_s`` that began with that move, is its return (the end
+        of a nod), not an event of its own.
     """
 
     hold_s: float = 1.5
@@ -447,8 +449,8 @@ class MotionEvent:
     is_return : bool
         The move takes the joint back from a move just before it (a nod's return).
     rank : int
-        0 for the joint that turned most out of this hold, 1, 2, ... for the next ones (each of
-        the six joints that turned most, by at least ``min_angle_deg``, is a candidate).
+        0 for the joint that turned most out of this hold, 1, 2, ... for the next ones (each
+        joint that turned by at least ``min_angle_deg`` is a candidate).
     """
 
     time_s: float
@@ -491,49 +493,75 @@ class _Onset(NamedTuple):
 def _fit_onset(t: np.ndarray, theta: np.ndarray, t_guess: float, t_peak: float,
                fps: float) -> _Onset:
     """Onset ``t0`` (s) and its standard error of the curve
-    ``b + c (t - t_guess) + A S((t - t0) / T; p)`` (:func:`_profile`) fitted by least squares
-    to ``theta`` (degrees) at frame times ``t``.
+    ``b + c (t - t_guess) + A S((t - t0) / T; p, q)`` (:func:`_profile`) fitted by least
+    squares to ``theta`` (degrees) at frame times ``t`` (:func:`_fit_onsets` with one move)."""
+    return _fit_onsets([(t, theta, t_guess, t_peak)], fps)[0]
 
-    Variable projection: ``b``, ``c`` and ``A`` are solved linearly for every
-    ``(t0, T, p, q)``; the trend ``c`` takes up the hold's slow sway; the shape ``p, q`` is free
-    (1.2 to 6 each), so a smoothstep, a minimum-jerk move and moves whose speed peaks early or
-    late are all timed without bias. The samples are the poses
-    themselves (no differentiation), so the onset comes out between frames.
+
+def _fit_onsets(segments: list[tuple[np.ndarray, np.ndarray, float, float]],
+                fps: float) -> list[_Onset]:
+    """Onsets of one or more moves of the same shape, fitted together.
+
+    Segment ``k`` is ``(t (n_k,), theta (n_k,), t_guess, t_peak)``: frame times (s), the
+    joint's angle (degrees) from the held pose along the move, the hold's end and the move's
+    peak. Each is modelled as ``b_k + c_k (t - t_guess_k) + A_k S((t - t0_k) / T; p, q)``
+    (:func:`_profile`) with the shape ``(T, p, q)`` shared: the same move made twice has one
+    shape, so the onsets' difference is timed by where the moves are, not by how a free shape
+    trades off against the onset. (Measured on simulated sessions, fitting the two sync moves
+    together was no more accurate than fitting each alone, which is what the detector does.)
+
+    Variable projection: ``b_k``, ``c_k`` and ``A_k`` are solved linearly for every
+    ``(t0_1..t0_K, T, p, q)``; the trend ``c_k`` takes up the hold's slow sway; the shape
+    ``p, q`` is free (1.2 to 6 each), so a smoothstep, a minimum-jerk move and moves whose
+    speed peaks early or late are all timed without bias. The samples are the poses themselves
+    (no differentiation), so the onsets come out between frames. Standard errors come from
+    the Jacobian with the residual variance, inflated for residuals that run smooth (sway,
+    idle motion resuming under the move: fewer independent samples than frames) by the
+    lag-1 autocorrelation's factor ``sqrt((1 + rho) / (1 - rho))``.
     """
     from scipy.optimize import least_squares
 
-    def design(q: np.ndarray) -> np.ndarray:
-        return np.stack([np.ones_like(t), t - t_guess,
-                         _profile((t - q[0]) / q[1], q[2], q[3])], axis=1)
+    K = len(segments)
+
+    def designs(q: np.ndarray) -> list[np.ndarray]:
+        return [np.stack([np.ones_like(t), t - tg, _profile((t - q[k]) / q[K], q[K + 1],
+                                                             q[K + 2])], axis=1)
+                for k, (t, _, tg, _) in enumerate(segments)]
 
     def residual(q: np.ndarray) -> np.ndarray:
-        X = design(q)
-        coef, *_ = np.linalg.lstsq(X, theta, rcond=None)
-        return X @ coef - theta
+        out = []
+        for X, (_, th, _, _) in zip(designs(q), segments, strict=True):
+            coef, *_ = np.linalg.lstsq(X, th, rcond=None)
+            out.append(X @ coef - th)
+        return np.concatenate(out)
 
-    T0 = max(2.0 / fps, t_peak - t_guess)
-    lo = np.array([t_guess - 0.5, 1.0 / fps, 1.2, 1.2])
-    hi = np.array([t_peak, 3.0, 6.0, 6.0])
+    T0 = max(2.0 / fps, float(np.mean([tp - tg for _, _, tg, tp in segments])))
+    lo = np.array([tg - 0.5 for _, _, tg, _ in segments] + [1.0 / fps, 1.2, 1.2])
+    hi = np.array([tp for _, _, _, tp in segments] + [3.0, 6.0, 6.0])
     best = None
     for p0 in (2.0, 3.0):  # two starts: the shape's likelihood surface can have two valleys
-        q0 = np.clip([t_guess, T0, p0, p0], lo + 1e-9, hi - 1e-9)
-        res = least_squares(residual, q0, bounds=(lo, hi), x_scale=[1.0 / fps, T0, 1.0, 1.0])
+        q0 = np.clip([tg for _, _, tg, _ in segments] + [T0, p0, p0], lo + 1e-9, hi - 1e-9)
+        res = least_squares(residual, q0, bounds=(lo, hi),
+                            x_scale=[1.0 / fps] * K + [T0, 1.0, 1.0])
         if best is None or res.cost < best.cost:
             best = res
-    dof = max(1, t.size - 7)
-    sigma2 = 2.0 * float(best.cost) / dof
+    n = sum(t.size for t, _, _, _ in segments)
+    sigma2 = 2.0 * float(best.cost) / max(1, n - 4 * K - 3)
     try:
         cov = np.linalg.pinv(best.jac.T @ best.jac) * sigma2
-        se = float(np.sqrt(max(cov[0, 0], 0.0)))
+        se = np.sqrt(np.maximum(np.diag(cov)[:K], 0.0))
     except np.linalg.LinAlgError:  # pragma: no cover - degenerate fit
-        se = 1.0 / fps
-    # residuals that run smooth (sway, idle motion resuming under the move) carry fewer
-    # independent samples than frames: inflate by the lag-1 autocorrelation's factor
-    e = best.fun
-    rho = float(np.clip(np.sum(e[1:] * e[:-1]) / max(float(np.sum(e * e)), 1e-30), 0.0, 0.95))
-    se *= float(np.sqrt((1 + rho) / (1 - rho)))
-    coef, *_ = np.linalg.lstsq(design(best.x), theta, rcond=None)
-    return _Onset(float(best.x[0]), se, float(best.x[1]), float(coef[2]), float(np.sqrt(sigma2)))
+        se = np.full(K, 1.0 / fps)
+    out, i0 = [], 0
+    for k, (X, (t, th, _, _)) in enumerate(zip(designs(best.x), segments, strict=True)):
+        e = best.fun[i0:i0 + t.size]
+        i0 += t.size
+        rho = float(np.clip(np.sum(e[1:] * e[:-1]) / max(float(np.sum(e * e)), 1e-30),
+                            0.0, 0.95))
+        coef, *_ = np.linalg.lstsq(X, th, rcond=None)
+        out.append(_Onset(float(best.x[k]), float(se[k] * np.sqrt((1 + rho) / (1 - rho))),
+                          float(best.x[K]), float(coef[2]), float(np.sqrt(np.mean(e * e)))))
+    return out
 
 
 def _detrended_rms(y: np.ndarray) -> float:
@@ -578,14 +606,25 @@ def _joint_event(r: np.ndarray, theta: np.ndarray, frame_t: np.ndarray, t: np.nd
     th_sel = proj[:t_sel.size]
     if t_sel.size < 6:
         return None
-    fit = _fit_onset(t_sel, th_sel, float(t[o]), float(frame_t[a + k_end]), fps)
+    seg = (t_sel, th_sel, float(t[o]), float(frame_t[a + k_end]))
+    fit = _fit_onsets([seg], fps)[0]
     rv_hold = quat.to_rotvec(quat.mul(quat.conj(q_hold)[None], r[a:o + 1, main]))
-    noise = max(_detrended_rms(np.degrees(rv_hold @ u)), fit.rms)
+    hold_noise = _detrended_rms(np.degrees(rv_hold @ u))
+    return (fit.t0, _onset_sigma(fit, hold_noise, fps, cfg), fit.duration, u,
+            max(hold_noise, fit.rms))
+
+
+def _onset_sigma(fit: _Onset, hold_noise_deg: float, fps: float,
+                 cfg: MotionEventConfig) -> float:
+    """An onset's uncertainty (s): the fit's standard error and the noise share
+    ``noise_factor * noise / A * T`` in quadrature (noise: the hold's or the fit's residual,
+    whichever is larger); at most the move's duration (an onset the fit cannot place is still
+    within the move), at least the floors."""
+    noise = max(hold_noise_deg, fit.rms)
     amp = max(abs(fit.amplitude), 1e-6)
-    se_noise = cfg.noise_factor * noise / amp * fit.duration
-    sigma = max(float(np.hypot(fit.se, se_noise)), cfg.timing_floor_frames / fps,
-                cfg.timing_floor_s)
-    return fit.t0, sigma, fit.duration, u, noise
+    sigma = min(float(np.hypot(fit.se, cfg.noise_factor * noise / amp * fit.duration)),
+                max(fit.duration, 1.0 / fps))
+    return max(sigma, cfg.timing_floor_frames / fps, cfg.timing_floor_s)
 
 
 def motion_event_candidates(motion: Motion, config: MotionEventConfig | None = None
@@ -603,10 +642,16 @@ def motion_event_candidates(motion: Motion, config: MotionEventConfig | None = N
     t, s = joint_speed(motion, cfg.smooth_s)
     if s.size < 3:
         return []
+    # two scales of the take's own speed: its median (idle motion) and twice the median of its
+    # stillest second (a hold's sensor noise, which at a high frame rate can be as fast as the
+    # median of smooth idle motion; a take made to the protocol holds still for seconds)
     scale = float(np.median(s))
     if scale <= 0:
         scale = float(np.mean(s))
-    move_level = max(cfg.move_factor * scale, cfg.move_min_deg_s)
+    n_sec = max(1, int(round(fps)))
+    quiet = 2.0 * float(ndimage.median_filter(s, n_sec, mode="nearest").min())
+    move_level = max(cfg.move_factor * min(scale, quiet) if quiet > 0 else
+                     cfg.move_factor * scale, cfg.move_min_deg_s)
     high = s >= move_level
     n_rise = max(1, int(round(cfg.rise_s * fps)))
     n_min_hold = max(1, int(round(cfg.min_hold_s * fps)))
@@ -621,7 +666,7 @@ def motion_event_candidates(motion: Motion, config: MotionEventConfig | None = N
     events: list[MotionEvent] = []
     for h in ups:
         peak = float(s[h:h + n_rise + 1].max())
-        still_level = max(cfg.still_factor * scale, cfg.still_fraction * peak)
+        still_level = max(cfg.still_factor * max(scale, quiet), cfg.still_fraction * peak)
         before = np.flatnonzero(s[max(0, h - n_rise - 1):h] <= still_level)
         if before.size == 0:
             continue  # no still moment just before the rise: not sharp out of a hold
@@ -652,7 +697,7 @@ def motion_event_candidates(motion: Motion, config: MotionEventConfig | None = N
         peak_j = after.max(axis=0)
         # every joint that made a move of the protocol's size is a candidate of its own (idle
         # motion resuming after the hold can move an arm more than the sync nod moves the neck)
-        movers = [int(j) for j in np.argsort(-peak_j)[:6] if peak_j[j] >= cfg.min_angle_deg]
+        movers = [int(j) for j in np.argsort(-peak_j) if peak_j[j] >= cfg.min_angle_deg]
         for rank, main in enumerate(movers):
             ev = _joint_event(r, theta, frame_t, t, a, o, b, main, n_pre, fps, cfg)
             if ev is None:
@@ -662,7 +707,12 @@ def motion_event_candidates(motion: Motion, config: MotionEventConfig | None = N
             if any(e.joint == name and abs(e.time_s - t0) < 0.5 * cfg.min_hold_s
                    for e in events[-8:]):
                 continue  # the same move seen twice
-            is_return = any(p.joint == name and 0 < t0 - p.time_s < cfg.return_s
+            # a return: the same joint back the other way, after a dwell shorter than the
+            # protocol's hold that began with the move before it (its hold is that move's end)
+            t_hold = t0 - n_hold / fps
+            is_return = n_hold / fps < cfg.hold_s and any(
+                p.joint == name and 0 < t0 - p.time_s < cfg.return_s
+                            and t_hold - p.time_s < p.duration_s + 0.5
                             and float(np.dot(p.direction, u)) < -0.5 for p in events)
             events.append(MotionEvent(t0, sigma, n_hold / fps, float(peak_j[main]), name,
                                       peak, dur, tuple(float(x) for x in u), noise,
@@ -907,7 +957,7 @@ def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: st
             f"'--start-move S --end-move S'")
     identifiable = bool(abs(d_hat) > 2.0 * d_sig)
     fitted = bool(drift == "fit" or (drift == "auto" and identifiable))
-    if fitted:
+    if fitted and abs(d_hat) <= max_drift_ppm:
         offset, d, o_sig = float(coef[0]), float(d_hat), float(np.sqrt(cov[0, 0]))
         align_var = cov[0, 0] + 2 * cov[0, 1] * m + cov[1, 1] * m * m
         if abs(d) > usual_drift_ppm:
@@ -918,16 +968,27 @@ def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: st
                 f"{'later' if disagreement < 0 else 'earlier'} at the end cue than at the "
                 "start cue; check with '--drift none'")
     else:
-        offset = float(np.sum(w * offs) / np.sum(w))
+        # drift held at 0 (not fitted) or at the largest accepted (the events ask for more
+        # than any clock drifts: the rest is timing noise or a different reaction)
+        d = float(np.clip(d_hat, -max_drift_ppm, max_drift_ppm)) if fitted else 0.0
+        ratio = 1.0 + d * 1e-6
+        offset = float(np.sum(w * (a - ratio * m)) / np.sum(w))
         # the unfitted drift's share: the offset refers to motion time 0, the events' mean
-        # offset to their centroid; a drift d moves the alignment by d * (t - centroid)
+        # offset to their centroid; a drift left out moves the alignment by d * (t - centroid)
         m_bar = float(np.sum(w * m) / np.sum(w))
-        d_share = float(np.hypot(d_hat, d_sig)) * 1e-6
+        d_share = float(np.hypot(d_hat - d, d_sig)) * 1e-6
         o_sig_c = float(1.0 / np.sqrt(np.sum(w)))
         o_sig = float(np.hypot(o_sig_c, d_share * m_bar))
         align_var = o_sig_c ** 2 + (d_share * (m - m_bar)) ** 2
-        d = 0.0
-        if drift == "auto":
+        offs_d = a - ratio * m
+        if fitted:
+            warnings.append(
+                f"the events give a clock drift of {d_hat:+.0f} +- {d_sig:.0f} ppm, beyond the "
+                f"largest accepted ({max_drift_ppm:g} ppm): drift held at {d:+.0f} ppm, and the "
+                f"alignment is off by "
+                f"{', '.join(f'{1000 * x:+.1f}' for x in offs_d - offset)} ms at the events; "
+                "check with '--drift none'")
+        elif drift == "auto":
             notes.append(
                 f"clock drift not fitted: the two events give {d_hat:+.0f} +- {d_sig:.0f} ppm, "
                 f"not distinguishable from 0 (the offset is their weighted mean; at the events "
@@ -938,6 +999,7 @@ def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: st
                 f"drift not fitted (--drift none): the events disagree by "
                 f"{1000 * disagreement:+.0f} ms, so the alignment is off by up to "
                 f"{1000 * np.max(np.abs(offs - offset)):.0f} ms at the ends")
+        fitted = fitted and d != 0.0
     res = a - (offset + (1 + d * 1e-6) * m)
     return ClockFit(offset, d, o_sig, d_sig, fitted, float(d_hat), disagreement,
                     tuple(float(x) for x in res), tuple(warnings), tuple(notes),
