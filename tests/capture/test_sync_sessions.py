@@ -96,11 +96,11 @@ def test_a_late_end_move_is_refused_against_its_right_partner(late_s):
     """The old pairing took the start nod's return for the end move and aligned 0.8 s wrong
     with exit 0, or refused saying "-205 ms"; the end move is now paired with the start move
     (same joint and shape) and the message gives its real lateness."""
-    tk = simulate(_spec(41, end="late", late_s=late_s))
+    tk = simulate(_spec(41, end="late", late_s=late_s, idle="procedural"))
     with pytest.raises(CaptureError) as ei:
         _align(tk)
     msg = str(ei.value)
-    m = re.search(r"the end move ([\d.]+) s \(hold [\d.]+ s, neck \d+ deg\) comes ([+-]\d+) ms "
+    m = re.search(r"the end move ([\d.]+) s \(hold [\d.]+ s, Head \d+ deg\) comes ([+-]\d+) ms "
                   r"later after its cue than the start move ([\d.]+) s", msg)
     assert m, msg
     assert abs(int(m.group(2)) - 1000 * late_s) <= 30
@@ -110,8 +110,8 @@ def test_a_late_end_move_is_refused_against_its_right_partner(late_s):
 
 
 def test_a_missing_end_move_is_refused_and_named():
-    tk = simulate(_spec(42, end="missing", late_s=1.0))
-    with pytest.raises(CaptureError, match=r"The start move [\d.]+ s \(hold [\d.]+ s, neck \d+ "
+    tk = simulate(_spec(42, end="missing", late_s=1.0, idle="procedural"))
+    with pytest.raises(CaptureError, match=r"The start move [\d.]+ s \(hold [\d.]+ s, Head \d+ "
                                            r"deg\) has no matching end move: it would be at "
                                            r"[\d.]+ \+- 2 s in the motion.*Record the take "
                                            r"again.*--start-move S --end-move S"):
@@ -136,12 +136,15 @@ def test_another_joints_move_is_not_the_end_move_but_can_be_marked_by_hand():
 
 
 def test_a_nods_return_is_no_event_and_short_holds_are_refused():
-    tk = simulate(_spec(44, idle="procedural", dwell_s=1.1, sway_deg=0.1))
-    ev = [e for e in motion_event_candidates(tk.motion) if e.joint == "neck"]
+    # no idle motion: the nod's dwell (1.1 s) is as still as a hold, so its return is a
+    # hold-then-move of the same joint (what the old pairing took for the end move)
+    tk = simulate(_spec(44, idle="none", dwell_s=1.1, sway_deg=0.1))
+    joint = tk.motion.skeleton.names[2]  # the procedural skeleton's head (no "neck")
+    ev = [e for e in motion_event_candidates(tk.motion) if e.joint == joint]
     for on in tk.move_onsets_s:
-        near = [e for e in ev if 0 < e.time_s - on < 3.0]
+        near = [e for e in ev if 0.5 < e.time_s - on < 3.0]
         assert near and all(e.is_return for e in near), [e.describe() for e in ev]
-        assert not any(e.is_return for e in ev if abs(e.time_s - on) < 0.05)
+        assert [e for e in ev if abs(e.time_s - on) < 0.02 and not e.is_return]
 
     def e(t, hold, joint="neck", angle=20.0, direction=(1.0, 0.0, 0.0)):
         return MotionEvent(t, 0.005, hold, angle, joint, 100.0, 0.25, direction)
@@ -152,6 +155,8 @@ def test_a_nods_return_is_no_event_and_short_holds_are_refused():
     assert (s.time_s, t.time_s) == (5.0, 65.0)
     for other, why in ((e(65.0, 3.0, direction=(0.0, 1.0, 0.0)), "in another direction"),
                        (e(65.0, 3.0, angle=45.0), "45 deg against 20 deg"),
+                       (MotionEvent(65.0, 0.08, 3.0, 20.0, "neck", 100.0, 0.25, (1.0, 0, 0)),
+                        r"cannot be timed to better than \+-80 ms"),
                        (e(65.0, 3.0, joint="forearm.L"), "it moved forearm.L"),
                        (e(65.0, 0.7), "its hold lasts only 0.7 s")):
         with pytest.raises(CaptureError, match=why):

@@ -383,8 +383,12 @@ class MotionEventConfig:
         simulated holds with smooth sway and real idle motion (``benchmarks/bench_sync.py``).
     timing_floor_frames, timing_floor_s : float
         Least timing uncertainty of an onset: the larger of this many frames and seconds.
+    max_onset_sigma_s : float
+        A move whose onset cannot be timed to within this (s, one standard deviation: a slow
+        start under idle motion) is not used as a sync move.
     same_angle_ratio, same_duration_ratio : float
-        The end move must match the start move: its size and duration within these factors.
+        The end move must match the start move: its size (the fitted profile's) and duration
+        within these factors.
     same_direction_deg : float
         ... and its direction (the rotation axis in the joint's frame) within this angle.
     return_s : float
@@ -410,7 +414,8 @@ class MotionEventConfig:
     noise_factor: float = 40.0
     timing_floor_frames: float = 0.05
     timing_floor_s: float = 0.002
-    same_angle_ratio: float = 1.6
+    max_onset_sigma_s: float = 0.06
+    same_angle_ratio: float = 2.0
     same_duration_ratio: float = 3.5
     same_direction_deg: float = 45.0
     return_s: float = 4.0
@@ -448,6 +453,9 @@ class MotionEvent:
         timed against.
     is_return : bool
         The move takes the joint back from a move just before it (a nod's return).
+    amplitude_deg : float
+        Size of the fitted profile (degrees along the move's direction): the move itself,
+        without the idle motion that may follow it within ``move_window_s``; 0 when unknown.
     rank : int
         0 for the joint that turned most out of this hold, 1, 2, ... for the next ones (each
         joint that turned by at least ``min_angle_deg`` is a candidate).
@@ -464,6 +472,7 @@ class MotionEvent:
     noise_deg: float = 0.0
     is_return: bool = False
     rank: int = 0
+    amplitude_deg: float = 0.0
 
     def describe(self) -> str:
         """``"42.310 s (hold 2.3 s, neck 21 deg)"``."""
@@ -576,9 +585,10 @@ def _detrended_rms(y: np.ndarray) -> float:
 
 def _joint_event(r: np.ndarray, theta: np.ndarray, frame_t: np.ndarray, t: np.ndarray, a: int,
                  o: int, b: int, main: int, n_pre: int, fps: float, cfg: MotionEventConfig
-                 ) -> tuple[float, float, float, np.ndarray, float] | None:
+                 ) -> tuple[float, float, float, np.ndarray, float, float] | None:
     """Onset of joint ``main``'s move after the hold ending at speed sample ``o``: ``(t0,
-    sigma, duration, direction, noise_deg)``, or None when there is too little to fit."""
+    sigma, duration, direction, noise_deg, amplitude_deg)``, or None when there is too little
+    to fit."""
     # the fit covers the joint's first pulse of motion: from the hold to where its per-frame
     # step falls below 30 % of its largest (idle motion that follows the sync move is left out)
     th = theta[:, main]
@@ -611,7 +621,7 @@ def _joint_event(r: np.ndarray, theta: np.ndarray, frame_t: np.ndarray, t: np.nd
     rv_hold = quat.to_rotvec(quat.mul(quat.conj(q_hold)[None], r[a:o + 1, main]))
     hold_noise = _detrended_rms(np.degrees(rv_hold @ u))
     return (fit.t0, _onset_sigma(fit, hold_noise, fps, cfg), fit.duration, u,
-            max(hold_noise, fit.rms))
+            max(hold_noise, fit.rms), abs(fit.amplitude))
 
 
 def _onset_sigma(fit: _Onset, hold_noise_deg: float, fps: float,
@@ -702,7 +712,7 @@ def motion_event_candidates(motion: Motion, config: MotionEventConfig | None = N
             ev = _joint_event(r, theta, frame_t, t, a, o, b, main, n_pre, fps, cfg)
             if ev is None:
                 continue
-            t0, sigma, dur, u, noise = ev
+            t0, sigma, dur, u, noise, amp = ev
             name = names[main]
             if any(e.joint == name and abs(e.time_s - t0) < 0.5 * cfg.min_hold_s
                    for e in events[-8:]):
@@ -716,7 +726,7 @@ def motion_event_candidates(motion: Motion, config: MotionEventConfig | None = N
                             and float(np.dot(p.direction, u)) < -0.5 for p in events)
             events.append(MotionEvent(t0, sigma, n_hold / fps, float(peak_j[main]), name,
                                       peak, dur, tuple(float(x) for x in u), noise,
-                                      bool(is_return), rank))
+                                      bool(is_return), rank, amp))
     events.sort(key=lambda e: e.time_s)
     return events
 
@@ -1012,9 +1022,11 @@ def _mismatch(e0: MotionEvent, e1: MotionEvent, cfg: MotionEventConfig,
     ``ref`` names ``e0`` in the message."""
     if e1.joint != e0.joint:
         return f"it moved {e1.joint}, the {ref} move {e0.joint}"
-    r = e1.angle_deg / max(e0.angle_deg, 1e-9)
+    s0, s1 = ((e0.amplitude_deg, e1.amplitude_deg) if e0.amplitude_deg > 0
+              and e1.amplitude_deg > 0 else (e0.angle_deg, e1.angle_deg))
+    r = s1 / max(s0, 1e-9)
     if not 1.0 / cfg.same_angle_ratio <= r <= cfg.same_angle_ratio:
-        return f"{e1.angle_deg:.0f} deg against {e0.angle_deg:.0f} deg"
+        return f"a move of {s1:.0f} deg against {s0:.0f} deg"
     d0, d1 = np.asarray(e0.direction), np.asarray(e1.direction)
     if np.any(d0) and np.any(d1):
         ang = float(np.degrees(np.arccos(np.clip(np.dot(d0, d1), -1.0, 1.0))))
@@ -1042,8 +1054,8 @@ def pair_events(audio_cues_s: tuple[float, float], events: list[MotionEvent],
 
     A pair is the same move twice (same joint, similar size, direction and duration:
     :func:`_mismatch`), neither of them the return of a move just before it (the end of a
-    nod), both after a hold of at least ``pair_hold_s``, separated like the cues within
-    ``tolerance_s``. Among those, the closest separation wins (then protocol holds, then the
+    nod), both after a hold of at least ``pair_hold_s`` and timed to ``max_onset_sigma_s``,
+    separated like the cues within ``tolerance_s``. Among those, the closest separation wins (then protocol holds, then the
     larger moves). Whether the separation is consistent with a clock drift is judged by
     :func:`fit_clock`, which refuses it otherwise, naming the pair. So a natural move
     elsewhere, a nod's return or another joint's move is never taken for a sync move.
@@ -1064,7 +1076,8 @@ def pair_events(audio_cues_s: tuple[float, float], events: list[MotionEvent],
     a0, a1 = audio_cues_s
     gap = a1 - a0
     drift_allow = max_drift_ppm * 1e-6 * abs(gap)
-    good = [e for e in events if not e.is_return and e.hold_s >= cfg.pair_hold_s]
+    good = [e for e in events if not e.is_return and e.hold_s >= cfg.pair_hold_s
+            and e.sigma_s <= cfg.max_onset_sigma_s]
     best, key = None, None
     for i, e0 in enumerate(good):
         for e1 in good[i + 1:]:
@@ -1100,8 +1113,9 @@ def _no_pair_message(cues: tuple[float, float], events: list[MotionEvent],
     for e in good:
         for which, t in (("start", e.time_s + gap), ("end", e.time_s - gap)):
             if 0.0 <= t <= dur:
-                # the start role first: the flaws of a take are mostly at its end
-                anchors.append((e.hold_s >= cfg.hold_s, which == "start", e.angle_deg, which, e,
+                # the start role first (the flaws of a take are mostly at its end), then the
+                # best-timed move (a sync move is sharp; idle motion resuming with it is not)
+                anchors.append((e.hold_s >= cfg.hold_s, which == "start", -e.sigma_s, which, e,
                                 t))
     if not anchors:
         return (f"{head}, and no move after a hold of >= {cfg.pair_hold_s:g} s has room for a "
@@ -1114,6 +1128,9 @@ def _no_pair_message(cues: tuple[float, float], events: list[MotionEvent],
     for x in near:
         if x.is_return:
             r = "the return of the move before it"
+        elif x.sigma_s > cfg.max_onset_sigma_s:
+            r = (f"its onset cannot be timed to better than +-{1000 * x.sigma_s:.0f} ms "
+                 f"(at most {1000 * cfg.max_onset_sigma_s:.0f})")
         elif x.hold_s < cfg.pair_hold_s:
             r = (f"its hold lasts only {x.hold_s:.1f} s (at least {cfg.pair_hold_s:g} s, "
                  f"the protocol {cfg.hold_s:g} s)")
