@@ -1056,8 +1056,9 @@ def pair_events(audio_cues_s: tuple[float, float], events: list[MotionEvent],
     :func:`_mismatch`), neither of them the return of a move just before it (the end of a
     nod), both after a hold of at least ``pair_hold_s`` and timed to ``max_onset_sigma_s``,
     separated like the cues within ``tolerance_s``. Among those, the closest separation wins
-    (then protocol holds, then the larger moves). Whether the separation is consistent with a clock drift is judged by
-    :func:`fit_clock`, which refuses it otherwise, naming the pair. So a natural move
+    (then protocol holds, then the larger moves). Whether the separation is consistent with a
+    clock drift is judged by :func:`fit_clock`, which refuses it otherwise, naming the pair.
+    The tolerance also lets a late move be named with its real lateness. So a natural move
     elsewhere, a nod's return or another joint's move is never taken for a sync move.
 
     Returns
