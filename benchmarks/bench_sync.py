@@ -1,6 +1,8 @@
 """Benchmark of ``kinesics sync`` on simulated raw takes whose truth is known.
 
-Run: ``.venv/bin/python benchmarks/bench_sync.py [--seeds 6] [--speech-s 60] [--quick]``
+Run: ``.venv/bin/python benchmarks/bench_sync.py [--seeds 3] [--speech-s 40] [--quick]``
+(the README's table: ``--seeds 6 --speech-s 60``, 66 s between the cues, about 9 minutes on
+a loaded 2-core machine; the default about 3)
 
 Each take (tests/capture/sync_sim.py): real ReActIdle idle motion (procedural sway when the
 shared data is absent) frozen through each countdown hold and resuming right at the move; smooth
@@ -132,9 +134,9 @@ def flaws(seeds: int, speech_s: float) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=6, help="takes per row (default 6)")
-    ap.add_argument("--speech-s", type=float, default=60.0,
-                    help="speech between the countdowns (s; default 60: 66 s between cues)")
+    ap.add_argument("--seeds", type=int, default=3, help="takes per row (default 3)")
+    ap.add_argument("--speech-s", type=float, default=40.0,
+                    help="speech between the countdowns (s; default 40: 46 s between cues)")
     ap.add_argument("--quick", action="store_true", help="2 seeds, 20 s of speech")
     ap.add_argument("--verbose", action="store_true", help="print why good takes were refused")
     a = ap.parse_args()
@@ -144,7 +146,7 @@ def main() -> int:
         a.seeds, a.speech_s = 2, 20.0
     t0 = time.perf_counter()
     holds(a.seeds, a.speech_s)
-    flaws(max(1, a.seeds // 2), a.speech_s)
+    flaws(max(2, a.seeds // 2), a.speech_s)
     print(f"\n{time.perf_counter() - t0:.0f} s")
     return 0
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 from scipy import signal
@@ -157,6 +156,7 @@ def simulate(spec: SimSpec) -> SimTake:
         p_sig = np.mean(rec[rec != 0] ** 2)
         rec = rec + babble * np.sqrt(p_sig / np.mean(babble ** 2) / 10 ** (spec.snr_db / 10))
     rec = rec + spec.noise * rng.standard_normal(rec.size)
+    rec *= 0.9 / np.max(np.abs(rec))  # the recorder's gain: peak -1 dBFS
     drift = 1 + spec.drift_ppm * 1e-6
     cue_m = tuple((c - spec.offset_s) / drift for c in cues_a)
     on0 = cue_m[0] + spec.reaction_s
@@ -228,6 +228,3 @@ def misalignment(take: SimTake, report) -> np.ndarray:
     return est - take.truth_audio_time(c)
 
 
-def data_present() -> bool:
-    return bool(reactidle_files()) and Path(speech_files("beat")[0]).exists() \
-        if speech_files("beat") else False

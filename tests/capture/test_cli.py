@@ -88,3 +88,28 @@ def test_sync_command_error_names_stream_and_end(raw_take, tmp_path, capsys):
     assert rc == 2
     assert "no sync cue found in the audio at the end of the take" in err
     assert not (tmp_path / "o" / "t1.bvh").exists()
+
+
+def test_sync_command_refuses_a_late_end_move_and_takes_hand_marks(tmp_path, capsys):
+    from tests.capture.sync_sim import SimSpec, simulate
+
+    tk = simulate(SimSpec(seed=5, fps=30.0, speech_s=12.0, idle="procedural", end="late",
+                          late_s=0.6, offset_s=0.4, drift_ppm=50.0))
+    write_bvh(tk.motion, tmp_path / "late.bvh")
+    save_audio(tmp_path / "late.wav", tk.audio, int(tk.sample_rate))
+    args = ["sync", str(tmp_path / "late.bvh"), str(tmp_path / "late.wav"), "--out",
+            str(tmp_path / "o"), "--reaction-s", "0.15"]
+    rc = main(args)
+    err = capsys.readouterr().err
+    assert rc == 2 and "the end move" in err and "comes +6" in err and "--start-move" in err
+    assert not (tmp_path / "o" / "late.bvh").exists()
+    # one mark alone is refused before any work
+    assert main(args + ["--start-move", "5.0"]) == 2
+    assert "--start-move and --end-move go together" in capsys.readouterr().err
+    # the two moves marked by hand (the actor was late at the end on purpose), offset only
+    on0, on1 = tk.move_onsets_s
+    rc = main(args + ["--start-move", f"{on0:.3f}", "--end-move", f"{on1:.3f}", "--drift",
+                      "none", "--json"])
+    rep = json.loads(capsys.readouterr().out)
+    assert rc == 0 and rep["motion_events_s"] == pytest.approx([on0, on1], abs=0.02)
+    assert any("marked by hand" in w for w in rep["warnings"])
