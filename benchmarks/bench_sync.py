@@ -85,7 +85,8 @@ def message_ok(spec: SimSpec, msg: str) -> bool:
 def holds(seeds: int, speech_s: float) -> dict:
     print(f"good takes ({seeds} per row, {speech_s:.0f} s of speech, idle resumes at the move)")
     print(f"{'sway deg':>8} {'takes':>5} {'refused':>7} {'|mis| med ms':>12} "
-          f"{'|mis| max ms':>12} {'cues in 2 sig':>13} {'offset in 2 sig':>15}")
+          f"{'|mis| max ms':>12} {'cues <= 15 ms':>13} {'cues in 2 sig':>13} "
+          f"{'offset in 2 sig':>15}")
     out = {}
     for sway in SWAYS:
         mis, cov, ocov, refused = [], [], [], 0
@@ -104,7 +105,8 @@ def holds(seeds: int, speech_s: float) -> dict:
             ocov.append(abs(rep.offset_s - spec.offset_s) <= 2 * rep.offset_sigma_s)
         mis_ms = 1000 * np.asarray(mis) if mis else np.array([np.nan])
         print(f"{sway:8.2f} {seeds:5d} {refused:7d} {np.median(mis_ms):12.1f} "
-              f"{np.max(mis_ms):12.1f} {100 * np.mean(cov) if cov else np.nan:12.0f}% "
+              f"{np.max(mis_ms):12.1f} {100 * np.mean(mis_ms <= 15):12.0f}% "
+              f"{100 * np.mean(cov) if cov else np.nan:12.0f}% "
               f"{100 * np.mean(ocov) if ocov else np.nan:14.0f}%")
         out[sway] = (mis_ms, cov, ocov, refused)
     return out
