@@ -15,12 +15,17 @@ Events
   onset (to well under a millisecond, :data:`AUDIO_SIGMA_S`).
 * Motion: the actor holds still through the countdown and at the cue turns one joint sharply
   by about 20 degrees (a head nod or turn, an arm raise: :class:`MotionEventConfig` states the
-  protocol). Every hold-then-move of the take is a candidate (:func:`motion_event_candidates`:
-  the fastest joint's angular speed, so one joint's move is not averaged away); its onset is
-  timed between frames by fitting a smooth profile to the moving joint's angle from the held
-  pose, with a standard error.
-* Pairing: the motion's candidates are paired with the two cues by their separation
-  (:func:`pair_events`), so a natural move elsewhere is never taken for a sync move.
+  protocol). Every hold-then-move of the take is a candidate, one per joint that turned
+  (:func:`motion_event_candidates`: the fastest joint's angular speed finds it, so one joint's
+  move is not averaged away); its onset is timed between frames by fitting a smooth profile over
+  a baseline with a trend to the joint's rotation from the held pose along the move's
+  direction, with an uncertainty that grows with the hold's and the fit's noise. A move back
+  after a short dwell (a nod's return) is marked as such.
+* Pairing: the same move at both cues (same joint, size and direction, holds of at least
+  ``pair_hold_s``), separated like the cues (:func:`pair_events`), so a natural move
+  elsewhere, a nod's return or another joint's move is never taken for a sync move; when no
+  pair is consistent the refusal names the move without a partner. Hand marks
+  (:func:`marked_event`) replace the pairing for takes where the actor did something else.
 
 Fit
 ---
@@ -28,8 +33,9 @@ Two events fix an offset; whether they can also tell a clock drift depends on th
 uncertainty over their distance (:func:`fit_clock`): drift is fitted only when its estimate is
 beyond two standard deviations, and events that disagree by more than the largest plausible
 drift and their uncertainty allow (an actor reacting 150 ms later at one cue) are refused
-rather than fitted as a drift. The report states the offset's and drift's uncertainty and the
-alignment error left at each event.
+rather than fitted as a drift; a fitted drift never exceeds the largest plausible one. The
+report states the offset's and drift's uncertainty (with the share of a drift left unfitted)
+and the alignment error left at each event, with its uncertainty.
 
 The actor's reaction time becomes part of the fitted offset unless it is given
 (``reaction_s``); a constant reaction does not bias the drift, a different one is what the
