@@ -1,8 +1,8 @@
 """Benchmark of ``kinesics sync`` on simulated raw takes whose truth is known.
 
 Run: ``.venv/bin/python benchmarks/bench_sync.py [--seeds 3] [--speech-s 40] [--quick]``
-(the README's table: ``--seeds 6 --speech-s 60``, 66 s between the cues, about 9 minutes on
-a loaded 2-core machine; the default about 3)
+(the README's table: ``--seeds 6 --speech-s 60``, 66 s between the cues, about 11 minutes on
+a loaded 2-core machine; the default about 2)
 
 Each take (tests/capture/sync_sim.py): real ReActIdle idle motion (procedural sway when the
 shared data is absent) frozen through each countdown hold and resuming right at the move; smooth
