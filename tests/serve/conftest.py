@@ -12,19 +12,21 @@ import pytest
 LIVE_SKIP = "the live extra is not installed: pip install 'kinesics[live]'"
 
 
-def start_server(model, d: Path, *extra: str):
+def start_server(model, d: Path, *extra: str, env: dict | None = None):
     """Start ``kinesics serve MODEL --port 0 --feedback-log d/feedback.jsonl ...`` in ``d``
-    as a process: (process, the URL it printed, the feedback log's path)."""
+    as a process (``model`` None: no MODEL, the built-in listeners; ``env``: more
+    environment): (process, the URL it printed, the feedback log's path)."""
     import os
     import subprocess
     import sys
     import threading
 
     log = d / "feedback.jsonl"
-    proc = subprocess.Popen([sys.executable, "-m", "kinesics", "serve", str(model), "--port",
+    models = [] if model is None else [str(model)]
+    proc = subprocess.Popen([sys.executable, "-m", "kinesics", "serve", *models, "--port",
                              "0", "--feedback-log", str(log), *extra], cwd=d, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                            env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})})
     line: list[str] = []
     t = threading.Thread(target=lambda: line.append(proc.stdout.readline()), daemon=True)
     t.start()
@@ -33,6 +35,18 @@ def start_server(model, d: Path, *extra: str):
         proc.kill()
         raise AssertionError(f"the server did not start: {line} {proc.stderr.read()}")
     return proc, line[0].split()[1], log
+
+
+@pytest.fixture(scope="session")
+def builtin_cache(tmp_path_factory) -> Path:
+    """An XDG_CACHE_HOME holding the built-in listeners, trained once per test session (the
+    first start of ``kinesics serve`` without a model, as a fresh install makes it)."""
+    from kinesics.serve.builtin import builtin_listeners
+
+    home = tmp_path_factory.mktemp("xdg-cache")
+    paths, origin = builtin_listeners(root=home / "kinesics")
+    assert origin == "trained" and all(p.is_file() for p in paths)
+    return home
 
 
 @pytest.fixture(scope="session")

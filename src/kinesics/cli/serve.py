@@ -18,8 +18,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "--vmc sends the frames to a VMC (OSC/UDP) receiver. Feedback presses are "
                     "logged (fsynced) and refine the model while it plays. Needs the live "
                     "extra: pip install 'kinesics[live]'.")
-    p.add_argument("model", metavar="MODEL", help="model file (kinesics train --out); never "
-                                                  "overwritten")
+    p.add_argument("model", metavar="MODEL", nargs="*",
+                   help="model file(s) (kinesics train --out; never overwritten); several: an "
+                        "audience's characters take them in turn (/?audience=N); none: the "
+                        "built-in listeners (interested, bored, irritable), trained on first "
+                        "use and cached in $XDG_CACHE_HOME/kinesics (else ~/.cache/kinesics)")
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1: this machine only; "
                         "anything else, e.g. 0.0.0.0, needs the per-run token printed in the "
@@ -93,7 +96,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from kinesics.serve.app import Limits, ServeConfig, run
     from kinesics.serve.vmc import parse_target
 
-    check_input_file(args.model)
+    for m in args.model:
+        check_input_file(m)
     if args.play:
         check_input_file(args.play)
     check_outputs(args.save_to)
@@ -109,7 +113,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
                 isinstance(v, str | type(None)) for v in vmc_map.values()):
             raise KinesicsError(f'{args.vmc_map}: expected a JSON object {{"UnityBone": '
                                 f'"joint name" or null}}')
-    cfg = ServeConfig(model=args.model, host=args.host, port=args.port, http=not args.no_http,
+    cfg = ServeConfig(model=list(args.model) or None, host=args.host, port=args.port,
+                      http=not args.no_http,
                       play=args.play, speed=args.speed, loop_play=args.loop,
                       policy=args.policy, seed=args.seed,
                       vmc=None if args.vmc is None else parse_target(args.vmc),
@@ -127,8 +132,17 @@ def cmd_serve(args: argparse.Namespace) -> int:
                  "the URL below (no TLS: put a reverse proxy in front for that)")
 
     def ready(info: dict) -> None:
+        from pathlib import Path
+
+        names = ", ".join(Path(m).stem for m in info["models"])
+        progress(f"models: {names} ({info['origin']})" if info["origin"] != "given" else
+                 f"model{'s' if len(info['models']) > 1 else ''}: {', '.join(info['models'])}")
         if info.get("url"):
             print(f"serving {info['url']}", flush=True)
+            n = len(info["models"])
+            sep = "&" if "?" in info["url"] else "/?"
+            progress(f"an audience of {max(n, 3)}, one voice: {info['url']}{sep}audience="
+                     f"{max(n, 3)}")
         if info.get("play"):
             progress(f"playing {info['play']} at {args.speed:g}x")
         if info.get("vmc"):
@@ -138,7 +152,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         if info.get("feedback_log"):
             progress(f"feedback log {info['feedback_log']}")
 
-    result = run(cfg, ready)
+    result = run(cfg, ready, progress)
     if result.get("save_error"):
         progress(f"kinesics: error: {result['save_error']}")
     if args.json:

@@ -17,6 +17,8 @@ from kinesics.runtime.session import (
     FrameBlock,
     ListenerSession,
     SessionState,
+    SharedInputs,
+    shared_inputs,
 )
 
 __all__ = [
@@ -33,5 +35,7 @@ __all__ = [
     "RatioRule",
     "RuntimeModel",
     "SessionState",
+    "SharedInputs",
     "rule_from_dict",
+    "shared_inputs",
 ]

@@ -30,7 +30,7 @@ from kinesics.runtime.choice import ChoiceRule
 from kinesics.runtime.model import Policy, RuntimeModel
 
 __all__ = ["MAX_DECISION_LOG", "Decision", "Frame", "FrameBlock", "ListenerSession",
-           "SessionState"]
+           "SessionState", "SharedInputs", "shared_inputs"]
 
 #: Largest decision log a session keeps (``keep_decisions``).
 MAX_DECISION_LOG = 100_000
@@ -130,6 +130,28 @@ class FrameBlock:
 
     def __iter__(self) -> Iterator[Frame]:
         return iter(self.frames())
+
+
+@dataclass(frozen=True, eq=False)
+class SharedInputs:
+    """What a block of voice features means to one runtime model, the same for every session
+    of it (:func:`shared_inputs`): the discrete combination of each frame ``(T,)`` and the nod
+    trigger's probability of each frame ``(T,)`` (None without a trigger)."""
+
+    runtime: RuntimeModel
+    combinations: np.ndarray
+    nod_probability: np.ndarray | None
+
+
+def shared_inputs(runtime: RuntimeModel, features: np.ndarray) -> SharedInputs:
+    """The per-runtime part of :meth:`ListenerSession.push_features` for ``features`` ``(T,
+    D)``, computed once for every session of ``runtime`` that hears this block."""
+    x = np.asarray(features, dtype=float)
+    if not len(x):
+        return SharedInputs(runtime, np.zeros(0, dtype=np.int64), None)
+    combos = runtime.combinations(x)
+    prob = runtime.trigger.probability(x) if runtime.trigger is not None else None
+    return SharedInputs(runtime, combos, prob)
 
 
 @dataclass(frozen=True)
@@ -310,21 +332,30 @@ class ListenerSession:
         track = self._extractor.push(samples)
         return self.push_features(track.values)
 
-    def push_features(self, features: np.ndarray) -> FrameBlock:
+    def push_features(self, features: np.ndarray, shared: SharedInputs | None = None
+                      ) -> FrameBlock:
         """Feed raw voice-feature frames ``(T, D)`` (columns ``runtime.feature_names``, one
         per output frame, as :func:`kinesics.audio.extract_features` gives them); return the
-        ``T`` frames."""
+        ``T`` frames.
+
+        ``shared`` (:func:`shared_inputs` of the same features and runtime) lets many sessions
+        of one runtime that hear one voice (an audience) compute the discrete combinations and
+        the nod trigger's probabilities once: the frames are the same as without it."""
         x = np.asarray(features, dtype=float)
         if x.ndim != 2 or x.shape[1] != len(self.runtime.feature_names):
             raise KinesicsError(f"features must have shape (T, {len(self.runtime.feature_names)})"
                                 f" (columns {', '.join(self.runtime.feature_names)}), got "
                                 f"{x.shape}")
-        combos = self.runtime.combinations(x) if len(x) else np.zeros(0, dtype=np.int64)
-        block = self._advance(combos, x)
+        if shared is None:
+            shared = shared_inputs(self.runtime, x)
+        elif shared.runtime is not self.runtime or len(shared.combinations) != len(x):
+            raise KinesicsError("shared inputs are of another runtime model or another block "
+                                "(make them with shared_inputs(session.runtime, features))")
+        block = self._advance(shared.combinations, x)
         if len(x):
             self._features = x[-1].copy()
             if self.runtime.trigger is not None:
-                block = self._layer_gestures(block, x)
+                block = self._layer_gestures(block, x, shared.nod_probability)
         return block
 
     def push_combinations(self, combinations: np.ndarray) -> FrameBlock:
@@ -339,7 +370,8 @@ class ListenerSession:
         return self._advance(c.astype(np.int64), None)
 
     # ------------------------------------------------------------------ gestures
-    def _layer_gestures(self, block: FrameBlock, x: np.ndarray) -> FrameBlock:
+    def _layer_gestures(self, block: FrameBlock, x: np.ndarray,
+                        prob: np.ndarray | None = None) -> FrameBlock:
         """Start nods where the trigger fires (causal: from this block's features) and play
         every active one on top of the block's frames (``q = q_base delta``)."""
         from kinesics.motion import quat
@@ -347,7 +379,8 @@ class ListenerSession:
         rt = self.runtime
         lib, trig = rt.gestures, rt.trigger
         start, n = block.start, len(block)
-        prob = trig.probability(x)
+        if prob is None:
+            prob = trig.probability(x)
         gid = np.full(n, -1, dtype=np.int64)
         rot = block.rotations.copy()
         i = 0

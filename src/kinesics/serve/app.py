@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from kinesics.errors import KinesicsError
+from kinesics.serve.audience import AudienceStream, Cast
 from kinesics.serve.live import LiveModel, LiveSession, Outbox
 from kinesics.serve.protocol import (
     PROTOCOL_VERSION,
@@ -53,9 +54,11 @@ class Limits:
 class Connection:
     """One WebSocket client: reads its messages, feeds its session, sends its outbox."""
 
-    def __init__(self, websocket, live: LiveModel, limits: Limits):
+    def __init__(self, websocket, live: LiveModel | Cast, limits: Limits):
         self.ws = websocket
-        self.live = live
+        self.cast = live if isinstance(live, Cast) else Cast([live])
+        self.live = self.cast.primary
+        self.audience: AudienceStream | None = None
         self.limits = limits
         self.start: Start | None = None
         self.ls: LiveSession | None = None
@@ -119,6 +122,8 @@ class Connection:
         """Leave the session (idempotent): no more frames are queued for this client."""
         if self.outbox is not None:
             self.outbox.closed = True
+        if self.audience is not None:
+            self.audience.close()
         if self.ls is not None:
             with contextlib.suppress(ValueError):
                 self.ls.subscribers.remove(self.outbox)
@@ -147,6 +152,9 @@ class Connection:
             raise ProtocolError("out_of_order", f"the first message must be 'start', got "
                                                 f"{kind!r}")
         start: Start = fields["start"]
+        if start.mode == "audience":
+            self._begin_audience(start)
+            return
         if start.mode == "watch":
             ls = self.live.play_session
             if ls is None:
@@ -161,6 +169,19 @@ class Connection:
                              self.live.stats, start.raw_features, start.joint_translations)
         self.outbox.event(ls.header(start))
         ls.subscribers.append(self.outbox)
+
+    def _begin_audience(self, start: Start) -> None:
+        """An audience: ``start.characters`` sessions on one stream (serve/audience.py)."""
+        self.start = start
+        n = start.characters
+        self.outbox = Outbox(self.live.queue_frames * (n + 1) + 4 * n,
+                             lambda: self.fail(ProtocolError(
+                                 "too_slow", "the client stopped reading its frames")),
+                             self.live.stats, start.raw_features, start.joint_translations)
+        self.audience = AudienceStream(self.cast, start, self.outbox)
+        for h in self.audience.headers():
+            self.outbox.event(h)
+        self.audience.attach()
 
     # ------------------------------------------------------------------ loops
     async def _send_loop(self) -> None:
@@ -205,7 +226,7 @@ class Connection:
         if len(data) > lim.max_message_bytes:
             raise ProtocolError("too_big", f"binary message of {len(data)} bytes; the limit is "
                                            f"{lim.max_message_bytes}")
-        if self.start.mode != "live":
+        if self.start.mode == "watch":
             raise ProtocolError("out_of_order", "audio in watch mode (the server plays its "
                                                 "own file)")
         x = decode_audio(data, self.start)
@@ -213,7 +234,11 @@ class Connection:
             raise ProtocolError("too_big", f"{len(x) / self.start.sample_rate:.2f} s of audio in "
                                            f"one message; the limit is {lim.max_block_s:g} s")
         try:
-            await self.ls.push(x, t)
+            if self.audience is not None:
+                self.audience.push(x, t)
+                await asyncio.sleep(0)  # a pass over every character: let others run
+            else:
+                await self.ls.push(x, t)
         except KinesicsError as exc:
             raise ProtocolError("bad_audio", str(exc)) from None
 
@@ -230,7 +255,9 @@ class Connection:
         if kind == "stop":
             return "stop"
         cid = fields.get("id")
-        if kind == "press":
+        if self.audience is not None and kind in ("press", "undo"):
+            coro = self._audience_text(kind, fields, t)
+        elif kind == "press":
             coro = self.live.press(self.ls, fields["label"], fields["frame"], t)
         elif kind == "undo":
             coro = self.live.undo(self.ls)
@@ -240,6 +267,13 @@ class Connection:
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
         return kind
+
+    async def _audience_text(self, kind: str, fields: dict, t: float) -> dict:
+        """A press or undo in audience mode: for ``character`` or, without it, for all."""
+        if kind == "press":
+            return await self.audience.press(fields["label"], fields["frame"], t,
+                                             fields.get("character"))
+        return await self.audience.undo(fields.get("character"))
 
     async def _save(self) -> dict:
         path = await self.live.save()
@@ -271,8 +305,10 @@ def _reason(text: str) -> str:
     return b.decode(errors="ignore")
 
 
-def create_app(live: LiveModel, limits: Limits | None = None, policy: Policy | None = None):
-    """The Starlette application of a :class:`~kinesics.serve.live.LiveModel`, behind the
+def create_app(live: LiveModel | Cast, limits: Limits | None = None,
+               policy: Policy | None = None):
+    """The Starlette application of a :class:`~kinesics.serve.live.LiveModel` (or of a
+    :class:`~kinesics.serve.audience.Cast` of several), behind the
     :class:`~kinesics.serve.security.Guard` of ``policy`` (default: a loopback server without
     a token, which admits only its own page and loopback clients).
 
@@ -285,11 +321,16 @@ def create_app(live: LiveModel, limits: Limits | None = None, policy: Policy | N
     from starlette.staticfiles import StaticFiles
 
     lim = limits or Limits()
+    cast = live if isinstance(live, Cast) else Cast([live])
+    live = cast.primary
 
     async def page(request):
-        html = (STATIC / "index.html").read_text(encoding="utf-8")
+        # /?audience=N: the audience page (static/audience.html), else the one-listener page
+        name = "audience.html" if "audience" in request.query_params else "index.html"
+        html = (STATIC / name).read_text(encoding="utf-8")
         config = {"model": Path(str(live.model_path or "model")).name, "fps": live.runtime.fps,
-                  "protocol": PROTOCOL_VERSION, "play": live.play_session is not None}
+                  "protocol": PROTOCOL_VERSION, "play": live.play_session is not None,
+                  "models": cast.names, "origin": cast.origin}
         slot = _CONFIG_SLOT.replace("{}", json.dumps(config).replace("<", "\\u003c"))
         return HTMLResponse(html.replace(_CONFIG_SLOT, slot),
                             headers={"Cache-Control": "no-cache"})
@@ -299,17 +340,17 @@ def create_app(live: LiveModel, limits: Limits | None = None, policy: Policy | N
             window = float(request.query_params.get("window", 10.0))
         except ValueError:
             window = 10.0
-        return JSONResponse(live.health(window_s=min(max(window, 0.1), 3600.0)))
+        return JSONResponse(cast.health(window_s=min(max(window, 0.1), 3600.0)))
 
     async def ws_endpoint(websocket):
-        await Connection(websocket, live, lim).run()
+        await Connection(websocket, cast, lim).run()
 
     @contextlib.asynccontextmanager
     async def lifespan(app):
-        await live.start()
+        await cast.start()
         yield
-        if not live.closing:
-            await live.close()
+        if not cast.closing:
+            await cast.close()
 
     app = Starlette(routes=[Route("/", page), Route("/healthz", healthz),
                             WebSocketRoute("/ws", ws_endpoint),
@@ -323,7 +364,7 @@ def create_app(live: LiveModel, limits: Limits | None = None, policy: Policy | N
 class ServeConfig:
     """Everything ``kinesics serve`` takes (see ``kinesics serve --help``)."""
 
-    model: str
+    model: str | list[str] | None  # one file, several (an audience's models), None: built-in
     host: str = "127.0.0.1"
     port: int = 8000
     http: bool = True
@@ -405,7 +446,8 @@ def _bind(host: str, port: int) -> socket.socket:
 
 
 async def serve(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
-                stop: asyncio.Event | None = None) -> dict[str, Any]:
+                stop: asyncio.Event | None = None,
+                progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Run the server until SIGINT/SIGTERM (or ``stop``), or, without HTTP, until the played
     file ends; then close every session (1001), apply and log what was pressed, save the
     model to ``save_to``, and return a summary.
@@ -418,13 +460,24 @@ async def serve(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
     if not cfg.http and not cfg.play:
         raise KinesicsError("--no-http needs --play FILE (there would be nothing to serve)")
     policy = Policy.make(cfg.host, cfg.allow_origins, cfg.token)  # bad options: before work
-    model = ListenerModel.load(cfg.model)
-    log_path = cfg.feedback_log
-    if log_path is None:
-        log_path = str(Path(cfg.model).with_suffix("").name + ".feedback.jsonl")
-    live = LiveModel(model, model_path=cfg.model, feedback_log=log_path,
-                     save_to=cfg.save_to, reaction_s=cfg.reaction_s,
-                     max_sessions=cfg.max_sessions, refine=cfg.refine, workers=cfg.workers)
+    paths, origin = _model_paths(cfg, progress)
+    if cfg.save_to is not None and len(paths) > 1:
+        raise KinesicsError(f"--save-to writes one refined model; {len(paths)} models are "
+                            "served (serve one model to save it)")
+    lives = []
+    for i, path in enumerate(paths):
+        log_path = cfg.feedback_log
+        if log_path is None:
+            log_path = str(Path(path).with_suffix("").name + ".feedback.jsonl")
+        elif len(paths) > 1:  # one log per model: NAME.I-MODEL.jsonl
+            lp = Path(log_path)
+            log_path = str(lp.with_name(f"{lp.stem}.{i}-{Path(path).stem}{lp.suffix}"))
+        lives.append(LiveModel(ListenerModel.load(path), model_path=path,
+                               feedback_log=log_path, save_to=cfg.save_to,
+                               reaction_s=cfg.reaction_s, max_sessions=cfg.max_sessions,
+                               refine=cfg.refine, workers=cfg.workers))
+    cast = Cast(lives, origin)
+    live = cast.primary
     loop = asyncio.get_running_loop()
     stop = stop or asyncio.Event()
     installed = []
@@ -432,10 +485,11 @@ async def serve(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
         with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
             loop.add_signal_handler(sig, stop.set)
             installed.append(sig)
-    await live.start()
+    await cast.start()
     sender = follow = play_task = server = server_task = None
     info: dict[str, Any] = {"play": cfg.play, "vmc": None, "url": None, "port": None,
-                            "feedback_log": str(live.log.path) if live.log else None}
+                            "feedback_log": str(live.log.path) if live.log else None,
+                            "models": [str(p) for p in paths], "origin": origin}
     try:
         if cfg.play:
             from kinesics.serve.play import open_play_session, play_file
@@ -456,7 +510,7 @@ async def serve(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
 
             sock = _bind(cfg.host, cfg.port)
             port = sock.getsockname()[1]
-            app = create_app(live, cfg.limits, policy)
+            app = create_app(cast, cfg.limits, policy)
             config = uvicorn.Config(app, lifespan="off", log_level=cfg.log_level,
                                     access_log=False, ws="websockets-sansio",
                                     ws_max_size=cfg.limits.max_message_bytes + 4096,
@@ -494,7 +548,7 @@ async def serve(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
             play_task.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await play_task
-        result = await live.close()
+        result = await cast.close()
         if server is not None:
             await asyncio.sleep(0.05)  # let the connections send their end events
             server.should_exit = True
@@ -511,6 +565,19 @@ async def serve(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
     return result
 
 
+def _model_paths(cfg: ServeConfig, progress: Callable[[str], None] | None
+                 ) -> tuple[list[str], str]:
+    """The model files to serve and where they came from (the built-in listeners when no
+    model is given: trained on first use, then from the cache)."""
+    if cfg.model:
+        paths = [cfg.model] if isinstance(cfg.model, str) else list(cfg.model)
+        return paths, "given"
+    from kinesics.serve.builtin import builtin_listeners
+
+    found, how = builtin_listeners(progress)
+    return [str(p) for p in found], f"built-in listeners ({how}: {found[0].parent})"
+
+
 def _uvicorn_server(config):
     """uvicorn's Server without its own signal handling (the caller shuts it down cleanly:
     sessions first, then the listener)."""
@@ -524,10 +591,11 @@ def _uvicorn_server(config):
     return Server(config)
 
 
-def run(cfg: ServeConfig, ready: Callable[[dict], None] | None = None) -> dict[str, Any]:
+def run(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
+        progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """:func:`serve` on a new event loop (what the command line calls)."""
     try:
-        return asyncio.run(serve(cfg, ready))
+        return asyncio.run(serve(cfg, ready, progress=progress))
     except KeyboardInterrupt:  # pragma: no cover - a second Ctrl-C
         print("kinesics: interrupted", file=sys.stderr)
         raise

@@ -246,6 +246,20 @@ class LiveSession:
         block = self.session.push_audio_block(samples)
         if not isinstance(block, FrameBlock):
             block = await block
+        return self._emit(block, carry, t_recv)
+
+    def push_features(self, features: np.ndarray, shared=None,
+                      t_recv: float | None = None) -> int:
+        """Feed voice features computed once for many sessions (an audience: one extractor,
+        one :func:`~kinesics.runtime.shared_inputs` per runtime); deliver the frames like
+        :meth:`push`. Only for a session computing in this process."""
+        if self.closed:
+            raise KinesicsError(f"session {self.id} is closed")
+        carry, self.pending_version = self.pending_version, None
+        return self._emit(self.session.push_features(features, shared), carry, t_recv)
+
+    def _emit(self, block: FrameBlock, carry: int | None, t_recv: float | None = None) -> int:
+        """Record a computed block and hand it to every subscriber; return its frame count."""
         if self.closed:
             return 0
         n = len(block)
@@ -373,6 +387,7 @@ class LiveModel:
                 raise KinesicsError("session workers need the model's file (model_path)")
             self.pool = WorkerPool(str(self.model_path), int(workers))
         self._n_sessions = 0
+        self.sid_prefix = ""  # a cast of several models names sessions MODEL-sN
         self._n_presses = 0
         self._presses: list[_PressEntry] = []
         self._applied: list[_PressEntry] = []  # active in the model, in the model's order
@@ -425,8 +440,11 @@ class LiveModel:
         return {"saved": saved, "save_error": error, "presses": self._n_presses}
 
     # ------------------------------------------------------------------ sessions
-    def open_session(self, start: Start, play: bool = False) -> LiveSession:
-        """A new session with the client's (or the played file's) audio settings.
+    def open_session(self, start: Start, play: bool = False, local: bool = False
+                     ) -> LiveSession:
+        """A new session with the client's (or the played file's) audio settings (``local``:
+        computing in this process even with session workers, as an audience's characters do:
+        they share one stream's features).
 
         Raises
         ------
@@ -439,8 +457,8 @@ class LiveModel:
             raise ProtocolError("server_full", f"the server holds its maximum of "
                                                f"{self.max_sessions} sessions; try again later")
         self._n_sessions += 1
-        sid = f"{'play' if play else 's'}{self._n_sessions}"
-        if self.pool is not None:
+        sid = f"{self.sid_prefix}{'play' if play else 's'}{self._n_sessions}"
+        if self.pool is not None and not local:
             s = self.pool.open(sid, start, KEEP_DECISIONS)
         else:
             s = ListenerSession(self.runtime, start.policy, start.seed,
@@ -465,7 +483,7 @@ class LiveModel:
             return
         ls.closed = True
         self.sessions.pop(ls.id, None)
-        if self.pool is not None:
+        if self.pool is not None and not isinstance(ls.session, ListenerSession):
             ls.session.close()
         if self.play_session is ls:
             self.play_session = None

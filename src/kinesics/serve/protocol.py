@@ -37,6 +37,7 @@ __all__ = [
     "encode_frames",
     "frame_dtype",
     "parse_text",
+    "split_frames",
 ]
 
 #: The protocol version this server speaks; a ``start`` must name it.
@@ -48,8 +49,12 @@ FRAME_HEADER_BYTES = 48
 #: Feedback labels a press may carry (method step 7: V0 set to 1, 0, -1).
 LABELS = ("good", "bad", "very_bad")
 #: ``live``: the client sends audio and gets its own listener; ``watch``: the client follows
-#: the server's ``--play`` session (no audio from the client).
-MODES = ("live", "watch")
+#: the server's ``--play`` session (no audio from the client); ``audience``: the client sends
+#: one audio stream and gets ``characters`` listeners, each a session of its own, every frame
+#: tagged with its character.
+MODES = ("live", "watch", "audience")
+#: Most characters one audience connection may ask for.
+MAX_CHARACTERS = 256
 SAMPLE_FORMATS = {"int16": ("<i2", 2, 32768.0), "float32": ("<f4", 4, 1.0)}
 MIN_RATE, MAX_RATE = 4000.0, 384000.0
 MAX_CHANNELS = 16
@@ -117,6 +122,7 @@ class Start:
     seed: int = 0
     raw_features: bool = True
     joint_translations: bool = False
+    characters: int = 1
 
     @property
     def bytes_per_frame(self) -> int:
@@ -125,8 +131,9 @@ class Start:
 
 
 _START_FIELDS = {"type", "protocol", "mode", "sample_rate", "channels", "format", "channel",
-                 "policy", "seed", "raw_features", "joint_translations"}
-_CONTROL_FIELDS = {"press": {"type", "label", "frame", "id"}, "undo": {"type", "id"},
+                 "policy", "seed", "raw_features", "joint_translations", "characters"}
+_CONTROL_FIELDS = {"press": {"type", "label", "frame", "id", "character"},
+                   "undo": {"type", "id", "character"},
                    "save": {"type", "id"}, "stop": {"type"}}
 MESSAGE_TYPES = ("start", *_CONTROL_FIELDS)
 
@@ -207,10 +214,20 @@ def parse_text(text: str, policies: tuple[str, ...] = ("value", "greedy", "rando
         if label not in LABELS:
             raise _bad(f"press 'label' must be one of {', '.join(LABELS)}, got {label!r}")
         return kind, {"label": label, "frame": _int(d, "frame", 0, 2**32 - 1),
-                      "id": _client_id(d)}
-    if kind in ("undo", "save"):
+                      "id": _client_id(d), **_character(d)}
+    if kind == "undo":
+        return kind, {"id": _client_id(d), **_character(d)}
+    if kind == "save":
         return kind, {"id": _client_id(d)}
     return kind, {}
+
+
+def _character(d: dict) -> dict[str, int]:
+    """The optional ``character`` of a press or undo (audience mode: which character; absent:
+    every character)."""
+    if "character" not in d:
+        return {}
+    return {"character": _int(d, "character", 0, MAX_CHARACTERS - 1)}
 
 
 def _parse_start(d: dict, policies: tuple[str, ...]) -> Start:
@@ -229,7 +246,8 @@ def _parse_start(d: dict, policies: tuple[str, ...]) -> Start:
     raw = _bool(d, "raw_features", True)
     trans = _bool(d, "joint_translations", False)
     if mode == "watch":
-        for k in ("sample_rate", "channels", "format", "channel", "seed", "policy"):
+        for k in ("sample_rate", "channels", "format", "channel", "seed", "policy",
+                  "characters"):
             if k in d:
                 raise _bad(f"'{k}' is not used in watch mode (the server's --play session "
                            "sets it)")
@@ -244,9 +262,12 @@ def _parse_start(d: dict, policies: tuple[str, ...]) -> Start:
     if fmt not in SAMPLE_FORMATS:
         raise _bad(f"'format' must be one of {', '.join(SAMPLE_FORMATS)}, got {fmt!r}")
     channel = _int(d, "channel", 0, channels - 1)
+    if "characters" in d and mode != "audience":
+        raise _bad("'characters' is only used in audience mode")
+    characters = _int(d, "characters", 1, MAX_CHARACTERS, 1)
     return Start(mode=mode, sample_rate=float(rate), channels=channels, format=fmt,
                  channel=channel, policy=policy, seed=seed, raw_features=raw,
-                 joint_translations=trans)
+                 joint_translations=trans, characters=characters)
 
 
 def decode_audio(data: bytes, start: Start) -> np.ndarray:
@@ -295,7 +316,7 @@ def frame_dtype(n_joints: int, n_features: int = 0, translations: bool = False) 
     24    int32    feature combination
     28    int32    gesture id (-1: none)
     32    uint16   D, number of raw features at the end (0: none)
-    34    uint16   reserved (0)
+    34    uint16   character (audience mode; 0 otherwise)
     36    float32  root position x, y, z
     48    float32  J x (w, x, y, z) local joint rotations
     ...   float32  J x (x, y, z) local joint translations (only with flag 8)
@@ -306,7 +327,7 @@ def frame_dtype(n_joints: int, n_features: int = 0, translations: bool = False) 
     fields: list[tuple] = [("kind", "u1"), ("flags", "u1"), ("joints", "<u2"), ("index", "<u4"),
                            ("time_s", "<f8"), ("edge", "<i4"), ("node", "<i4"),
                            ("combination", "<i4"), ("gesture", "<i4"), ("n_features", "<u2"),
-                           ("reserved", "<u2"), ("root", "<f4", (3,)),
+                           ("character", "<u2"), ("root", "<f4", (3,)),
                            ("rotations", "<f4", (J, 4))]
     if translations:
         fields.append(("translations", "<f4", (J, 3)))
@@ -318,8 +339,10 @@ def frame_dtype(n_joints: int, n_features: int = 0, translations: bool = False) 
     return dt
 
 
-def encode_frames(block, raw_features: bool = True, translations: bool = False) -> list[bytes]:
-    """One binary message per frame of a :class:`~kinesics.runtime.FrameBlock`."""
+def encode_frames(block, raw_features: bool = True, translations: bool = False,
+                  character: int = 0) -> list[bytes]:
+    """One binary message per frame of a :class:`~kinesics.runtime.FrameBlock` (tagged with
+    ``character``, the character's number in audience mode)."""
     n = len(block)
     if n == 0:
         return []
@@ -345,6 +368,7 @@ def encode_frames(block, raw_features: bool = True, translations: bool = False) 
     rec["combination"] = block.combination
     rec["gesture"] = gest
     rec["n_features"] = D
+    rec["character"] = character
     rec["root"] = block.translations[:, 0]
     rec["rotations"] = block.rotations
     if D:
@@ -372,3 +396,23 @@ def decode_frames(messages: list[bytes] | bytes) -> np.ndarray:
         raise KinesicsError(f"frame messages of unequal layout: {len(data)} bytes for "
                             f"{len(msgs)} frames of {dt.itemsize} bytes")
     return np.frombuffer(data, dtype=dt)
+
+
+def split_frames(message: bytes) -> list[bytes]:
+    """An audience-mode binary message (the frames of one audio block for every character,
+    records back to back, each self-describing by its J, D and flags) -> one message per
+    frame, for :func:`decode_frames`."""
+    data = bytes(message)
+    out, o = [], 0
+    while o < len(data):
+        head = data[o:o + FRAME_HEADER_BYTES]
+        if len(head) < FRAME_HEADER_BYTES or head[0] != FRAME_KIND:
+            raise KinesicsError(f"not a frame record at byte {o} of {len(data)}")
+        J = int.from_bytes(head[2:4], "little")
+        D = int.from_bytes(head[32:34], "little")
+        size = frame_dtype(J, D, bool(head[1] & FLAG_TRANSLATIONS)).itemsize
+        if o + size > len(data):
+            raise KinesicsError(f"truncated frame record at byte {o} of {len(data)}")
+        out.append(data[o:o + size])
+        o += size
+    return out

@@ -40,6 +40,7 @@ export function decodeFrame(buffer, byteOffset = 0) {
     flags, joints: J, index: v.getUint32(4, true), time: v.getFloat64(8, true),
     edge: v.getInt32(16, true), node: v.getInt32(20, true),
     combination: v.getInt32(24, true), gesture: v.getInt32(28, true),
+    character: v.getUint16(34, true),
     root: [v.getFloat32(36, true), v.getFloat32(40, true), v.getFloat32(44, true)],
     rotations, translations, features,
     decision: (flags & FLAG_DECISION) !== 0,
@@ -173,39 +174,94 @@ export class Skeleton {
 }
 
 // ------------------------------------------------------------------ the figure
-const COLORS = {body: 0xd9b38c, spine: 0x8a6f59, joint: 0x5a4a3c, head: 0xe8c39e};
+const COLORS = {body: 0xd9b38c, spine: 0x8a6f59, joint: 0x5a4a3c, head: 0xe8c39e, eye: 0x2b2420,
+                nose: 0xc99a74};
+
+/** A frame rate for people: 24, 29.97, 30 (not 23.999808001535985). */
+export function formatFps(fps) {
+  const x = Number(fps);
+  if (!Number.isFinite(x)) return String(fps);
+  const r = Math.round(x);
+  return Math.abs(x - r) < 0.01 ? String(r) : x.toFixed(2).replace(/0+$/, '').replace(/\.$/, '');
+}
+
+/** The skeleton's size: the largest extent of its rest pose (any units, any up axis). */
+function restSize(sk) {
+  const b = sk.bounds();
+  return Math.max(b[3] - b[0], b[4] - b[1], b[5] - b[2], 1e-6);
+}
 
 /**
- * The character: one capsule per bone, a sphere per joint and a head, drawn with three.js
- * (a 2D canvas front view when WebGL is not available).
+ * One character's meshes (a capsule per bone, a ball per joint, a head with eyes and a nose
+ * so that nods and gaze are seen), added to `parent` (a scene or a group) and posed by
+ * update(frame). `size`: the rig's own size (rest pose extent), so that any units work.
  */
-export class Figure {
-  constructor(THREE, container, header) {
+export class Body {
+  constructor(THREE, parent, header, {tint = null} = {}) {
     this.THREE = THREE;
-    this.container = container;
-    this.sk = new Skeleton(header.skeleton);
-    this.sk.pose(null);
-    const b = this.sk.bounds();
-    this.height = Math.max(b[4] - b[1], 1e-6);
+    const sk = this.sk = new Skeleton(header.skeleton);
+    sk.pose(null);
+    const b = sk.bounds();
+    this.restBounds = b;
+    this.height = restSize(sk);
     this.floorY = b[1];
     this.center = [(b[0] + b[3]) / 2, (b[1] + b[4]) / 2, (b[2] + b[5]) / 2];
-    this.segs = this.sk.segments();
+    this.segs = sk.segments();
     this._a = new Float64Array(3);
     this._b = new Float64Array(3);
-    this.frames = 0;
-    container.textContent = '';
-    try {
-      this._initGL();
-      this.mode = 'webgl';
-    } catch (err) {
-      console.warn('kinesics: WebGL unavailable, drawing a 2D view', err);
-      this._init2D();
-      this.mode = '2d';
+    this._q = new Float64Array(3);
+    const H = this.height;
+    const {chain, head} = this._spineChain();
+    const cyl = new THREE.CylinderGeometry(1, 1, 1, 14, 1);
+    const ball = new THREE.SphereGeometry(1, 18, 12);
+    const mat = (c) => new THREE.MeshStandardMaterial({color: c, roughness: 0.75});
+    const body = tint === null ? COLORS.body : tint;
+    const mBody = mat(body), mSpine = mat(COLORS.spine), mJoint = mat(COLORS.joint);
+    this.meshes = [];
+    this.boneMeshes = this.segs.map((s) => {
+      const torso = chain.has(s.joint) && (s.b[0] === 'j' ? chain.has(s.b[1]) : false);
+      const m = new THREE.Mesh(cyl, torso ? mSpine : mBody);
+      s.radius = (torso ? 0.032 : 0.02) * H;
+      parent.add(m);
+      this.meshes.push(m);
+      return m;
+    });
+    this.jointMeshes = [];
+    for (let j = 0; j < sk.J; j++) {
+      const m = new THREE.Mesh(ball, mJoint);
+      const r = 0.026 * H;
+      m.scale.set(r, r, r);
+      parent.add(m);
+      this.meshes.push(m);
+      this.jointMeshes.push(m);
     }
-    this._ro = new ResizeObserver(() => this.resize());
-    this._ro.observe(container);
-    this.resize();
-    this.render(null);
+    // the head: a ball on the head joint's end site (or on the head joint itself), with a face
+    this.headJoint = head;
+    this.headEnd = Array.from(sk.endParents).indexOf(head);
+    this.headMesh = new THREE.Mesh(ball, mat(COLORS.head));
+    const hr = this.headRadius = 0.065 * H;
+    this.headMesh.scale.set(hr, hr * 1.15, hr);
+    parent.add(this.headMesh);
+    this.meshes.push(this.headMesh);
+    const mEye = mat(COLORS.eye), mNose = mat(COLORS.nose);
+    // face points in the head joint's frame: at rest every joint rotation is the identity, so
+    // the rest pose's facing direction is the face's direction in that frame
+    const f = sk.forward, side = [f[2], 0, -f[0]];
+    const at = (fw, up, sd) => [f[0] * fw + side[0] * sd, up, f[2] * fw + side[2] * sd];
+    this.face = [
+      {mesh: new THREE.Mesh(ball, mEye), at: at(0.86 * hr, 0.2 * hr, 0.36 * hr), r: 0.17 * hr},
+      {mesh: new THREE.Mesh(ball, mEye), at: at(0.86 * hr, 0.2 * hr, -0.36 * hr), r: 0.17 * hr},
+      {mesh: new THREE.Mesh(ball, mNose), at: at(1.0 * hr, -0.12 * hr, 0), r: 0.2 * hr},
+    ];
+    for (const p of this.face) {
+      p.mesh.scale.set(p.r, p.r, p.r);
+      p.local = Float64Array.from(p.at);
+      parent.add(p.mesh);
+      this.meshes.push(p.mesh);
+    }
+    this._up = new THREE.Vector3(0, 1, 0);
+    this._dir = new THREE.Vector3();
+    this.frames = 0;
   }
 
   _spineChain() {
@@ -223,6 +279,100 @@ export class Figure {
     return {chain, head: top};
   }
 
+  /** Pose the meshes for a frame (null: the rest pose). */
+  update(frame) {
+    const sk = this.sk, a = this._a, b = this._b, dir = this._dir;
+    sk.pose(frame);
+    this.frames++;
+    this.segs.forEach((s, i) => {
+      sk.point(s.a, a); sk.point(s.b, b);
+      const m = this.boneMeshes[i];
+      dir.set(b[0] - a[0], b[1] - a[1], b[2] - a[2]);
+      const len = dir.length();
+      m.visible = len > 1e-9;
+      if (!m.visible) return;
+      dir.divideScalar(len);
+      m.position.set((a[0] + b[0]) / 2, (a[1] + b[1]) / 2, (a[2] + b[2]) / 2);
+      m.quaternion.setFromUnitVectors(this._up, dir);
+      m.scale.set(s.radius, len, s.radius);
+    });
+    for (let j = 0; j < sk.J; j++) {
+      this.jointMeshes[j].position.set(sk.positions[3 * j], sk.positions[3 * j + 1],
+                                       sk.positions[3 * j + 2]);
+    }
+    if (this.headJoint < 0) return;
+    const h = this.headJoint;
+    sk.point(['j', h], a);
+    let cx = a[0], cy = a[1] + 0.06 * this.height, cz = a[2];
+    if (this.headEnd >= 0) {
+      sk.point(['e', this.headEnd], b);
+      cx = (a[0] + b[0]) / 2; cy = (a[1] + b[1]) / 2; cz = (a[2] + b[2]) / 2;
+      dir.set(b[0] - a[0], b[1] - a[1], b[2] - a[2]).normalize();
+      this.headMesh.quaternion.setFromUnitVectors(this._up, dir);
+    }
+    this.headMesh.position.set(cx, cy, cz);
+    // the face turns with the head joint's world rotation
+    for (const p of this.face) {
+      qrot(sk.rotations, 4 * h, p.local, 0, this._q, 0);
+      p.mesh.position.set(cx + this._q[0], cy + this._q[1], cz + this._q[2]);
+    }
+  }
+
+  /** World position of the face (the nose), for tests: [x, y, z]. */
+  facePoint() {
+    const p = this.face[2].mesh.position;
+    return [p.x, p.y, p.z];
+  }
+
+  /** Bounding box of the current pose (joints, end sites and the head ball). */
+  bounds() {
+    const b = this.sk.bounds();
+    const p = this.headMesh.position, r = 1.2 * this.headRadius;
+    b[0] = Math.min(b[0], p.x - r); b[1] = Math.min(b[1], p.y - r); b[2] = Math.min(b[2], p.z - r);
+    b[3] = Math.max(b[3], p.x + r); b[4] = Math.max(b[4], p.y + r); b[5] = Math.max(b[5], p.z + r);
+    return b;
+  }
+}
+
+/**
+ * The camera distance that shows a box of half-extents (hx, hy) whole, with a margin, for
+ * a perspective camera of vertical field of view `fovDeg` and this aspect ratio.
+ */
+function fitDistance(hx, hy, hz, fovDeg, aspect, margin = 1.15) {
+  const v = Math.tan((fovDeg * Math.PI) / 360);
+  const h = v * Math.max(aspect, 1e-3);
+  return margin * Math.max(hy / v, hx / h) + hz;
+}
+
+/**
+ * The character: a Body drawn with three.js (a 2D canvas front view when WebGL is not
+ * available). The camera frames the whole character from the bounds of what it plays (kept
+ * over the last seconds), so that any rig's size, units and rest pose are seen whole.
+ */
+export class Figure {
+  constructor(THREE, container, header) {
+    this.THREE = THREE;
+    this.container = container;
+    this.header = header;
+    this.sk = new Skeleton(header.skeleton);
+    this.sk.pose(null);
+    this.height = restSize(this.sk);
+    this.frames = 0;
+    container.textContent = '';
+    try {
+      this._initGL();
+      this.mode = 'webgl';
+    } catch (err) {
+      console.warn('kinesics: WebGL unavailable, drawing a 2D view', err);
+      this._init2D();
+      this.mode = '2d';
+    }
+    this._ro = new ResizeObserver(() => this.resize());
+    this._ro.observe(container);
+    this.resize();
+    this.render(null);
+  }
+
   _initGL() {
     const THREE = this.THREE;
     const canvas = document.createElement('canvas');
@@ -234,9 +384,12 @@ export class Figure {
     this.container.appendChild(canvas);
     this.canvas = canvas;
     this.renderer = renderer;
-    const H = this.height;
     const scene = new THREE.Scene();
     scene.background = new THREE.Color(0xf3f1ec);
+    this.body = new Body(THREE, scene, this.header);
+    this.sk = this.body.sk;
+    const H = this.height = this.body.height;
+    this.floorY = this.body.floorY;
     scene.add(new THREE.HemisphereLight(0xffffff, 0x8d7f70, 2.2));
     const sun = new THREE.DirectionalLight(0xffffff, 1.6);
     sun.position.set(H, 3 * H, 2 * H);
@@ -255,36 +408,10 @@ export class Figure {
     this.shadow = shadow;
     this.scene = scene;
     this.camera = new THREE.PerspectiveCamera(32, 1, H / 100, H * 100);
-    const {chain, head} = this._spineChain();
-    const cyl = new THREE.CylinderGeometry(1, 1, 1, 14, 1);
-    const ball = new THREE.SphereGeometry(1, 18, 12);
-    const mat = (c) => new THREE.MeshStandardMaterial({color: c, roughness: 0.75});
-    const mBody = mat(COLORS.body), mSpine = mat(COLORS.spine), mJoint = mat(COLORS.joint);
-    this.boneMeshes = this.segs.map((s) => {
-      const torso = chain.has(s.joint) && (s.b[0] === 'j' ? chain.has(s.b[1]) : false);
-      const m = new THREE.Mesh(cyl, torso ? mSpine : mBody);
-      s.radius = (torso ? 0.032 : 0.02) * H;
-      scene.add(m);
-      return m;
-    });
-    this.jointMeshes = [];
-    for (let j = 0; j < this.sk.J; j++) {
-      const m = new THREE.Mesh(ball, mJoint);
-      const r = 0.026 * H;
-      m.scale.set(r, r, r);
-      scene.add(m);
-      this.jointMeshes.push(m);
-    }
-    // the head: a ball on the head joint's end site (or on the head joint itself)
-    this.headJoint = head;
-    this.headEnd = Array.from(this.sk.endParents).indexOf(head);
-    this.headMesh = new THREE.Mesh(ball, mat(COLORS.head));
-    const hr = 0.065 * H;
-    this.headMesh.scale.set(hr, hr * 1.15, hr);
-    scene.add(this.headMesh);
-    this._up = new THREE.Vector3(0, 1, 0);
-    this._dir = new THREE.Vector3();
-    this.target = new THREE.Vector3(this.center[0], this.center[1], this.center[2]);
+    this.box = null;  // bounds of the poses shown lately: what the camera frames
+    const c = this.body.center;
+    this.target = new THREE.Vector3(c[0], c[1], c[2]);
+    this.dist = null;
   }
 
   _init2D() {
@@ -292,6 +419,7 @@ export class Figure {
     this.container.appendChild(canvas);
     this.canvas = canvas;
     this.ctx2d = canvas.getContext('2d');
+    this.floorY = this.sk.bounds()[1];
   }
 
   resize() {
@@ -312,53 +440,39 @@ export class Figure {
   /** Draw a frame (null: the rest pose). */
   render(frame) {
     this.lastFrame = frame;
-    const sk = this.sk;
-    sk.pose(frame);
     this.frames++;
     if (this.mode === 'webgl') this._renderGL(frame);
-    else this._render2D();
+    else { this.sk.pose(frame); this._render2D(); }
   }
 
   _renderGL(frame) {
-    const sk = this.sk, a = this._a, b = this._b, dir = this._dir;
-    this.segs.forEach((s, i) => {
-      sk.point(s.a, a); sk.point(s.b, b);
-      const m = this.boneMeshes[i];
-      dir.set(b[0] - a[0], b[1] - a[1], b[2] - a[2]);
-      const len = dir.length();
-      m.visible = len > 1e-9;
-      if (!m.visible) return;
-      dir.divideScalar(len);
-      m.position.set((a[0] + b[0]) / 2, (a[1] + b[1]) / 2, (a[2] + b[2]) / 2);
-      m.quaternion.setFromUnitVectors(this._up, dir);
-      m.scale.set(s.radius, len, s.radius);
-    });
-    for (let j = 0; j < sk.J; j++) {
-      this.jointMeshes[j].position.set(sk.positions[3 * j], sk.positions[3 * j + 1],
-                                       sk.positions[3 * j + 2]);
+    const body = this.body;
+    body.update(frame);
+    // the box the camera frames: grows at once to what is shown, shrinks slowly
+    const b = body.bounds();
+    if (!this.box) this.box = b.slice();
+    for (let k = 0; k < 3; k++) {
+      this.box[k] = Math.min(b[k], this.box[k] + 0.01 * (b[k] - this.box[k]));
+      this.box[k + 3] = Math.max(b[k + 3], this.box[k + 3] + 0.01 * (b[k + 3] - this.box[k + 3]));
     }
-    if (this.headJoint >= 0) {
-      sk.point(['j', this.headJoint], a);
-      if (this.headEnd >= 0) {
-        sk.point(['e', this.headEnd], b);
-        this.headMesh.position.set((a[0] + b[0]) / 2, (a[1] + b[1]) / 2, (a[2] + b[2]) / 2);
-        dir.set(b[0] - a[0], b[1] - a[1], b[2] - a[2]).normalize();
-        this.headMesh.quaternion.setFromUnitVectors(this._up, dir);
-      } else {
-        this.headMesh.position.set(a[0], a[1] + 0.06 * this.height, a[2]);
-      }
-    }
-    // camera: in front of the character (the rest pose's facing), following the root
-    const H = this.height, f = sk.forward, r0 = frame ? frame.root : sk.positions;
-    const tx = r0[0], tz = r0[2];
-    this.target.x += (tx - this.target.x) * 0.1;
-    this.target.z += (tz - this.target.z) * 0.1;
-    const cam = this.camera, t = this.target;
-    const dist = 2.6 * H;
-    const side = [f[2], 0, -f[0]];
-    cam.position.set(t.x + f[0] * dist + side[0] * 0.45 * dist, t.y + 0.3 * H,
-                     t.z + f[2] * dist + side[2] * 0.45 * dist);
-    cam.lookAt(t.x, t.y - 0.05 * H, t.z);
+    const bx = this.box, H = this.height, f = body.sk.forward;
+    const t = this.target;
+    const cx = (bx[0] + bx[3]) / 2, cy = (bx[1] + bx[4]) / 2, cz = (bx[2] + bx[5]) / 2;
+    const a = frame ? 0.1 : 1;
+    t.x += (cx - t.x) * a; t.y += (cy - t.y) * a; t.z += (cz - t.z) * a;
+    const hx = (bx[3] - bx[0]) / 2, hy = (bx[4] - bx[1]) / 2, hz = (bx[5] - bx[2]) / 2;
+    const cam = this.camera;
+    const d = fitDistance(Math.max(hx, hz), hy, Math.max(hx, hz), cam.fov, cam.aspect);
+    this.dist = this.dist === null || !frame ? d : this.dist + (d - this.dist) * 0.1;
+    const dist = this.dist, side = [f[2], 0, -f[0]];
+    // in front of the character (the rest pose's facing), a little to its side and above
+    const n = Math.hypot(1, 0.45, 0.12);
+    cam.position.set(t.x + (f[0] + side[0] * 0.45) * dist / n, t.y + 0.12 * dist / n,
+                     t.z + (f[2] + side[2] * 0.45) * dist / n);
+    cam.lookAt(t.x, t.y, t.z);
+    cam.near = dist / 100; cam.far = dist * 100;
+    cam.updateProjectionMatrix();
+    const r0 = frame ? frame.root : body.sk.positions;
     this.shadow.position.x = r0[0];
     this.shadow.position.z = r0[2];
     this.grid.position.x = Math.round(t.x / (H / 4)) * (H / 4);
@@ -377,7 +491,7 @@ export class Figure {
     c.fillStyle = '#f3f1ec'; c.fillRect(0, 0, W, Hh);
     c.lineCap = 'round'; c.strokeStyle = '#8a6f59'; c.lineWidth = 0.025 * s * this.height;
     c.beginPath();
-    for (const seg of this.segs) {
+    for (const seg of sk.segments()) {
       const A = seg.a[0] === 'j' ? sk.positions : sk.ends, ia = 3 * seg.a[1];
       const B = seg.b[0] === 'j' ? sk.positions : sk.ends, ib = 3 * seg.b[1];
       c.moveTo(px(A, ia), py(A, ia)); c.lineTo(px(B, ib), py(B, ib));
@@ -389,6 +503,147 @@ export class Figure {
     this._ro.disconnect();
     if (this.renderer) this.renderer.dispose();
     this.container.textContent = '';
+  }
+}
+
+const TINTS = [0xd9b38c, 0x9fb7c9, 0xc7a3b8, 0xa9c29a, 0xd6c08a, 0xb0a4d0, 0xe0a98c, 0x9cc7c0];
+
+/**
+ * An audience: every character in one scene, seated in rows facing the speaker (the camera),
+ * each drawn from its own skeleton and scaled to one height whatever its rig's units.
+ * add(header) seats the next character; render(i, frame) poses one; draw() renders.
+ */
+export class Room {
+  constructor(THREE, container, n) {
+    this.THREE = THREE;
+    this.container = container;
+    this.n = n;
+    this.cols = Math.min(n, n <= 4 ? n : Math.ceil(n / Math.ceil(n / 5)));
+    this.rows = Math.ceil(n / this.cols);
+    const canvas = document.createElement('canvas');
+    const gl = canvas.getContext('webgl2') || canvas.getContext('webgl');
+    if (!gl) throw new Error('the audience needs WebGL');
+    this.renderer = new THREE.WebGLRenderer({canvas, context: gl, antialias: true,
+                                             preserveDrawingBuffer: true});
+    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+    container.prepend(canvas);
+    this.canvas = canvas;
+    this.mode = 'webgl';
+    const scene = this.scene = new THREE.Scene();
+    scene.background = new THREE.Color(0xf3f1ec);
+    scene.add(new THREE.HemisphereLight(0xffffff, 0x8d7f70, 2.2));
+    const sun = new THREE.DirectionalLight(0xffffff, 1.5);
+    sun.position.set(2, 5, 4);
+    scene.add(sun);
+    this.spacing = 0.75; // metres between seats, characters scaled to 1 unit tall
+    const W = this.cols * this.spacing, D = this.rows * 1.1;
+    const floor = new THREE.GridHelper(Math.max(W, D) + 3, 24, 0xb9b2a6, 0xd8d3ca);
+    floor.position.z = -D / 2;
+    scene.add(floor);
+    this.camera = new THREE.PerspectiveCamera(38, 1, 0.05, 100);
+    this.seats = [];
+    this.raycaster = new THREE.Raycaster();
+    this._ro = new ResizeObserver(() => this.resize());
+    this._ro.observe(container);
+    this.resize();
+  }
+
+  /** Where seat i is: [x, z] (row 0 in front, rows staggered). */
+  seat(i) {
+    const r = Math.floor(i / this.cols), c = i % this.cols;
+    const inRow = Math.min(this.cols, this.n - r * this.cols);
+    const x = (c - (inRow - 1) / 2) * this.spacing + (r % 2 ? this.spacing / 4 : 0);
+    return [x, -r * 1.1];
+  }
+
+  add(header, i) {
+    const THREE = this.THREE;
+    const outer = new THREE.Group(), inner = new THREE.Group();
+    outer.add(inner);
+    this.scene.add(outer);
+    const body = new Body(THREE, inner, header, {tint: TINTS[i % TINTS.length]});
+    const s = 1 / body.height;
+    inner.scale.set(s, s, s);
+    // face the speaker: the rig's facing direction turned to +z (towards the camera)
+    const f = body.sk.forward;
+    outer.rotation.y = -Math.atan2(f[0], f[2]);
+    const [x, z] = this.seat(i);
+    outer.position.set(x, 0, z);
+    const c = body.center;
+    const seat = {body, outer, inner, anchor: [c[0], c[2]], floorY: body.floorY, index: i,
+                  selected: false, tint: TINTS[i % TINTS.length]};
+    inner.position.set(-c[0] * s, -body.floorY * s, -c[2] * s);
+    for (const m of body.meshes) m.userData.character = i;
+    this.seats[i] = seat;
+    body.update(null);
+    return seat;
+  }
+
+  /** Pose character i; its root is kept on its seat (the seat follows the root slowly). */
+  render(i, frame) {
+    const seat = this.seats[i];
+    if (!seat) return;
+    seat.body.update(frame);
+    const r = frame.root, s = 1 / seat.body.height;
+    seat.anchor[0] += (r[0] - seat.anchor[0]) * 0.05;
+    seat.anchor[1] += (r[2] - seat.anchor[1]) * 0.05;
+    seat.inner.position.set(-seat.anchor[0] * s, -seat.floorY * s, -seat.anchor[1] * s);
+  }
+
+  select(i) {
+    for (const seat of this.seats) {
+      if (!seat) continue;
+      const on = seat.index === i;
+      seat.outer.scale.setScalar(on ? 1.06 : 1);
+      seat.selected = on;
+    }
+  }
+
+  /** The character under a point of the canvas (client coordinates), or -1. */
+  pick(clientX, clientY) {
+    const rect = this.canvas.getBoundingClientRect();
+    const p = new this.THREE.Vector2(((clientX - rect.left) / rect.width) * 2 - 1,
+                                     -((clientY - rect.top) / rect.height) * 2 + 1);
+    this.raycaster.setFromCamera(p, this.camera);
+    const hits = this.raycaster.intersectObjects(this.scene.children, true);
+    const hit = hits.find((h) => h.object.userData.character !== undefined);
+    return hit ? hit.object.userData.character : -1;
+  }
+
+  /** Screen position (client coordinates) of the top of character i's head. */
+  screenOf(i) {
+    const seat = this.seats[i];
+    if (!seat) return null;
+    const v = seat.body.headMesh.getWorldPosition(new this.THREE.Vector3());
+    v.y += 0.12;
+    v.project(this.camera);
+    const rect = this.canvas.getBoundingClientRect();
+    return [rect.left + (v.x + 1) / 2 * rect.width, rect.top + (1 - v.y) / 2 * rect.height];
+  }
+
+  resize() {
+    const w = Math.max(this.container.clientWidth, 10);
+    const h = Math.max(this.container.clientHeight, 10);
+    this.renderer.setSize(w, h, true);
+    const cam = this.camera;
+    cam.aspect = w / h;
+    // frame every seat: the room's half-width and depth, from the speaker's place
+    const W = (this.cols - 1) * this.spacing / 2 + 0.6 + this.spacing / 4;
+    const D = (this.rows - 1) * 1.1;
+    const d = fitDistance(W, 0.75 + 0.12 * this.rows, 0, cam.fov, cam.aspect, 1.05);
+    cam.position.set(0, 1.25 + 0.18 * this.rows, d + 0.3);
+    cam.lookAt(0, 0.45, -D / 2);
+    cam.updateProjectionMatrix();
+  }
+
+  draw() {
+    this.renderer.render(this.scene, this.camera);
+  }
+
+  dispose() {
+    this._ro.disconnect();
+    this.renderer.dispose();
+    this.canvas.remove();
   }
 }
 
