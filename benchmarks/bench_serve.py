@@ -21,7 +21,11 @@ clients (python-websockets) in this process, so client and server run on differe
    streams in real time while 50 others stream too; a press every 0.5 s; printed: press ->
    ack (logged, fsynced), press -> new values in every session (server-side and client-seen),
    the refinement's solve time, and the block latency of the other sessions meanwhile.
-3. **Soak**: one session streams ``--soak-minutes`` of audio as fast as the server takes it;
+3. **Audience**: one client streams one voice in real time (100 ms blocks) to N characters
+   (``mode: audience``): the server's per-block latency (block received -> the one message
+   holding every character's frames handed to the socket), the client's, the server's CPU and
+   whether every character's every frame arrived (``--audience 1 30 100``).
+4. **Soak**: one session streams ``--soak-minutes`` of audio as fast as the server takes it;
    the server's resident memory from minute 2 to the end (bounded memory per session).
 """
 
@@ -244,6 +248,82 @@ def latency(server: Server, counts: list[int], seconds: float, audio: np.ndarray
               f"{'yes' if holds else 'NO':>9} | {cap:6.0f}")
 
 
+async def _audience_level(server: Server, n: int, seconds: float, audio: np.ndarray) -> dict:
+    """One audience client of ``n`` characters streaming ``seconds`` in real time."""
+    from websockets.asyncio.client import connect
+
+    from kinesics.audio import n_frames_for
+
+    block = int(BLOCK_S * SR)
+    sent: dict[int, float] = {}
+    lat: list[float] = []
+    frames = 0
+    async with connect(server.ws, max_size=None, compression=None) as ws:
+        await ws.send(json.dumps({"type": "start", "protocol": 1, "mode": "audience",
+                                  "characters": n, "sample_rate": SR,
+                                  "raw_features": False}))
+        heads = [json.loads(await ws.recv()) for _ in range(n)]
+        fps = float(heads[0]["fps"])
+        size = {h["character"]: h["frame"]["bytes"] for h in heads}
+
+        async def read():
+            nonlocal frames
+            async for m in ws:
+                if isinstance(m, bytes):
+                    o, last = 0, -1
+                    while o < len(m):
+                        last = int.from_bytes(m[o + 4:o + 8], "little")
+                        o += size[int.from_bytes(m[o + 34:o + 36], "little")]
+                        frames += 1
+                    t = sent.pop(last, None)
+                    if t is not None:
+                        lat.append(time.perf_counter() - t)
+
+        reader = asyncio.create_task(read())
+        loop = asyncio.get_running_loop()
+        await asyncio.sleep(0.5)
+        cpu0, wall0 = server.cpu_s(), time.perf_counter()
+        t0 = loop.time()
+        fed = 0
+        n_blocks = int(seconds / BLOCK_S)
+        for k in range(n_blocks):
+            delay = t0 + k * BLOCK_S - loop.time()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            a = (k * block) % (len(audio) - block)
+            fed += block
+            sent[n_frames_for(fed, SR, fps) - 1] = time.perf_counter()
+            await ws.send(audio[a:a + block].tobytes())
+        await asyncio.sleep(0.3)
+        health = await asyncio.to_thread(server.health, seconds - 3.0)
+        cpu = (server.cpu_s() - cpu0) / (time.perf_counter() - wall0)
+        await asyncio.sleep(0.5)
+        reader.cancel()
+    lat_ms = np.asarray(lat[int(3 / BLOCK_S):] or [np.nan]) * 1000
+    return {"n": n, "server": health["latency"], "client_p50": float(np.percentile(lat_ms, 50)),
+            "client_p99": float(np.percentile(lat_ms, 99)), "cpu": cpu, "frames": frames,
+            "expected": n * n_frames_for(fed, SR, fps)}
+
+
+def audience(server: Server, counts: list[int], seconds: float, audio: np.ndarray) -> None:
+    print(f"\n== audience: one voice in real time (100 ms blocks) to N characters, "
+          f"{seconds:g} s per run (first 3 s not counted)")
+    print("characters | server p50   p99    max (ms) | client p50   p99 (ms) | server CPU | "
+          "all frames | real time")
+    for n in counts:
+        server.idle()
+        r = asyncio.run(_audience_level(server, n, seconds, audio))
+        s = r["server"]
+        nan = float("nan")
+        ok = r["frames"] == r["expected"]
+        holds = ok and s.get("p99_ms", nan) < 1000 * BLOCK_S
+        print(f"{n:10d} | {s.get('p50_ms', nan):10.2f} {s.get('p99_ms', nan):6.1f}"
+              f" {s.get('max_ms', nan):6.1f}      | {r['client_p50']:10.2f} "
+              f"{r['client_p99']:6.1f}      | {100 * r['cpu']:8.0f} % | "
+              f"{'yes' if ok else 'NO'} ({r['frames']}/{r['expected']}) | "
+              f"{'yes' if holds else 'NO':>9}")
+
+
 async def _presses(server: Server, n_presses: int, background: int, audio: np.ndarray
                    ) -> dict:
     loop = asyncio.get_running_loop()
@@ -358,6 +438,10 @@ def main(argv=None) -> int:
     ap.add_argument("--sessions", type=int, nargs="+", default=[1, 10, 50, 200])
     ap.add_argument("--seconds", type=float, default=15.0)
     ap.add_argument("--presses", type=int, default=20)
+    ap.add_argument("--audience", type=int, nargs="*", default=[1, 30, 100],
+                    help="characters of one audience stream (each count is timed; none: skip)")
+    ap.add_argument("--only-audience", action="store_true",
+                    help="time only the audience (no session, press or soak runs)")
     ap.add_argument("--background", type=int, default=50,
                     help="sessions streaming while the presses are timed")
     ap.add_argument("--soak-minutes", type=float, default=20.0,
@@ -374,6 +458,14 @@ def main(argv=None) -> int:
     audio = speech()
     print(f"machine: {os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f}")
     model = paper_model(tmp)
+    if args.audience:
+        server = Server(model, tmp, args.refine[0], 0)
+        try:
+            audience(server, args.audience, args.seconds, audio)
+        finally:
+            server.stop()
+    if args.only_audience:
+        return 0
     for workers in args.workers[1:]:
         server = Server(model, tmp, args.refine[0], workers)
         try:
