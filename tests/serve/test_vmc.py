@@ -263,3 +263,59 @@ def n_frames_for_12_blocks(fps: float) -> int:
     from kinesics.audio import n_frames_for
 
     return n_frames_for(12 * 1600, 16000, fps)
+
+
+def test_parse_targets_expands_port_ranges():
+    from kinesics.serve.vmc import parse_targets
+
+    assert parse_targets(["127.0.0.1:9000-9002", "h"]) == [
+        ("127.0.0.1", 9000), ("127.0.0.1", 9001), ("127.0.0.1", 9002), ("h", 39539)]
+    for bad in (["h:9002-9000"], ["h:1-1000"], ["h:a-b"]):
+        with pytest.raises(KinesicsError, match="--vmc"):
+            parse_targets(bad)
+
+
+def test_a_played_audience_sends_each_character_to_its_own_receiver(interest_model,
+                                                                    speech_wav, tmp_path):
+    """``serve --play FILE --audience 3 --vmc HOST:P1-P3 --no-http``: receiver k gets every
+    frame of character k, a session of its own (its own seed: other poses)."""
+    import subprocess
+    import sys
+
+    from kinesics.audio import n_frames_for
+    from tests.serve.osc import Receiver
+
+    rxs = [Receiver() for _ in range(3)]
+    try:
+        cmd = [sys.executable, "-m", "kinesics", "serve", str(interest_model[1]), "--play",
+               str(speech_wav), "--audience", "3", "--no-http",
+               "--feedback-log", str(tmp_path / "f.jsonl"), "--json"]
+        for rx in rxs:
+            cmd += ["--vmc", f"127.0.0.1:{rx.port}"]
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+        import json
+
+        res = json.loads(out.stdout)
+        info = sf_info(speech_wav)
+        n = n_frames_for(info.frames, info.samplerate, 30.0)
+        # every frame, unless this shared machine stalls the sender for seconds (its queue
+        # then drops the oldest, as it should for a live receiver)
+        assert len(res["vmc_frames"]) == 3 and min(res["vmc_frames"]) >= 0.9 * n
+        assert max(res["vmc_frames"]) <= n
+        assert res["vmc"]["per_character"] is True
+        poses = []
+        for rx, sent in zip(rxs, res["vmc_frames"], strict=True):
+            t = [a[0] for _, a in rx.of("/VMC/Ext/T")]
+            assert len(t) >= 0.9 * sent and t == sorted(t)
+            poses.append([a for a in rx.of("/VMC/Ext/Bone/Pos")][:200])
+        assert poses[0] != poses[1] and poses[1] != poses[2]
+    finally:
+        for rx in rxs:
+            rx.close()
+
+
+def sf_info(path):
+    import soundfile as sf
+
+    return sf.info(str(path))

@@ -50,4 +50,16 @@ def demo_command(args: argparse.Namespace) -> int:
         print(json.dumps(clean_json(res), allow_nan=False))
     else:
         print(format_demo_table(res))
+        print(serve_hint(args.out, [r["scenario"] for r in res["rows"]]))
     return 0
+
+
+def serve_hint(out: str, scenarios: list[str]) -> str:
+    """The command that opens the page with the demo's listeners (one per scenario)."""
+    import shlex
+    from pathlib import Path
+
+    models = " ".join(shlex.quote(str(Path(out) / s / "model.kin")) for s in scenarios)
+    return (f"\nsee them listen (one voice, {len(scenarios)} listeners):\n"
+            f"  .venv/bin/kinesics serve {models}\n"
+            f"  then open http://127.0.0.1:8000/?audience={max(len(scenarios), 3)}")

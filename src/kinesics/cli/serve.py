@@ -46,9 +46,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--policy", choices=("value", "greedy", "random"), default="value",
                    help="policy of the --play session")
     add_seed(p, "seed of the --play session")
-    p.add_argument("--vmc", metavar="HOST[:PORT]", default=None,
+    p.add_argument("--vmc", metavar="HOST[:PORT]", action="append", default=[],
                    help="send frames as VMC over OSC/UDP (default port 39539): the --play "
-                        "session's, else the oldest WebSocket session's")
+                        "session's, else the oldest WebSocket session's; repeated, or a port "
+                        "range HOST:P1-P2: character k of an audience (the --play audience, "
+                        "else the oldest /?audience page) to target k")
+    add_number(p, "--audience", kind=int, lo=1, hi=256, default=1, metavar="N",
+               help="with --play: the file drives N characters, each a session of its own "
+                    "(seeds SEED..SEED+N-1, the models in turn), e.g. to N --vmc targets")
     p.add_argument("--vmc-map", metavar="MAP.json", default=None,
                    help='JSON object {"UnityBone": "joint" | null} overriding the default '
                         "bone map")
@@ -94,10 +99,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     _need_live_extra()
     from kinesics.serve.app import Limits, ServeConfig, run
-    from kinesics.serve.vmc import parse_target
+    from kinesics.serve.vmc import parse_targets
 
     for m in args.model:
         check_input_file(m)
+    if args.audience > 1 and not args.play:
+        raise KinesicsError("--audience N needs --play FILE (the file drives the N characters); "
+                            "a page picks its own audience: /?audience=N")
     if args.play:
         check_input_file(args.play)
     check_outputs(args.save_to)
@@ -117,7 +125,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
                       http=not args.no_http,
                       play=args.play, speed=args.speed, loop_play=args.loop,
                       policy=args.policy, seed=args.seed,
-                      vmc=None if args.vmc is None else parse_target(args.vmc),
+                      vmc=parse_targets(args.vmc) or None, audience=args.audience,
                       vmc_map=vmc_map, vmc_scale=args.vmc_scale, reaction_s=args.reaction_s,
                       feedback_log=args.feedback_log, save_to=args.save_to,
                       max_sessions=args.max_sessions, refine=args.refine,

@@ -373,7 +373,8 @@ class ServeConfig:
     loop_play: bool = False
     policy: str = "value"
     seed: int = 0
-    vmc: tuple[str, int] | None = None
+    vmc: tuple[str, int] | list[tuple[str, int]] | None = None  # several: one per character
+    audience: int = 1  # with play: the file drives this many characters
     vmc_map: dict[str, str | None] = field(default_factory=dict)
     vmc_scale: float = 1.0
     vmc_delay_s: float = 0.15
@@ -486,25 +487,42 @@ async def serve(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
             loop.add_signal_handler(sig, stop.set)
             installed.append(sig)
     await cast.start()
-    sender = follow = play_task = server = server_task = None
+    follow = play_task = server = server_task = stream = None
+    senders: list = []
     info: dict[str, Any] = {"play": cfg.play, "vmc": None, "url": None, "port": None,
                             "feedback_log": str(live.log.path) if live.log else None,
                             "models": [str(p) for p in paths], "origin": origin}
     try:
+        targets = [] if cfg.vmc is None else \
+            [cfg.vmc] if isinstance(cfg.vmc, tuple) else list(cfg.vmc)
+        seats = len(targets) > 1 or cfg.audience > 1  # VMC per character of an audience
         if cfg.play:
-            from kinesics.serve.play import open_play_session, play_file
+            from kinesics.serve.play import open_play_audience, open_play_session, play_file
 
-            ls = open_play_session(live, cfg.play, cfg.policy, cfg.seed)
-        if cfg.vmc is not None:
+            if cfg.audience > 1:
+                stream = open_play_audience(cast, cfg.play, cfg.audience, cfg.policy, cfg.seed)
+            else:
+                ls = open_play_session(live, cfg.play, cfg.policy, cfg.seed)
+        if targets:
             from kinesics.serve.vmc import VmcRetarget, VmcSender
 
-            rt = VmcRetarget(live.runtime.skeleton, cfg.vmc_map, cfg.vmc_scale)
-            sender = VmcSender(rt, cfg.vmc[0], cfg.vmc[1], live.runtime.fps)
-            sender.start()
-            follow = _VmcFollow(live, sender, cfg.speed, cfg.vmc_delay_s)
-            info["vmc"] = {"target": f"{cfg.vmc[0]}:{cfg.vmc[1]}",
+            M = len(cast.lives)
+            for k, (host, port) in enumerate(targets):
+                lv = cast.lives[k % M] if seats else live
+                rt = VmcRetarget(lv.runtime.skeleton, cfg.vmc_map, cfg.vmc_scale)
+                s = VmcSender(rt, host, port, lv.runtime.fps)
+                s.start()
+                senders.append(s)
+            if seats:
+                from kinesics.serve.audience import VmcSeats
+
+                follow = VmcSeats(cast, senders, cfg.speed, cfg.vmc_delay_s)
+            else:
+                follow = _VmcFollow(live, senders[0], cfg.speed, cfg.vmc_delay_s)
+            info["vmc"] = {"target": ", ".join(f"{h}:{p}" for h, p in targets),
                            "bones": {b: live.runtime.skeleton.names[j]
-                                     for b, j in rt.map.items()}}
+                                     for b, j in senders[0].retarget.map.items()},
+                           "per_character": seats}
         if cfg.http:
             import uvicorn
 
@@ -528,7 +546,12 @@ async def serve(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
             url = f"http://{host}:{port}"
             info.update(url=url + (f"/?token={policy.token}" if policy.token else ""),
                         port=port, token=policy.token is not None)
-        if cfg.play:
+        if cfg.play and stream is not None:
+            from kinesics.serve.play import play_audience
+
+            play_task = asyncio.create_task(play_audience(stream, cfg.play, cfg.speed,
+                                                          cfg.loop_play))
+        elif cfg.play:
             play_task = asyncio.create_task(play_file(live, ls, cfg.play, cfg.speed,
                                                       cfg.loop_play))
         if ready is not None:
@@ -541,7 +564,7 @@ async def serve(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
         done, _ = await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
         if play_task is not None and play_task in done:
             play_task.result()  # a read error surfaces here
-            while sender is not None and sender.queue:  # headless: let VMC send the last frames
+            while any(s.queue for s in senders):  # headless: let VMC send the last frames
                 await asyncio.sleep(0.01)
     finally:
         if play_task is not None and not play_task.done():
@@ -554,13 +577,14 @@ async def serve(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
             server.should_exit = True
             with contextlib.suppress(asyncio.CancelledError, SystemExit, Exception):
                 await server_task
-        if sender is not None:
-            await sender.stop()
+        for s in senders:
+            await s.stop()
         for sig in installed:
             loop.remove_signal_handler(sig)
     result.update(info)
-    if sender is not None:
-        result["vmc_frames"] = sender.sent
+    if senders:
+        result["vmc_frames"] = senders[0].sent if len(senders) == 1 else \
+            [s.sent for s in senders]
     del follow
     return result
 

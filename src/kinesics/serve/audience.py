@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import os
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -29,7 +30,7 @@ from kinesics.runtime import FrameBlock, shared_inputs
 from kinesics.serve.live import LiveModel, LiveSession, Outbox, Subscriber
 from kinesics.serve.protocol import ProtocolError, Start, encode_frames
 
-__all__ = ["AudienceStream", "Cast"]
+__all__ = ["AudienceStream", "Cast", "VmcSeats"]
 
 
 class Cast:
@@ -59,6 +60,8 @@ class Cast:
             for i, lv in enumerate(self.lives)]
         for lv in self.lives[1:]:
             lv.stats = self.lives[0].stats
+        self.streams: list[AudienceStream] = []  # open audiences, oldest first
+        self.listeners: list[Callable[[], None]] = []  # told when an audience opens or closes
         if len(self.lives) > 1:  # session ids unique over the cast
             for lv, name in zip(self.lives, self.names, strict=True):
                 lv.sid_prefix = f"{name}-"
@@ -113,6 +116,8 @@ class _Seat(Subscriber):
 
     def deliver(self, block: FrameBlock, events: list[dict], t_recv: float | None) -> None:
         box = self.stream.box
+        if box is None:  # a played file's audience: no client
+            return
         for ev in events:
             box.event({**ev, "character": self.character})
         if len(block):
@@ -120,7 +125,8 @@ class _Seat(Subscriber):
                                                    box.joint_translations, self.character))
 
     def event(self, event: dict) -> None:
-        self.stream.box.event({**event, "character": self.character})
+        if self.stream.box is not None:
+            self.stream.box.event({**event, "character": self.character})
 
     def end(self, reason: str, code: int = 1000) -> None:
         self.stream.end(reason, code)
@@ -134,8 +140,11 @@ class AudienceStream:
     cast : Cast
     start : Start
         The client's ``start`` (mode ``audience``).
-    box : Outbox
-        The client's outbox (sized for every character's frames).
+    box : Outbox or None
+        The client's outbox (sized for every character's frames); None: no client (``--play
+        FILE --audience N``, to VMC receivers).
+    play : bool
+        The audience of the server's played file.
 
     Raises
     ------
@@ -143,10 +152,12 @@ class AudienceStream:
         ``server_full`` or ``shutdown`` from opening a session (the ones opened are closed).
     """
 
-    def __init__(self, cast: Cast, start: Start, box: Outbox):
+    def __init__(self, cast: Cast, start: Start, box: Outbox | None, play: bool = False):
         self.cast = cast
         self.start = start
         self.box = box
+        self.play = play
+        self.closed = False
         self.parts: list[bytes] = []
         self.ended = False
         self.characters: list[tuple[LiveModel, LiveSession]] = []
@@ -168,6 +179,9 @@ class AudienceStream:
             key = (float(rt.fps), rt.prosody)
             self.groups.setdefault(key, {}).setdefault(id(rt), []).append(i)
         self._extractors: dict[tuple, Any] = {}
+        cast.streams.append(self)
+        for cb in list(cast.listeners):
+            cb()
 
     def headers(self) -> list[dict[str, Any]]:
         """One ``header`` event per character (its session, model, seed, skeleton...)."""
@@ -209,7 +223,8 @@ class AudienceStream:
                     total += ls.push_features(x, sh, t_recv)
         if self.parts:
             data, self.parts = b"".join(self.parts), []
-            self.box.put(data, t_recv)
+            if self.box is not None:
+                self.box.put(data, t_recv)
         return total
 
     def character(self, i: int | None) -> list[tuple[LiveModel, LiveSession]]:
@@ -263,7 +278,8 @@ class AudienceStream:
         """The sessions ended (server shutdown): end the client's stream once."""
         if not self.ended:
             self.ended = True
-            self.box.end(reason, code)
+            if self.box is not None:
+                self.box.end(reason, code)
 
     def close(self) -> None:
         """Close every character's session (idempotent)."""
@@ -271,3 +287,49 @@ class AudienceStream:
             with contextlib.suppress(ValueError):
                 ls.subscribers.clear()
             live.close_session(ls)
+        if not self.closed:
+            self.closed = True
+            with contextlib.suppress(ValueError):
+                self.cast.streams.remove(self)
+            for cb in list(self.cast.listeners):
+                cb()
+
+
+class VmcSeats:
+    """VMC output of an audience: sender ``k`` follows character ``k`` of the played file's
+    audience, else of the oldest audience connection (``--vmc`` repeated or a port range).
+
+    Parameters
+    ----------
+    cast : Cast
+    senders : list of VmcSender
+        One per target, each retargeting the skeleton of character ``k``'s model.
+    speed, delay_s : float
+        As for the one-session follower: the played file's speed; a client's jitter buffer.
+    """
+
+    def __init__(self, cast: Cast, senders: list, speed: float, delay_s: float):
+        self.cast, self.senders, self.speed, self.delay_s = cast, senders, speed, delay_s
+        self.current: AudienceStream | None = None
+        cast.listeners.append(self.pick)
+        self.pick()
+
+    def pick(self) -> None:
+        streams = [s for s in self.cast.streams if not s.closed]
+        best = next((s for s in streams if s.play), streams[0] if streams else None)
+        if best is self.current:
+            return
+        if self.current is not None:
+            for k, sender in enumerate(self.senders):
+                if k < len(self.current.characters):
+                    with contextlib.suppress(ValueError):
+                        self.current.characters[k][1].subscribers.remove(sender)
+        self.current = best
+        if best is None:
+            return
+        for k, sender in enumerate(self.senders[:len(best.characters)]):
+            sender.speed = self.speed if best.play else 1.0
+            sender.delay_s = 0.0 if best.play else self.delay_s
+            sender.queue.clear()
+            sender.end("switch")
+            best.characters[k][1].subscribers.append(sender)

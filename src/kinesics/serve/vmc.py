@@ -382,6 +382,29 @@ def parse_target(text: str) -> tuple[str, int]:
     return host, p
 
 
+def parse_targets(texts: list[str]) -> list[tuple[str, int]]:
+    """Every ``--vmc`` given -> targets, in order: ``HOST[:PORT]`` one each, ``HOST:P1-P2`` a
+    port range (one target per port, P1 to P2). An audience's character ``k`` goes to target
+    ``k``."""
+    out: list[tuple[str, int]] = []
+    for text in texts:
+        host, sep, ports = str(text).rpartition(":")
+        lo, dash, hi = ports.partition("-")
+        if sep and dash:
+            try:
+                a, b = int(lo), int(hi)
+            except ValueError:
+                raise KinesicsError(f"--vmc {text!r}: expected HOST:PORT or HOST:PORT-PORT, e.g. "
+                                    "127.0.0.1:39539-39544") from None
+            if not 0 < a <= b < 65536 or b - a >= 256:
+                raise KinesicsError(f"--vmc {text!r}: a port range must be increasing, within "
+                                    "1..65535 and at most 256 ports")
+            out += [parse_target(f"{host}:{p}") for p in range(a, b + 1)]
+        else:
+            out.append(parse_target(text))
+    return out
+
+
 class VmcSender:
     """Sends the frames of one session to a VMC receiver at the model's frame rate.
 
