@@ -24,7 +24,9 @@ clients (python-websockets) in this process, so client and server run on differe
 3. **Audience**: one client streams one voice in real time (100 ms blocks) to N characters
    (``mode: audience``): the server's per-block latency (block received -> the one message
    holding every character's frames handed to the socket), the client's, the server's CPU and
-   whether every character's every frame arrived (``--audience 1 30 100``).
+   whether every character's every frame arrived (``--audience 1 30 100``); before it, the
+   CPU time per block of an audience of N against N independent sessions, in process
+   (thread time: the figure a shared machine's scheduling does not distort).
 4. **Soak**: one session streams ``--soak-minutes`` of audio as fast as the server takes it;
    the server's resident memory from minute 2 to the end (bounded memory per session).
 """
@@ -324,6 +326,66 @@ def audience(server: Server, counts: list[int], seconds: float, audio: np.ndarra
               f"{'yes' if holds else 'NO':>9}")
 
 
+def compute(model: Path, counts: list[int], seconds: float, audio: np.ndarray) -> None:
+    """CPU time per 100 ms block, in this process's thread (``time.thread_time``: the
+    shared machine's scheduling does not enter it): an audience of N characters (features
+    once, shared inputs once per model, every character's frames encoded into one message)
+    against N independent sessions (each its own features), and one session alone."""
+    from kinesics.model import ListenerModel
+    from kinesics.serve.audience import AudienceStream, Cast
+    from kinesics.serve.live import LiveModel, Outbox
+    from kinesics.serve.protocol import Start
+
+    x = audio.astype(np.float64) / 32768.0
+    block = int(BLOCK_S * SR)
+    n_blocks = int(seconds / BLOCK_S)
+    live = LiveModel(ListenerModel.load(model), model_path=model, max_sessions=1000)
+    cast = Cast([live])
+
+    def run(push, n_blocks=n_blocks) -> np.ndarray:
+        out = []
+        for k in range(n_blocks):
+            a = (k * block) % (len(x) - block)
+            t = time.thread_time()
+            push(x[a:a + block])
+            out.append(time.thread_time() - t)
+        return np.asarray(out[int(2 / BLOCK_S):]) * 1000  # the first 2 s: warm-up
+
+    print(f"\n== CPU per 100 ms block (thread time), {seconds:g} s of audio per run")
+    print("characters | audience: p50   p99 (ms), per character | N sessions: p50 (ms) | "
+          "audience / N sessions")
+    for n in counts:
+        box = Outbox(0, lambda: None)
+        st = Start(mode="audience", sample_rate=SR, format="int16", raw_features=False,
+                   characters=n)
+        stream = AudienceStream(cast, st, box)
+        stream.attach()
+
+        def push_audience(xb, stream=stream, box=box):
+            stream.push(xb)
+            while not box.queue.empty():
+                box.queue.get_nowait()
+
+        aud = run(push_audience)
+        stream.close()
+        alone = []
+        for i in range(min(n, 10)):  # N sessions: timed on up to 10, scaled to N
+            ls = live.open_session(Start(sample_rate=SR, raw_features=False, seed=i),
+                                   local=True)
+            alone.append(ls)
+
+        def push_sessions(xb, alone=alone):
+            for ls in alone:
+                ls.session.push_audio_block(xb)
+
+        sep = run(push_sessions, min(n_blocks, int(6 / BLOCK_S))) * n / len(alone)
+        for ls in alone:
+            live.close_session(ls)
+        print(f"{n:10d} | {np.median(aud):13.2f} {np.percentile(aud, 99):6.2f}, "
+              f"{np.median(aud) / n:6.3f}       | {np.median(sep):18.2f} | "
+              f"{np.median(aud) / np.median(sep):8.2f}")
+
+
 async def _presses(server: Server, n_presses: int, background: int, audio: np.ndarray
                    ) -> dict:
     loop = asyncio.get_running_loop()
@@ -440,6 +502,8 @@ def main(argv=None) -> int:
     ap.add_argument("--presses", type=int, default=20)
     ap.add_argument("--audience", type=int, nargs="*", default=[1, 30, 100],
                     help="characters of one audience stream (each count is timed; none: skip)")
+    ap.add_argument("--model", default=None, metavar="MODEL",
+                    help="serve this model instead of training the paper-scale one")
     ap.add_argument("--only-audience", action="store_true",
                     help="time only the audience (no session, press or soak runs)")
     ap.add_argument("--background", type=int, default=50,
@@ -457,8 +521,9 @@ def main(argv=None) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="bench_serve."))
     audio = speech()
     print(f"machine: {os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f}")
-    model = paper_model(tmp)
+    model = Path(args.model) if args.model else paper_model(tmp)
     if args.audience:
+        compute(model, args.audience, args.seconds, audio)
         server = Server(model, tmp, args.refine[0], 0)
         try:
             audience(server, args.audience, args.seconds, audio)

@@ -28,7 +28,7 @@ import numpy as np
 from kinesics.errors import KinesicsError
 from kinesics.runtime import FrameBlock, shared_inputs
 from kinesics.serve.live import LiveModel, LiveSession, Outbox, Subscriber
-from kinesics.serve.protocol import ProtocolError, Start, encode_frames
+from kinesics.serve.protocol import ProtocolError, Start, encode_block
 
 __all__ = ["AudienceStream", "Cast", "VmcSeats"]
 
@@ -121,8 +121,8 @@ class _Seat(Subscriber):
         for ev in events:
             box.event({**ev, "character": self.character})
         if len(block):
-            self.stream.parts.extend(encode_frames(block, box.raw_features,
-                                                   box.joint_translations, self.character))
+            self.stream.parts.append(encode_block(block, box.raw_features,
+                                                  box.joint_translations, self.character))
 
     def event(self, event: dict) -> None:
         if self.stream.box is not None:

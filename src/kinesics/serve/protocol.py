@@ -13,6 +13,7 @@ JSON control messages (``press``, ``undo``, ``save``, ``stop``). Server to clien
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass
@@ -34,6 +35,7 @@ __all__ = [
     "Start",
     "decode_audio",
     "decode_frames",
+    "encode_block",
     "encode_frames",
     "frame_dtype",
     "parse_text",
@@ -301,6 +303,13 @@ FLAG_DECISION, FLAG_TRANSITION, FLAG_GESTURE, FLAG_TRANSLATIONS = 1, 2, 4, 8
 
 
 def frame_dtype(n_joints: int, n_features: int = 0, translations: bool = False) -> np.dtype:
+    """The numpy record of one binary frame message (the table of :func:`_frame_dtype`;
+    one dtype per layout, made once)."""
+    return _frame_dtype(int(n_joints), int(n_features), bool(translations))
+
+
+@functools.lru_cache(maxsize=64)
+def _frame_dtype(n_joints: int, n_features: int, translations: bool) -> np.dtype:
     """The numpy record of one binary frame message (little-endian, no padding).
 
     ===== ======== =============================================================
@@ -343,9 +352,21 @@ def encode_frames(block, raw_features: bool = True, translations: bool = False,
                   character: int = 0) -> list[bytes]:
     """One binary message per frame of a :class:`~kinesics.runtime.FrameBlock` (tagged with
     ``character``, the character's number in audience mode)."""
+    raw = encode_block(block, raw_features, translations, character)
     n = len(block)
     if n == 0:
         return []
+    size = len(raw) // n
+    return [raw[i * size:(i + 1) * size] for i in range(n)]
+
+
+def encode_block(block, raw_features: bool = True, translations: bool = False,
+                 character: int = 0) -> bytes:
+    """Every frame of a block as consecutive frame records (:func:`encode_frames` joined:
+    what an audience-mode message holds of one character)."""
+    n = len(block)
+    if n == 0:
+        return b""
     J = block.rotations.shape[1]
     feats = block.features if raw_features else None
     D = 0 if feats is None else feats.shape[1]
@@ -373,9 +394,7 @@ def encode_frames(block, raw_features: bool = True, translations: bool = False,
     rec["rotations"] = block.rotations
     if D:
         rec["features"] = feats
-    raw = rec.tobytes()
-    size = rec.dtype.itemsize
-    return [raw[i * size:(i + 1) * size] for i in range(n)]
+    return rec.tobytes()
 
 
 def decode_frames(messages: list[bytes] | bytes) -> np.ndarray:
