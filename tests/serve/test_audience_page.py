@@ -100,6 +100,16 @@ def test_every_character_is_in_view_and_has_a_face(audience_page):
     assert all(dz > 0 for dz, _ in d), d  # towards the speaker (+z)
 
 
+def test_numbers_are_formatted_for_people(audience_page):
+    page, _, _ = audience_page
+    got = page.evaluate("""async () => {
+      const v = await import('/static/viewer.js');
+      return [23.999808001535985, 30, 29.97002997, 59.94, 120.0004].map(v.formatFps);
+    }""")
+    assert got == ["24", "30", "29.97", "59.94", "120"]
+    assert "30 fps" in page.locator("#status").inner_text()
+
+
 def test_a_press_goes_to_the_selected_character_or_to_all(audience_page, builtin_server):
     page, url, _ = audience_page
     _, _, log = builtin_server

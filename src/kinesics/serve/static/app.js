@@ -1,7 +1,7 @@
 // The live page of `kinesics serve`: one WebSocket session (docs/protocol.md), audio from the
 // microphone or from a file, the character and the strip chart (viewer.js), feedback buttons.
 import * as THREE from './vendor/three/three.module.min.js';
-import {Figure, StripChart, decodeFrame, edgeKind} from './viewer.js';
+import {Figure, StripChart, decodeFrame, edgeKind, formatFps} from './viewer.js';
 
 const $ = (id) => document.getElementById(id);
 const config = JSON.parse($('config').textContent || '{}');
@@ -201,7 +201,7 @@ function onHeader(h) {
   chart = new StripChart($('chart'), h);
   state.renderer = figure.mode;
   state.figure = figure;
-  status(`${h.mode} session ${h.session} · ${h.fps} fps · policy ${h.policy}`);
+  status(`${h.mode} session ${h.session} · ${formatFps(h.fps)} fps · policy ${h.policy}`);
   setButtons(true);
 }
 
@@ -431,7 +431,7 @@ async function poll() {
   try {
     const r = await fetch('/healthz?window=5');
     const h = await r.json();
-    if (!state.health) $('model').textContent = `${(h.model || '').split('/').pop()} at ${h.fps} fps`;
+    if (!state.health) $('model').textContent = `${(h.model || '').split('/').pop()} at ${formatFps(h.fps)} fps`;
     state.health = h;
     const l = h.latency || {};
     $('server').textContent = l.p50_ms !== undefined
