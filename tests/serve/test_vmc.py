@@ -288,9 +288,14 @@ def test_a_played_audience_sends_each_character_to_its_own_receiver(interest_mod
     import subprocess
     import sys
 
+    import soundfile as sf
+
     from kinesics.audio import n_frames_for
     from tests.serve.osc import Receiver
 
+    x, sr = sf.read(speech_wav, dtype="int16")
+    speech_wav = tmp_path / "speech4.wav"  # 4 s: what the sender's queue holds
+    sf.write(speech_wav, x[:4 * sr], sr, subtype="PCM_16")
     rxs = [Receiver() for _ in range(3)]
     try:
         cmd = [sys.executable, "-m", "kinesics", "serve", str(interest_model[1]), "--play",
@@ -305,15 +310,12 @@ def test_a_played_audience_sends_each_character_to_its_own_receiver(interest_mod
         res = json.loads(out.stdout)
         info = sf_info(speech_wav)
         n = n_frames_for(info.frames, info.samplerate, 30.0)
-        # every frame, unless this shared machine stalls the sender for seconds (its queue
-        # then drops the oldest, as it should for a live receiver)
-        assert len(res["vmc_frames"]) == 3 and min(res["vmc_frames"]) >= 0.9 * n
-        assert max(res["vmc_frames"]) <= n
+        assert res["vmc_frames"] == [n, n, n]
         assert res["vmc"]["per_character"] is True
         poses = []
         for rx, sent in zip(rxs, res["vmc_frames"], strict=True):
             t = [a[0] for _, a in rx.of("/VMC/Ext/T")]
-            assert len(t) >= 0.9 * sent and t == sorted(t)
+            assert len(t) == sent and t == sorted(t)
             poses.append([a for a in rx.of("/VMC/Ext/Bone/Pos")][:200])
         assert poses[0] != poses[1] and poses[1] != poses[2]
     finally:

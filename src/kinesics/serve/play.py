@@ -108,7 +108,8 @@ async def _pace(path, sr: float, block: int, speed: float, loop_file: bool, push
                     delay = due - loop.time()
                     # always yield: a file played behind its schedule (a busy machine) must
                     # not starve the other tasks (the VMC senders, the connections)
-                    await asyncio.sleep(max(delay, 0.0))
+                    if delay > 0:
+                        await asyncio.sleep(delay)
                     if closed():
                         return fed, False
                     await push(x)
