@@ -129,3 +129,37 @@ def test_a_press_goes_to_the_selected_character_or_to_all(audience_page, builtin
     assert [p.name.split(".")[1] for p in logs] == ["0-interested", "1-bored", "2-irritable"]
     lines = [json.loads(x) for p in logs for x in p.read_text().splitlines()]
     assert sum(r["type"] == "press" for r in lines) == 1 + N
+
+
+def test_generate_html_exports_an_audience(browser, interest_model, builtin_cache,  # noqa: F811
+                                           speech_wav, tmp_path):
+    """``generate MODEL AUDIO --html --audience 4 --audience-model B``: one room of four,
+    character i playing model i mod 2 with seed i; each one's poses move."""
+    from kinesics.cli import main
+
+    _, model = interest_model
+    bored = next((builtin_cache / "kinesics").glob("listeners-*/bored.kin"))
+    page_path = tmp_path / "aud.html"
+    assert main(["generate", str(model), str(speech_wav), "--out", str(tmp_path / "o.bvh"),
+                 "--html", str(page_path), "--audience", "4", "--audience-model",
+                 str(bored)]) == 0
+    page = browser.new_page()
+    try:
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(page_path.as_uri())
+        page.wait_for_function("() => window.kinesics && kinesics.frame === 0", timeout=20000)
+        st = page.evaluate("({n: kinesics.characters, seats: kinesics.figure.seats.length,"
+                           " models: kinesics.header.audience.map((h) => h.model),"
+                           " seeds: kinesics.header.audience.map((h) => h.seed)})")
+        assert st["n"] == 4 and st["seats"] == 4
+        assert st["models"] == ["interest.kin", "bored.kin"] * 2 and st["seeds"] == [0, 1, 2, 3]
+        fig = page.locator("#figure")
+        a = _shot(fig, tmp_path / "aud-1.png")
+        page.click("#play")
+        page.wait_for_function("() => kinesics.frame >= 45", timeout=10000)
+        b = _shot(fig, tmp_path / "aud-2.png")
+        assert _changed(a, b) > 0.002, "the exported audience did not move"
+        assert not errors, errors
+    finally:
+        page.close()

@@ -62,6 +62,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--html", metavar="OUT.html", default=None,
                    help="also write the viewer as one self-contained HTML file that plays the "
                         "result with its audio (offline, no Python needed)")
+    add_number(p, "--audience", kind=int, lo=1, hi=64, default=1, metavar="N",
+               help="with --html: an audience of N characters hearing the audio, character i "
+                    "with seed SEED+i (the models in turn)")
+    p.add_argument("--audience-model", metavar="MODEL", action="append", default=[],
+                   help="with --html: another model for the audience's characters (repeatable; "
+                        "MODEL first, then these, in turn)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_generate)
 
@@ -189,6 +195,13 @@ def cmd_generate(args: argparse.Namespace) -> int:
     from kinesics.model import generate_file, load_runtime
 
     check_outputs(args.out, args.features_out, args.html)
+    if (args.audience > 1 or args.audience_model) and args.html is None:
+        raise KinesicsError("--audience and --audience-model shape the --html page; give "
+                            "--html OUT.html")
+    from kinesics.fileio import check_input_file
+
+    for m in args.audience_model:
+        check_input_file(m)
     open_audio_stream(args.audio, args.channel)  # a bad audio path is named before any work
     t0 = time.perf_counter()
     runtime = load_runtime(args.model)
@@ -199,9 +212,11 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
         from kinesics.serve.export import write_html
 
+        more = [(load_runtime(m), Path(m).name) for m in args.audience_model]
         result["html"] = write_html(runtime, args.audio, args.html, policy=args.policy,
                                     seed=args.seed, channel=args.channel,
-                                    model_name=Path(args.model).name)
+                                    model_name=Path(args.model).name,
+                                    audience=args.audience, more=more)
     result["seconds"] = round(time.perf_counter() - t0, 3)
     _print(result, args.json, lambda r: (
         f"wrote {args.out}: {r['frames']} frames at {r['fps']:g} fps ({r['audio_s']:.2f} s of "

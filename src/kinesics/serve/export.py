@@ -75,7 +75,8 @@ def export_header(runtime, features: list[str], policy: str, seed: int,
 
 
 def _frames(runtime, audio_path: str, policy: str, seed: int, channel: int | None,
-            block_s: float = 5.0) -> tuple[bytes, list[str], int, np.ndarray, float]:
+            block_s: float = 5.0, character: int = 0
+            ) -> tuple[bytes, list[str], int, np.ndarray, float]:
     """(frame messages, raw feature names kept, frame count, audio as heard, its rate)."""
     import soundfile as sf
 
@@ -98,7 +99,8 @@ def _frames(runtime, audio_path: str, policy: str, seed: int, channel: int | Non
             continue
         if frames.features is not None:
             frames = replace(frames, features=np.asarray(frames.features)[:, keep])
-        out.extend(encode_frames(frames, raw_features=frames.features is not None))
+        out.extend(encode_frames(frames, raw_features=frames.features is not None,
+                                 character=character))
         n += len(frames)
     audio = np.concatenate(heard) if heard else np.zeros(0)
     return b"".join(out), [names[i] for i in keep], n, audio, sr
@@ -156,16 +158,42 @@ def render_html(header: dict, frames: bytes, audio: bytes | None, *, title: str,
 
 def write_html(runtime, audio_path: str | os.PathLike, out_path: str | os.PathLike, *,
                policy: str = "value", seed: int = 0, channel: int | None = None,
-               model_name: str = "model", with_audio: bool = True) -> dict[str, Any]:
+               model_name: str = "model", with_audio: bool = True, audience: int = 1,
+               more: list[tuple[Any, str]] = ()) -> dict[str, Any]:
     """Generate the frames of ``audio_path`` (as ``generate`` does, same policy and seed) and
     write the self-contained viewer to ``out_path`` (atomically; inside the command's output
-    group it appears with the BVH). Returns ``{"html", "bytes", "frames", "audio_bytes"}``."""
+    group it appears with the BVH). Returns ``{"html", "bytes", "frames", "audio_bytes"}``.
+
+    An audience (``audience`` > 1 or ``more`` models, ``(runtime, name)`` each): character
+    ``i`` plays model ``i mod M`` (``runtime`` first) with seed ``seed + i``, as the server's
+    audience mode does; the page seats them in one room. The header then carries
+    ``audience``: one header per character, with its ``frames`` count; the frames are every
+    character's in turn."""
     from kinesics.fileio import atomic_write
 
     name = os.fspath(audio_path)
-    frames, features, n, audio, sr = _frames(runtime, name, policy, seed, channel)
+    models = [(runtime, model_name), *more]
+    n_chars = max(int(audience), len(models))
+    if n_chars > 1:
+        parts, heads = [], []
+        for i in range(n_chars):
+            rt, mname = models[i % len(models)]
+            fr, feats, k, audio, sr = _frames(rt, name, policy, seed + i, channel,
+                                              character=i)
+            parts.append(fr)
+            heads.append((rt, feats, k, mname))
+        frames, n = b"".join(parts), heads[0][2]
+        features = heads[0][1]
+    else:
+        frames, features, n, audio, sr = _frames(runtime, name, policy, seed, channel)
     flac, rate = _flac(audio, sr) if with_audio else (None, 0.0)
     header = export_header(runtime, features, policy, seed, rate or sr)
+    if n_chars > 1:
+        header["audience"] = [
+            {**export_header(rt, feats, policy, seed + i, rate or sr), "character": i,
+             "characters": n_chars, "model": mname, "frames": k}
+            for i, (rt, feats, k, mname) in enumerate(heads)]
+        model_name = ", ".join(m for _, m in models)
     page = render_html(header, frames, flac, title=f"{Path(name).name}: {model_name}",
                        model=model_name, audio_name=Path(name).name, policy=policy, seed=seed)
     data = page.encode("utf-8")

@@ -581,6 +581,10 @@ export class Room {
 
   /** Pose character i; its root is kept on its seat (the seat follows the root slowly). */
   render(i, frame) {
+    this.renderOne(i, frame);
+  }
+
+  renderOne(i, frame) {
     const seat = this.seats[i];
     if (!seat) return;
     seat.body.update(frame);
@@ -802,23 +806,49 @@ export function fromBase64(text) {
  * chart, the edge kind and the audio, with play / pause and a time slider. `data`: {header,
  * frames (ArrayBuffer of consecutive frame messages), audio (ArrayBuffer or null), title}.
  */
+/** Frame access of one character's recording: frames [offset, offset + n * size). */
+function recording(buffer, offset, count) {
+  let size = 0, n = 0;
+  if (buffer.byteLength >= offset + HEADER_BYTES && count !== 0) {  // the first frame's layout
+    const f0 = decodeFrame(buffer, offset);
+    size = frameBytes(f0.joints, f0.features.length, f0.translations !== null);
+    n = count === undefined ? Math.floor((buffer.byteLength - offset) / size) : count;
+  }
+  const cache = new Array(n);
+  return {n, bytes: n * size,
+          at: (i) => cache[i] || (cache[i] = decodeFrame(buffer, offset + i * size))};
+}
+
 export function playRecording(THREE, root, data) {
   const header = data.header;
-  let size = frameBytes(header.skeleton.names.length, header.features.raw.length, false);
-  if (data.frames.byteLength >= HEADER_BYTES) {  // the layout of the first frame, as sent
-    const f0 = decodeFrame(data.frames, 0);
-    size = frameBytes(f0.joints, f0.features.length, f0.translations !== null);
-  }
-  const n = Math.floor(data.frames.byteLength / size);
-  const frames = new Array(n);
-  const frameAt = (i) => frames[i] || (frames[i] = decodeFrame(data.frames, i * size));
   const $ = (sel) => root.querySelector(sel);
-  const figure = new Figure(THREE, $('#figure'), header);
+  // an audience (generate --html --audience N): every character's frames in turn, one room
+  const cast = header.audience || null;
+  const recs = [];
+  if (cast) {
+    let o = 0;
+    for (const h of cast) { const r = recording(data.frames, o, h.frames); recs.push(r); o += r.bytes; }
+  } else {
+    recs.push(recording(data.frames, 0));
+  }
+  const n = recs[0].n;
+  const frameAt = recs[0].at;
+  let figure;
+  if (cast) {
+    figure = new Room(THREE, $('#figure'), cast.length);
+    cast.forEach((h, i) => figure.add(h, i));
+    figure.render = (f, i) => {
+      recs.forEach((r, c) => { if (i < r.n) figure.renderOne(c, r.at(i)); });
+      figure.draw();
+    };
+  } else {
+    figure = new Figure(THREE, $('#figure'), header);
+  }
   const chart = new StripChart($('#chart'), header);
   const duration = n / header.fps;
   const state = window.kinesics = {
     header, frames: n, duration, frame: -1, playing: false, rendered: 0, audio: null,
-    renderer: figure.mode, figure,
+    renderer: figure.mode, figure, characters: cast ? cast.length : 1,
   };
   const btn = $('#play'), slider = $('#seek'), clock = $('#clock');
   slider.max = String(Math.max(n - 1, 0));
@@ -879,7 +909,7 @@ export function playRecording(THREE, root, data) {
       const from = shown < 0 || i < shown ? Math.max(0, i - chart.cap) : shown + 1;
       for (let k = from; k <= i; k++) chart.push(frameAt(k));
       const f = frameAt(i);
-      figure.render(f);
+      figure.render(f, i);
       chart.draw();
       shown = i;
       state.frame = i; state.rendered++;
