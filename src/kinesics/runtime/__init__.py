@@ -26,6 +26,8 @@ _EXPORTS = {
     "FrameBlock": "kinesics.runtime.session",
     "ListenerSession": "kinesics.runtime.session",
     "SessionState": "kinesics.runtime.session",
+    "SharedInputs": "kinesics.runtime.session",
+    "shared_inputs": "kinesics.runtime.session",
 }
 
 __all__ = [
@@ -42,7 +44,9 @@ __all__ = [
     "RatioRule",
     "RuntimeModel",
     "SessionState",
+    "SharedInputs",
     "rule_from_dict",
+    "shared_inputs",
 ]
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -9,6 +9,11 @@ Thin asyncio adapters around :class:`kinesics.runtime.ListenerSession`:
 - :mod:`~kinesics.serve.live`: the server's model and sessions, refinement in the background.
 - :mod:`~kinesics.serve.vmc`: VMC (OSC over UDP) output for Unity humanoid avatars.
 - :mod:`~kinesics.serve.play`: a file streamed as if live.
+- :mod:`~kinesics.serve.audience`: one voice, many listeners (the server's models as a
+  :class:`~kinesics.serve.audience.Cast`, an audience connection's characters, VMC per
+  character).
+- :mod:`~kinesics.serve.builtin`: the built-in listeners ``kinesics serve`` plays without a
+  model, trained on first use and cached.
 - :mod:`~kinesics.serve.app`: Starlette routes and the uvicorn run loop (``kinesics serve``).
 
 Only ``app`` needs the web packages (Starlette, uvicorn) and ``vmc`` python-osc; this package
