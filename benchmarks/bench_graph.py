@@ -102,9 +102,11 @@ def run_one(n_frames: int, walk_s: float, seed: int, person: str | None = None,
     return out
 
 
-def run_scale(n_frames: int, search: str, workers: int, seed: int) -> dict:
-    """Build an augmented corpus of ``n_frames`` frames (:mod:`benchmarks.augment`) with
-    ``search`` ("exact" / "candidates") in this process or on a LocalCluster of ``workers``."""
+def run_scale(n_frames: int, search: str, workers: int, seed: int,
+              clips_per_take: int = 4) -> dict:
+    """Build an augmented corpus of ``n_frames`` frames (:mod:`benchmarks.augment`, with
+    ``clips_per_take`` variants joined per take) with ``search`` ("exact" / "candidates") in
+    this process or on a LocalCluster of ``workers``."""
     import os
 
     import numpy as np
@@ -118,7 +120,8 @@ def run_scale(n_frames: int, search: str, workers: int, seed: int) -> dict:
     load0 = os.getloadavg()
     t0 = time.perf_counter()
     clips, persons = shared_clips()
-    takes, names = augmented_takes(clips, n_frames, seed, persons=persons)
+    takes, names = augmented_takes(clips, n_frames, seed, persons=persons,
+                                   clips_per_take=clips_per_take)
     augment_s = time.perf_counter() - t0
     frame_bytes = sum(m.rotations.nbytes + m.translations.nbytes for m in takes)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -135,7 +138,9 @@ def run_scale(n_frames: int, search: str, workers: int, seed: int) -> dict:
             "frame_data_bytes_per_frame": frame_bytes / s["frames"],
             "nodes": g.n_nodes, "transition_edges": s["transition_edges"],
             "share_kept": s["share_kept"], "frames_coverage": s["frames_coverage"],
-            "threshold": s["threshold"], "copy_pairs": s["copy_pairs"],
+            "threshold": s["threshold"], "threshold_floor": s["threshold_floor"],
+            "takes_below_half": sum(v < 0.5 for v in s["takes_coverage"].values()),
+            "copy_pairs": s["copy_pairs"],
             "stage_seconds": s["stage_seconds"], "load_before": load0,
             "load_after": os.getloadavg(),
             "graph_digest": _digest(g, np)}
@@ -159,7 +164,8 @@ def _in_child(*args: str) -> dict:
     return json.loads(out.strip().splitlines()[-1])
 
 
-def scale(sizes: list[int], searches: list[str], workers: int, seed: int) -> list[dict]:
+def scale(sizes: list[int], searches: list[str], workers: int, seed: int,
+          clips_per_take: int = 4) -> list[dict]:
     """``--scale``: every size with every search, each in a fresh subprocess; prints a row per
     build and the growth exponents (log time / log frames between consecutive sizes)."""
     import math
@@ -169,7 +175,7 @@ def scale(sizes: list[int], searches: list[str], workers: int, seed: int) -> lis
     for search in searches:
         for n in sizes:
             r = _in_child("--scale-one", str(n), "--search", search, "--workers", str(workers),
-                          "--seed", str(seed))
+                          "--seed", str(seed), "--clips-per-take", str(clips_per_take))
             rows.append(r)
             print(f"{r['frames']:>8} frames {search:>10} on {r['engine']}: build "
                   f"{r['build_s']:7.1f} s (augment {r['augment_s']:.0f} s), peak RSS "
@@ -177,7 +183,9 @@ def scale(sizes: list[int], searches: list[str], workers: int, seed: int) -> lis
                   f"data {r['frame_data_bytes_per_frame']:.0f} B/frame), {r['nodes']} nodes, "
                   f"{r['transition_edges']} transitions, {100 * r['share_kept']:.1f}% of the "
                   f"nodes kept, {100 * r['frames_coverage']:.1f}% of the frames playable, "
-                  f"threshold {r['threshold']:.4g}, {r['copy_pairs']} copy pairs; stages "
+                  f"threshold {r['threshold']:.4g} (floor {r['threshold_floor']:.4g}), "
+                  f"{r['takes_below_half']} of {r['takes']} takes below 50 % playable, "
+                  f"{r['copy_pairs']} copy pairs; stages "
                   f"{r['stage_seconds']}; load {r['load_before'][0]:.2f} -> "
                   f"{r['load_after'][0]:.2f}; graph {r['graph_digest']}", flush=True)
         done = [r for r in rows if r["search"] == search]
@@ -239,6 +247,8 @@ def main() -> int:
                     help="with --scale: exact and/or candidates")
     ap.add_argument("--workers", type=int, default=0,
                     help="with --scale: a LocalCluster of this many workers (0: in process)")
+    ap.add_argument("--clips-per-take", type=int, default=4,
+                    help="with --scale: variants joined per take (1: each its own take)")
     ap.add_argument("--scale-one", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--recall", action="store_true",
                     help="instead: candidate search vs exact build on all ReActIdle frames")
@@ -254,13 +264,15 @@ def main() -> int:
     ap.add_argument("--one-person", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.scale_one is not None:
-        print(json.dumps(run_scale(args.scale_one, args.search[0], args.workers, args.seed)))
+        print(json.dumps(run_scale(args.scale_one, args.search[0], args.workers, args.seed,
+                                   args.clips_per_take)))
         return 0
     if args.recall:
         print(json.dumps(recall(args.walk_s, args.seed)))
         return 0
     if args.scale is not None:
-        print(json.dumps(scale(args.scale, args.search, args.workers, args.seed)))
+        print(json.dumps(scale(args.scale, args.search, args.workers, args.seed,
+                               args.clips_per_take)))
         return 0
     if args.one is not None or args.one_person is not None:
         print(json.dumps(run_one(args.one or 0, args.walk_s, args.seed, args.one_person,

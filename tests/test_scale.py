@@ -187,3 +187,39 @@ def test_dask_local_cluster_builds_the_same_graph(real_takes):
             there = build_graph(motions, names=names, config=config, engine=engine)
             same_graph(here, there)
             assert there.stats["engine"] == "dask (2 workers)"
+
+
+def test_threshold_does_not_shrink_with_density():
+    """Near-copies (time-warped, noisy variants kept as separate takes) make every frame's
+    nearest neighbour its own copy: the unit-free quantile collapses, the perceptual floor
+    holds the threshold, and every take stays in the graph."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from augment import variant
+
+    from kinesics.graph.build import perceptual_floors
+    from kinesics.graph.features import joint_weights
+    from tests.graph.synthetic import idle_take
+
+    rng = np.random.default_rng(0)
+    base = [idle_take(40.0, seed=1), idle_take(40.0, seed=2, lean=0.1)]
+    dense = base + [variant(m, rng, mirrored=False) for m in base for _ in range(3)]
+    names = [f"t{i}" for i in range(len(dense))]
+    config = GraphConfig(blend_s=0.33)
+    floor = perceptual_floors(joint_weights(base[0].skeleton, config), config)[0]
+    assert floor == pytest.approx(np.sum(joint_weights(base[0].skeleton, config))
+                                  * np.radians(config.threshold_floor_deg) ** 2)
+    plain = dict(threshold_floor_deg=None, coverage_floor_deg=None)
+    sparse_q = build_graph(base, names=names[:2], config=GraphConfig(blend_s=0.33, **plain))
+    dense_q = build_graph(dense, names=names, config=GraphConfig(blend_s=0.33, **plain))
+    # the quantile rule shrinks with density ...
+    assert dense_q.stats["threshold"] < 0.5 * sparse_q.stats["threshold"]
+    assert dense_q.stats["threshold"] < floor
+    # ... the floor does not
+    g = build_graph(dense, names=names, config=config)
+    assert g.stats["threshold"] >= floor
+    assert g.stats["threshold_floor"] == pytest.approx(floor)
+    assert g.stats["coverage_bound"] >= g.stats["coverage_floor"] >= floor
+    assert len(set(g.node_take.tolist())) == len(dense)
+    assert g.stats["frames_coverage"] >= 0.9
+    with pytest.raises(GraphError, match="threshold_floor_deg"):
+        GraphConfig(threshold_floor_deg=-1.0)

@@ -54,6 +54,15 @@ def _prepare(motions: Sequence[Motion], names: Sequence[str] | None,
     return takes, names, sk, max_off
 
 
+def perceptual_floors(weights: np.ndarray, config: GraphConfig) -> tuple[float, float]:
+    """The floors of the threshold and of the coverage bound across takes, in distance units:
+    ``sum(weights) * radians(deg) ** 2``, the distance of a pose whose every joint is off by
+    ``threshold_floor_deg`` (``coverage_floor_deg``); 0 where the floor is off (``None``)."""
+    total = float(np.sum(weights))
+    return tuple(0.0 if deg is None else total * float(np.radians(deg)) ** 2
+                 for deg in (config.threshold_floor_deg, config.coverage_floor_deg))
+
+
 def check_buildable(takes: Sequence[Motion], names: Sequence[str], config: GraphConfig) -> None:
     """Refuse, before any work that grows with frames or joints, takes that cannot make a
     graph: a take without frames, a take shorter than a blend, a single take shorter than
@@ -135,7 +144,9 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
     1. Frame distance and its screen: :mod:`kinesics.graph.features`.
     2. Threshold: ``threshold_factor`` times the ``threshold_quantile`` of the nearest-neighbour
        distances of ``threshold_sample`` evenly spaced frames (unit-free); the coverage bound
-       is the same at ``coverage_quantile``.
+       is the same at ``coverage_quantile``. Across takes neither falls below its perceptual
+       floor (``threshold_floor_deg``, ``coverage_floor_deg``: :func:`perceptual_floors`), so
+       that they do not shrink as the corpus gets denser.
     3. Candidates: local minima of the screen below the threshold over the upper-triangle blocks
        (:func:`kinesics.graph.distance.minima_block`); their exact distance must also be below
        it. A minimum ``(a, b)`` gives the transitions ``a -> b`` and ``b -> a``; the blend
@@ -248,24 +259,26 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
             return float("nan"), nn
         return float(config.threshold_factor * np.quantile(nn, quantile)), nn
 
-    def limits(quantile: float) -> tuple[float, float, np.ndarray]:
+    def limits(quantile: float, floor: float) -> tuple[float, float, np.ndarray]:
         if not per_kind:
             across, nn = rule("any", quantile)
             return across, across, nn
         across, nn = rule("other", quantile)
+        across = max(across, floor) if np.isfinite(across) else across
         within, _ = rule("same", quantile)
         if not np.isfinite(within):  # takes shorter than the exclusion window
             within = 0.0
         return across, min(within, across), nn
 
-    threshold, threshold_same, nn = limits(config.threshold_quantile)
+    floors = perceptual_floors(feats.weights, config)
+    threshold, threshold_same, nn = limits(config.threshold_quantile, floors[0])
     if not np.isfinite(threshold):
         raise GraphError("no frame has a possible transition partner: the takes are shorter "
                          f"than the exclusion window ({config.exclude_s} s); lower exclude_s")
     coverage = config.coverage_quantile is not None
     bound, bound_same = threshold, threshold_same
     if coverage:
-        bound, bound_same, _ = limits(config.coverage_quantile)
+        bound, bound_same, _ = limits(config.coverage_quantile, floors[1])
         bound = max(bound, threshold)
         bound_same = min(max(bound_same, threshold_same), bound)
     say(f"thresholds {threshold:.4g} across takes, {threshold_same:.4g} within a take; "
@@ -383,7 +396,11 @@ def build_graph(motions: Sequence[Motion], names: Sequence[str] | None = None,
             f"{config.threshold_factor} x quantile {config.threshold_quantile} of the "
             f"nearest-neighbour distances of {sample.size} frames"
             + (" (in other takes for pairs across takes, in the own take for pairs within one)"
-               if per_kind else "")),
+               if per_kind else "")
+            + (f"; across takes at least {floors[0]:.4g} ({config.threshold_floor_deg} deg "
+               "per joint)" if per_kind and floors[0] > 0 else "")),
+        "threshold_floor": floors[0],
+        "coverage_floor": floors[1],
         "coverage_bound": float(bound) if coverage else float("nan"),
         "coverage_bound_within_take": float(bound_same) if coverage else float("nan"),
         "nearest_neighbour_median": float(np.median(nn)) if nn.size else float("nan"),
@@ -682,14 +699,15 @@ def _coverage_queries(offsets: np.ndarray, take: np.ndarray, node_frame: np.ndar
 
 
 def _nearest_fn(feats: FrameFeatures, screen: Screen, nbr: np.ndarray | None,
-                block_size: int, fallback: int = 4096) -> Callable:
+                block_size: int, fallback: int = 1024) -> Callable:
     """``nearest(query, kinds, among)``: each query frame's nearest admissible frame per kind
     and its exact distance (:func:`~kinesics.graph.distance.nearest_neighbours_by_kind`).
 
     With window neighbour lists ``nbr`` (the candidate search) a query is answered in its
     window's neighbour windows (:func:`~kinesics.graph.search.restricted_neighbours`); the
-    queries that find nothing there (at most ``fallback`` of them, the first ones) are
-    answered by a full scan, the others have no partner.
+    queries that find nothing there (at most ``fallback`` of them, evenly spread over them:
+    a full scan of 4,096 queries took 363 s of a 1M-frame build) are answered by a full
+    scan, the others have no partner.
     """
     if nbr is None:
         return lambda q, kinds, among: nearest_neighbours_by_kind(feats, q, block_size, kinds,
@@ -701,7 +719,9 @@ def _nearest_fn(feats: FrameFeatures, screen: Screen, nbr: np.ndarray | None,
         missing = np.zeros(q.shape[0], dtype=bool)
         for kd in kinds:
             missing |= res[kd][0] < 0
-        miss = np.flatnonzero(missing)[:fallback]
+        miss = np.flatnonzero(missing)
+        if miss.shape[0] > fallback:
+            miss = miss[np.linspace(0, miss.shape[0] - 1, fallback).round().astype(np.int64)]
         full = (nearest_neighbours_by_kind(feats, q[miss], block_size, kinds, among)
                 if miss.shape[0] else None)
         for kd in kinds:

@@ -32,6 +32,21 @@ class GraphConfig:
         outside its own exclusion window). Unit-free: it follows the data's own distances.
     threshold_factor : float
         Multiplier on that quantile.
+    threshold_floor_deg : float or None
+        The threshold across takes never falls below the distance of a pose whose every joint
+        is off by this many degrees (``sum(joint weights) * radians(deg)^2``; velocity
+        mismatch counts as the pose drift it causes over ``tau``, translations relative to
+        the skeleton's size), a mismatch a blend of ``blend_s`` hides. The quantile alone is
+        unit-free and shrinks as the corpus gets denser: with near-copies of the same motion
+        (augmented variants, repeated performances) every frame's nearest neighbour is its
+        own copy, and the threshold fell from 0.128 on the 60k real ReActIdle frames to 0.004
+        on 243k frames of time-warped, noisy variants of them, which then split into one
+        component per person (11 % of the frames kept). With the floor the threshold does not
+        shrink with density. 5 degrees is below the quantile rule on the real corpus (its
+        threshold 0.128 is 7.9 degrees), so that graph is unchanged. ``None``: no floor.
+    coverage_floor_deg : float or None
+        The same floor for the coverage bound across takes (its 0.281 on the real corpus is
+        11.7 degrees).
     threshold_neighbours : str
         ``"per_kind"`` (default): with several takes there are two thresholds, one for pairs
         across takes (from each sampled frame's nearest neighbour in the other takes) and one
@@ -130,6 +145,8 @@ class GraphConfig:
     candidate_windows: int = 512
     index_dims: int = 32
     copy_quantile: float | None = 0.5
+    threshold_floor_deg: float | None = 5.0
+    coverage_floor_deg: float | None = 8.0
 
     def __post_init__(self) -> None:
         def positive(name: str, allow_zero: bool = False) -> None:
@@ -172,6 +189,11 @@ class GraphConfig:
         if self.search not in ("auto", "exact", "candidates"):
             raise GraphError("GraphConfig.search must be 'auto', 'exact' or 'candidates', got "
                              f"{self.search!r}")
+        for name in ("threshold_floor_deg", "coverage_floor_deg"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, int | float) and 0.0 <= v <= 90.0):
+                raise GraphError(f"GraphConfig.{name} must be an angle in [0, 90] degrees or "
+                                 f"None, got {v!r}")
         if self.copy_quantile is not None and not 0.0 < float(self.copy_quantile) <= 1.0:
             raise GraphError(f"GraphConfig.copy_quantile must be in (0, 1] or None, got "
                              f"{self.copy_quantile!r}")

@@ -37,7 +37,7 @@ def distance_block(features: FrameFeatures, rows: slice, cols: slice, *,
     rows, cols : slice
         Contiguous frame ranges.
     exact : bool
-        ``False`` (default): the screen ``S`` by one matrix product, in ``features.left.dtype``.
+        ``False`` (default): the screen ``S`` by one matrix product, in ``features.right.dtype``.
         ``True``: the exact geodesic distance ``D`` in float64 (slow; for checks and small sets).
 
     Returns
@@ -50,7 +50,7 @@ def distance_block(features: FrameFeatures, rows: slice, cols: slice, *,
     if exact:
         a, b = np.meshgrid(np.arange(r0, r1), np.arange(c0, c1), indexing="ij")
         return exact_distance(features, a, b).reshape(r1 - r0, c1 - c0)
-    return features.left[r0:r1] @ np.ascontiguousarray(features.right[c0:c1].T)
+    return features.left_rows(slice(r0, r1)) @ np.ascontiguousarray(features.right[c0:c1].T)
 
 
 @dataclass(frozen=True)
@@ -275,7 +275,7 @@ def nearest_neighbours_by_kind(features: FrameFeatures, frames: np.ndarray, bloc
     offs = features.take_offsets
     excl = features.exclude_frames
     row_chunk = max(1, block_size // 4)
-    chunks = [(slice(r0, min(r0 + row_chunk, n)), features.left[frames[r0:r0 + row_chunk]])
+    chunks = [(slice(r0, min(r0 + row_chunk, n)), features.left_rows(frames[r0:r0 + row_chunk]))
               for r0 in range(0, n, row_chunk)]
     qtake = features.take[frames]
     copies = getattr(features, "copies", None)

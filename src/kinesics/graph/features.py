@@ -118,8 +118,9 @@ class FrameFeatures:
         Joint weights of the rotation terms.
     vectors : ndarray, shape (F, M)
         Velocity and translation terms, already weighted (float64).
-    left, right : ndarray, shape (F, K)
-        GEMM factors of the screen: ``S[a, b] = left[a] @ right[b]`` (``config.dtype``).
+    right : ndarray, shape (F, K)
+        GEMM factor of the screen: ``S[a, b] = left[a] @ right[b]`` (``config.dtype``), with
+        ``left`` made from it row by row (:meth:`left_rows`), so it is never held whole.
     take : ndarray of int, shape (F,)
         Take index of each frame.
     take_offsets : ndarray of int, shape (T + 1,)
@@ -137,7 +138,6 @@ class FrameFeatures:
     rotations: np.ndarray
     weights: np.ndarray
     vectors: np.ndarray
-    left: np.ndarray
     right: np.ndarray
     take: np.ndarray
     take_offsets: np.ndarray
@@ -149,6 +149,10 @@ class FrameFeatures:
     def n_frames(self) -> int:
         """Number of frames ``F``."""
         return int(self.rotations.shape[0])
+
+    def left_rows(self, rows: np.ndarray | slice) -> np.ndarray:
+        """Rows of the screen's other GEMM factor (:func:`left_of`)."""
+        return left_of(self.right[rows])
 
     def excluded(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Bool mask: pairs that may not be transitions (same take, closer than the window, or
@@ -170,6 +174,17 @@ def excluded_pairs(take: np.ndarray, exclude_frames: int, window: int,
         pos = np.minimum(np.searchsorted(copies, key), copies.shape[0] - 1)
         out |= copies[pos] == key
     return out
+
+
+def left_of(right: np.ndarray) -> np.ndarray:
+    """The screen's factor ``left = [-2 Z, |Z|^2, 1]`` of rows ``right = [Z, 1, |Z|^2]``
+    (``(n, r + 2)``, same dtype): bit-identical to computing it from ``Z`` (a power-of-two
+    scaling and a copy), so only ``right`` is stored (it halves the screen's memory)."""
+    left = np.empty_like(right)
+    np.multiply(right[:, :-2], -2.0, out=left[:, :-2])
+    left[:, -2] = right[:, -1]
+    left[:, -1] = 1.0
+    return left
 
 
 def quat_outer(q: np.ndarray) -> np.ndarray:
@@ -247,7 +262,7 @@ def compute_features(takes: Sequence[Motion], config: GraphConfig | None = None)
         emb -= emb.mean(axis=0)
         Z = _principal_coordinates(emb, config.screen_rank_tol)
         del emb
-        left, right = _factors(Z, dtype)
+        right = _factors(Z, dtype)
     else:
         # in chunks: the embedding (about 3 KB per frame for 19 joints) is never held whole;
         # its scatter matrix is summed chunk by chunk and each chunk projected on its axes
@@ -261,14 +276,13 @@ def compute_features(takes: Sequence[Motion], config: GraphConfig | None = None)
             e = _embedding(rot, vec, w, jw, a, min(a + _CHUNK, F)) - mean
             scatter += e.T @ e
         P = _axes(scatter, config.screen_rank_tol)
-        left = np.empty((F, P.shape[1] + 2), dtype=dtype)
-        right = np.empty_like(left)
+        right = np.empty((F, P.shape[1] + 2), dtype=dtype)
         for a in range(0, F, _CHUNK):
             b = min(a + _CHUNK, F)
-            left[a:b], right[a:b] = _factors(
+            right[a:b] = _factors(
                 (_embedding(rot, vec, w, jw, a, b) - mean) @ P, dtype)
     excl = int(np.ceil(config.exclude_s * fps - 1e-9))
-    return FrameFeatures(rotations=rot, weights=w, vectors=vec, left=left, right=right,
+    return FrameFeatures(rotations=rot, weights=w, vectors=vec, right=right,
                          take=take, take_offsets=offsets, exclude_frames=excl)
 
 
@@ -291,18 +305,13 @@ def _embedding(rot: np.ndarray, vec: np.ndarray, w: np.ndarray, jw: np.ndarray, 
     return emb
 
 
-def _factors(Z: np.ndarray, dtype: np.dtype) -> tuple[np.ndarray, np.ndarray]:
-    """The GEMM factors ``left = [-2 Z, |Z|^2, 1]`` and ``right = [Z, 1, |Z|^2]``."""
-    norm = np.einsum("ij,ij->i", Z, Z)
-    left = np.empty((Z.shape[0], Z.shape[1] + 2), dtype=dtype)
-    left[:, :-2] = -2.0 * Z
-    left[:, -2] = norm
-    left[:, -1] = 1.0
-    right = np.empty_like(left)
+def _factors(Z: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """The GEMM factor ``right = [Z, 1, |Z|^2]`` (``left`` follows from it, :func:`left_of`)."""
+    right = np.empty((Z.shape[0], Z.shape[1] + 2), dtype=dtype)
     right[:, :-2] = Z
     right[:, -2] = 1.0
-    right[:, -1] = norm
-    return left, right
+    right[:, -1] = np.einsum("ij,ij->i", Z, Z)
+    return right
 
 
 def _axes(scatter: np.ndarray, rank_tol: float) -> np.ndarray:

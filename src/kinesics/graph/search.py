@@ -40,12 +40,12 @@ steps in other processes or on a Dask cluster with identical results.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from kinesics.graph.distance import _AFTER, _NEIGHBOURS, Minima
-from kinesics.graph.features import excluded_pairs
+from kinesics.graph.features import excluded_pairs, left_of
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,7 +57,7 @@ class Screen:
     right : ndarray, shape (F, r + 2)
         ``FrameFeatures.right``: ``[Z, 1, |Z|^2]`` with ``Z`` the principal coordinates
         (columns by increasing variance). ``left = [-2 Z, |Z|^2, 1]`` is derived from it
-        exactly (a power-of-two scaling), so it need not be shipped.
+        exactly, row by row where needed (:meth:`left_rows`).
     take : ndarray of int, shape (F,)
     take_offsets : ndarray of int, shape (T + 1,)
     exclude_frames : int
@@ -73,45 +73,24 @@ class Screen:
     exclude_frames: int
     window: int = 0
     copies: np.ndarray | None = None
-    _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def of(cls, features) -> Screen:
-        """The screen of :class:`~kinesics.graph.features.FrameFeatures` (sharing its arrays,
-        its ``left`` too while in this process)."""
-        out = cls(right=features.right, take=features.take,
-                  take_offsets=features.take_offsets,
-                  exclude_frames=int(features.exclude_frames),
-                  window=int(getattr(features, "window", 0)),
-                  copies=getattr(features, "copies", None))
-        out._cache["left"] = features.left
-        return out
-
-    def __getstate__(self) -> dict:
-        # shipped to a worker without the cache: ``left`` is made there from ``right``
-        return {f: getattr(self, f) for f in ("right", "take", "take_offsets",
-                                              "exclude_frames", "window", "copies")}
-
-    def __setstate__(self, state: dict) -> None:
-        for k, v in state.items():
-            object.__setattr__(self, k, v)
-        object.__setattr__(self, "_cache", {})
+        """The screen of :class:`~kinesics.graph.features.FrameFeatures` (sharing its
+        arrays)."""
+        return cls(right=features.right, take=features.take,
+                   take_offsets=features.take_offsets,
+                   exclude_frames=int(features.exclude_frames),
+                   window=int(getattr(features, "window", 0)),
+                   copies=getattr(features, "copies", None))
 
     @property
     def n_frames(self) -> int:
         return int(self.right.shape[0])
 
-    @property
-    def left(self) -> np.ndarray:
-        """``[-2 Z, |Z|^2, 1]`` (made once per process, bit-identical to the features')."""
-        if "left" not in self._cache:
-            r = self.right
-            left = np.empty_like(r)
-            np.multiply(r[:, :-2], -2.0, out=left[:, :-2])
-            left[:, -2] = r[:, -1]
-            left[:, -1] = 1.0
-            self._cache["left"] = left
-        return self._cache["left"]
+    def left_rows(self, rows: np.ndarray | slice) -> np.ndarray:
+        """Rows of ``[-2 Z, |Z|^2, 1]`` (:func:`~kinesics.graph.features.left_of`)."""
+        return left_of(self.right[rows])
 
     def excluded(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Pairs that may not be transitions: one take closer than the exclusion window, or a
@@ -136,9 +115,10 @@ def pair_screen(screen: Screen, a: np.ndarray, b: np.ndarray, chunk: int = 65536
     a = np.asarray(a, dtype=np.int64)
     b = np.asarray(b, dtype=np.int64)
     out = np.empty(a.shape[0], dtype=screen.right.dtype)
-    L, R = screen.left, screen.right
+    R = screen.right
     for s in range(0, a.shape[0], chunk):
-        out[s:s + chunk] = np.einsum("ij,ij->i", L[a[s:s + chunk]], R[b[s:s + chunk]])
+        out[s:s + chunk] = np.einsum("ij,ij->i", screen.left_rows(a[s:s + chunk]),
+                                     R[b[s:s + chunk]])
     return out
 
 
@@ -176,7 +156,7 @@ def coarse_task(shared: tuple[Screen, CoarseIndex | None],
     take = screen.take
     excl = screen.exclude_frames
     if index is None:
-        S = screen.left[c[q]] @ np.ascontiguousarray(screen.right[c].T)
+        S = screen.left_rows(c[q]) @ np.ascontiguousarray(screen.right[c].T)
         cand = np.broadcast_to(np.arange(n), S.shape)
     else:
         r = screen.right.shape[1] - 2
@@ -196,7 +176,9 @@ def coarse_task(shared: tuple[Screen, CoarseIndex | None],
     val = np.take_along_axis(val, order, axis=1)
     idx = np.take_along_axis(idx, order, axis=1)
     idx = np.where(np.isfinite(val), idx, -1)
-    return idx.astype(np.int64), val.astype(np.float64)
+    # int32 and the screen's own float32: half the memory of the lists (about 4 KB per
+    # window at M = 512), the same values
+    return idx.astype(np.int32), val.astype(screen.right.dtype)
 
 
 def coarse_neighbours(screen: Screen, M: int, method: str, dims: int, engine,
@@ -217,10 +199,10 @@ def coarse_neighbours(screen: Screen, M: int, method: str, dims: int, engine,
 
     Returns
     -------
-    neighbours : ndarray of int64, shape (n_windows, M')
+    neighbours : ndarray of int32, shape (n_windows, M')
         Nearest windows first; -1 where a window has fewer admissible ones (``M' <= M``).
     values : ndarray, shape (n_windows, M')
-        Their screen values (inf for -1).
+        Their screen values (inf for -1), in the screen's dtype.
     """
     n = n_windows(screen.n_frames, screen.window)
     index = build_index(screen, dims) if method == "index" else None
@@ -292,11 +274,18 @@ def copy_pairs(screen: Screen, neighbours: np.ndarray, values: np.ndarray,
     wt = screen.take[c]
     close = (neighbours >= 0) & (values < tau)
     ii = np.repeat(np.arange(n), M)[close.ravel()]
-    jj = neighbours.ravel()[close.ravel()]
+    jj = neighbours.ravel()[close.ravel()].astype(np.int64)
     keys = np.sort(ii * n + jj)
     if keys.shape[0] == 0:
         return keys
     cand = close.any(axis=1)
+    # a copy must be specific: the motion it tracks moves further than the pair is apart, or
+    # any two still stretches (a listener standing in two takes) would "track" each other.
+    # Tested first (the tracking test then looks up only the moving pairs: on idle motion
+    # most are still), with the same result.
+    moving = window_motion(screen, E) > motion * tau
+    spec = moving[ii] & moving[jj]
+    ii, jj = ii[spec], jj[spec]
     tested = np.zeros(ii.shape[0], dtype=np.int64)
     failed = np.zeros(ii.shape[0], dtype=bool)
     for d in [s * k for k in range(1, E + 1) for s in (-1, 1)]:
@@ -318,10 +307,6 @@ def copy_pairs(screen: Screen, neighbours: np.ndarray, values: np.ndarray,
         tested += testable
         failed |= testable & ~hit
     copy = (tested >= E) & ~failed
-    # a copy must be specific: the motion it tracks moves further than the pair is apart, or
-    # any two still stretches (a listener standing in two takes) would "track" each other
-    moving = window_motion(screen, E) > motion * tau
-    copy &= moving[ii] & moving[jj]
     k = np.concatenate((ii[copy] * n + jj[copy], jj[copy] * n + ii[copy]))
     return np.unique(k)
 
@@ -341,7 +326,7 @@ def block_pairs(screen: Screen, neighbours: np.ndarray) -> np.ndarray:
     n, M = neighbours.shape
     ok = neighbours >= 0
     ii = np.repeat(np.arange(n), M)[ok.ravel()]
-    jj = neighbours.ravel()[ok.ravel()]
+    jj = neighbours.ravel()[ok.ravel()].astype(np.int64)
     lo, hi = np.minimum(ii, jj), np.maximum(ii, jj)
     key = np.unique(lo * n + hi)
     # a window with itself holds the pairs closer than one window (excluded unless the
@@ -366,7 +351,7 @@ def block_task(screen: Screen, item: tuple[np.ndarray, float, float]) -> Minima:
     w = screen.window
     F = screen.n_frames
     take = screen.take
-    L, R = screen.left, screen.right
+    R = screen.right
     off = np.arange(-1, w + 1)
     empty = Minima(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
     if pairs.shape[0] == 0:
@@ -376,7 +361,7 @@ def block_task(screen: Screen, item: tuple[np.ndarray, float, float]) -> Minima:
     ra_ok = (ra >= 0) & (ra < F)
     cb_ok = (cb >= 0) & (cb < F)
     rac, cbc = np.clip(ra, 0, F - 1), np.clip(cb, 0, F - 1)
-    S = np.matmul(L[rac], R[cbc].transpose(0, 2, 1))  # (B, w + 2, w + 2)
+    S = _pair_blocks(screen, R, pairs[:, 0], rac, cbc)  # (B, w + 2, w + 2)
     inner = S[:, 1:-1, 1:-1]
     a = ra[:, 1:-1, None]
     b = cb[:, None, 1:-1]
@@ -401,6 +386,21 @@ def block_task(screen: Screen, item: tuple[np.ndarray, float, float]) -> Minima:
         keep = ~screen.excluded(aa, bb)
         aa, bb, v = aa[keep], bb[keep], v[keep]
     return Minima(aa, bb, v)
+
+
+def _pair_blocks(screen: Screen, R: np.ndarray, rows: np.ndarray, rac: np.ndarray,
+                 cbc: np.ndarray) -> np.ndarray:
+    """The screen blocks ``L[rac[p]] @ R[cbc[p]].T`` of a batch of window pairs ``p``, shape
+    ``(B, w + 2, w + 2)``: one matrix product per source window (``rows``, sorted) against all
+    its partner windows' frames at once, which BLAS runs several times faster than a stack of
+    small products (the batch's pairs are sorted by source window)."""
+    B, h = rac.shape
+    S = np.empty((B, h, h), dtype=R.dtype)
+    cut = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1], True])
+    for s, e in zip(cut[:-1].tolist(), cut[1:].tolist(), strict=True):
+        cols = R[cbc[s:e].ravel()]  # ((e - s) (w + 2), K)
+        S[s:e] = (screen.left_rows(rac[s]) @ cols.T).reshape(h, e - s, h).transpose(1, 0, 2)
+    return S
 
 
 def candidate_minima(screen: Screen, neighbours: np.ndarray, threshold: float,
@@ -443,7 +443,7 @@ def restricted_neighbours(screen: Screen, neighbours: np.ndarray, frames: np.nda
         valid = (nb[:, :, None] >= 0) & (cols < F)
         cols = np.where(valid, cols, 0).reshape(len(q), M * w)
         valid = valid.reshape(len(q), M * w)
-        Sv = np.einsum("ik,ijk->ij", screen.left[q], screen.right[cols])
+        Sv = np.einsum("ik,ijk->ij", screen.left_rows(q), screen.right[cols])
         if among is not None:
             valid &= among[cols]
         valid &= ~screen.excluded(np.repeat(q, M * w).reshape(len(q), -1), cols)
