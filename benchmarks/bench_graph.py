@@ -127,7 +127,8 @@ def run_scale(n_frames: int, search: str, workers: int, seed: int,
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     t0 = time.perf_counter()
     with open_engine(workers=workers or None) as engine:
-        g = build_graph(takes, names=names, config=GraphConfig(search=search), engine=engine)
+        g = build_graph(takes, names=names, config=GraphConfig(search=search), engine=engine,
+                        progress=_stage_printer(t0))
     build_s = time.perf_counter() - t0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     s = g.stats
@@ -146,6 +147,15 @@ def run_scale(n_frames: int, search: str, workers: int, seed: int,
             "graph_digest": _digest(g, np)}
 
 
+def _stage_printer(t0: float):
+    """Progress of a long build on stderr, with the time since ``t0`` (the stages only, not
+    every task)."""
+    def say(msg: str) -> None:
+        if "/" not in msg.split(":")[-1]:
+            print(f"  [{time.perf_counter() - t0:7.1f} s] {msg}", file=sys.stderr, flush=True)
+    return say
+
+
 def _digest(g, np) -> str:
     """A hash of the graph's nodes and edges (identical graphs, identical digests)."""
     import hashlib
@@ -159,8 +169,8 @@ def _digest(g, np) -> str:
 def _in_child(*args: str) -> dict:
     """Run this script with ``args`` in a fresh process (its own peak RSS); its last line of
     output, parsed as JSON."""
-    out = subprocess.run([sys.executable, __file__, *args], check=True, capture_output=True,
-                         text=True).stdout
+    out = subprocess.run([sys.executable, __file__, *args], check=True, stdout=subprocess.PIPE,
+                         text=True).stdout  # its stderr (progress) passes through
     return json.loads(out.strip().splitlines()[-1])
 
 

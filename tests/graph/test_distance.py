@@ -145,3 +145,44 @@ def test_nearest_neighbours_equal_brute_force(feats, block):
                     continue
                 assert ok[a] and row[a] == pytest.approx(row.min())
                 assert d >= row[a] - 1e-9  # the exact distance is never below the screen
+
+
+def test_left_factor_from_right_is_the_screen():
+    """Only ``right`` is stored; ``left`` made from its rows gives the screen by definition."""
+    from kinesics.graph.features import left_of
+
+    f = compute_features([sine_take(8.0, seed=0), sine_take(8.0, seed=1)], GraphConfig())
+    rows = np.arange(0, f.n_frames, 7)
+    L = left_of(f.right[rows])
+    Z = f.right[rows, :-2].astype(np.float64)
+    np.testing.assert_array_equal(L[:, :-2], (-2.0 * f.right[rows, :-2]))
+    np.testing.assert_array_equal(L[:, -2], f.right[rows, -1])
+    np.testing.assert_array_equal(L[:, -1], np.ones(rows.shape[0], dtype=L.dtype))
+    np.testing.assert_array_equal(f.left_rows(rows), L)
+    S = L.astype(np.float64) @ f.right[rows].astype(np.float64).T
+    ref = np.sum((Z[:, None, :] - Z[None, :, :]) ** 2, axis=-1)
+    np.testing.assert_allclose(S, ref, atol=1e-4 * ref.max())
+    a, b = np.meshgrid(rows, rows, indexing="ij")
+    exact = screen_distance_pairs(f, a.ravel(), b.ravel()).reshape(S.shape)
+    np.testing.assert_allclose(S, exact, atol=1e-4 * exact.max())
+
+
+def test_pair_blocks_equal_a_stack_of_products():
+    """The candidate blocks made by one product per source window equal the stacked small
+    products they replace (to float32 rounding)."""
+    from kinesics.graph.search import Screen, _pair_blocks
+
+    f = compute_features([sine_take(8.0, seed=0), sine_take(8.0, seed=1)], GraphConfig())
+    screen = Screen.of(f)
+    rng = np.random.default_rng(0)
+    w, F = 12, f.n_frames
+    pairs = np.sort(rng.integers(0, F // w, size=(60, 2)), axis=1)
+    pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    off = np.arange(-1, w + 1)
+    rac = np.clip(pairs[:, 0, None] * w + off, 0, F - 1)
+    cbc = np.clip(pairs[:, 1, None] * w + off, 0, F - 1)
+    S = _pair_blocks(screen, f.right, pairs[:, 0], rac, cbc)
+    ref = np.matmul(f.left_rows(rac.ravel()).reshape(rac.shape + (-1,)),
+                    f.right[cbc].transpose(0, 2, 1))
+    assert S.shape == (60, w + 2, w + 2)
+    np.testing.assert_allclose(S, ref, rtol=1e-5, atol=1e-5 * np.abs(ref).max())

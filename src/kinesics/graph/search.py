@@ -272,7 +272,7 @@ def copy_pairs(screen: Screen, neighbours: np.ndarray, values: np.ndarray,
     E = 2 * -(-e // w)
     c = centres(screen.n_frames, w)
     wt = screen.take[c]
-    close = (neighbours >= 0) & (values < tau)
+    close = (neighbours >= 0) & (values < np.float64(tau))  # in float64, as measured
     ii = np.repeat(np.arange(n), M)[close.ravel()]
     jj = neighbours.ravel()[close.ravel()].astype(np.int64)
     keys = np.sort(ii * n + jj)
