@@ -43,7 +43,9 @@ class GraphConfig:
         on 243k frames of time-warped, noisy variants of them, which then split into one
         component per person (11 % of the frames kept). With the floor the threshold does not
         shrink with density. 5 degrees is below the quantile rule on the real corpus (its
-        threshold 0.128 is 7.9 degrees), so that graph is unchanged. ``None``: no floor.
+        threshold 0.128 is 7.9 degrees), so that graph is unchanged. It applies across takes
+        (near-copies kept as separate takes); the threshold within a take and the single
+        threshold of a one-take graph keep the quantile rule. ``None``: no floor.
     coverage_floor_deg : float or None
         The same floor for the coverage bound across takes (its 0.281 on the real corpus is
         11.7 degrees).
