@@ -15,7 +15,14 @@ from kinesics.audio import Audio, n_frames_for
 from kinesics.cli import main
 from kinesics.errors import KinesicsError, ModelFileError, NotFittedError
 from kinesics.fileio import load_archive, save_archive
-from kinesics.model import Feedback, ListenerModel, TrainSettings, generate, generate_file
+from kinesics.model import (
+    MODEL_VERSION,
+    Feedback,
+    ListenerModel,
+    TrainSettings,
+    generate,
+    generate_file,
+)
 from kinesics.motion.bvh import read_bvh
 from kinesics.synth.speech import synthesize_script
 
@@ -73,10 +80,20 @@ def test_damaged_and_foreign_files_are_refused(interest_model, tmp_path):
         assert "pickle" not in str(err.value)
     # a graph file is not a model file
     other = tmp_path / "graph.kin"
-    meta, arrays, _ = load_archive(path, "model", (1,))
+    meta, arrays, _ = load_archive(path, "model", (MODEL_VERSION,))
     save_archive(other, "graph", 1, {}, {"x": np.zeros(3)})
     with pytest.raises(ModelFileError, match="graph"):
         ListenerModel.load(other)
+    # a format-1 file (one nod trigger, trig.*, no clip kinds) still loads, as nods
+    if any(k.startswith("trig.nod.") for k in arrays) and \
+            not any(k.startswith("trig.") and not k.startswith("trig.nod.") for k in arrays):
+        old = {("trig." + k[len("trig.nod."):] if k.startswith("trig.nod.") else k): v
+               for k, v in arrays.items() if k != "gest.kinds"}
+        v1 = tmp_path / "v1.kin"
+        save_archive(v1, "model", 1, meta, old)
+        back = ListenerModel.load(v1)
+        assert back.trigger_.kinds == ("nod",)
+        assert set(back.gestures_.counts()) <= {"nod"}
     # unknown version
     future = tmp_path / "future.kin"
     save_archive(future, "model", 99, meta, arrays)
@@ -84,14 +101,15 @@ def test_damaged_and_foreign_files_are_refused(interest_model, tmp_path):
         ListenerModel.load(future)
     # missing array
     gone = tmp_path / "gone.kin"
-    save_archive(gone, "model", 1, meta, {k: v for k, v in arrays.items() if k != "value.V"})
+    save_archive(gone, "model", MODEL_VERSION, meta,
+                 {k: v for k, v in arrays.items() if k != "value.V"})
     with pytest.raises(ModelFileError, match="value.V"):
         ListenerModel.load(gone)
     # inconsistent value table
     wrong = tmp_path / "wrong.kin"
     arrays2 = dict(arrays)
     arrays2["value.V"] = arrays["value.V"][:-1]
-    save_archive(wrong, "model", 1, meta, arrays2)
+    save_archive(wrong, "model", MODEL_VERSION, meta, arrays2)
     with pytest.raises(ModelFileError, match="damaged"):
         ListenerModel.load(wrong)
     # a zip with a corrupted member
@@ -222,7 +240,17 @@ def test_cli_train_info_generate_refine(interest_capture, tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert summary["frames"] > 0 and summary["features"]
     assert main(["info", str(model)]) == 0
-    assert "transition edges" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "transition edges" in text
+    # why each selected feature was chosen, one line each, with its rank among the columns
+    why = [ln for ln in text.splitlines() if ln.strip().startswith("why")]
+    assert len(why) == len(summary["features"])
+    for ln, f in zip(why, summary["features"], strict=True):
+        assert f"{f['name']}:" in ln and "rank" in ln
+    # the gesture layer: one line per kind found
+    kinds = summary["gestures"]["kinds"]
+    for k, v in kinds.items():
+        assert f"  {k:<10} {v['found']} found" in text
     wav = next(interest_capture.glob("*.wav"))
     out = tmp_path / "gen.bvh"
     feats = tmp_path / "f.csv"

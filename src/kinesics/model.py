@@ -31,19 +31,21 @@ from kinesics.graph import GraphConfig, MotionGraph
 from kinesics.graph.graph import CONTINUATION, TRANSITION
 from kinesics.learn import MIQuantizer, MotionCodes
 from kinesics.learn.codes import ResponseAxis
-from kinesics.learn.gestures import GestureLibrary, NodTrigger, find_nods
+from kinesics.learn.gestures import GESTURE_KINDS, GestureLibrary, GestureTriggers, find_gestures
 from kinesics.learn.quantize import DEFAULT_N_SHIFTS
 from kinesics.learn.value import (
     LABELS,
     ValueFunction,
     edge_table_from_graph,
+    level_given_code_pairs,
     level_given_codes,
+    state_match_values,
 )
 from kinesics.modelcheck import check_model_archive
 from kinesics.runtime import ArgmaxRule, ListenerSession, RatioRule, RuntimeModel
 
 MODEL_KIND = "model"
-MODEL_VERSION = 1
+MODEL_VERSION = 2  # 2: gesture kinds (gest.kinds) and a trigger per kind (trig.KIND.*)
 
 
 @dataclass(frozen=True)
@@ -61,7 +63,12 @@ class TrainSettings:
     ``min_shift_s`` is the smallest circular shift of the quantizer's chance baseline, in
     seconds (turned into frames at the capture's rate). ``gestures`` (beyond the paper) learns
     the listener's nods from their own motion and when they happen from the voice, and plays
-    them as a layer on the running motion (:mod:`kinesics.learn.gestures`). ``graph`` is the
+    them as a layer on the running motion (:mod:`kinesics.learn.gestures`), each kind of head
+    gesture it makes at least ``min_gestures_per_min`` times a minute (and 3 times). ``dynamics_s``
+    (beyond the paper; None: off) values each edge by the listener's own dynamics: the voice
+    it answered given the code it moved to and the code it was in ``dynamics_s`` seconds
+    before, read from the node the edge leaves (:func:`kinesics.learn.value.state_match_values`).
+    ``graph`` is the
     motion graph's :class:`~kinesics.graph.GraphConfig`; ``prosody`` the voice-feature settings,
     or None for the capture's own (its capture.toml ``[prosody]`` table).
     """
@@ -91,6 +98,8 @@ class TrainSettings:
     choice_power: float = 3.0
     seed: int = 0
     gestures: bool = True
+    min_gestures_per_min: float = 1.0
+    dynamics_s: float | None = None
     feature_bank: str | None = None
     graph: GraphConfig = field(default_factory=GraphConfig)
     prosody: ProsodyConfig | None = None
@@ -115,7 +124,7 @@ class TrainSettings:
                 "transition": "one_step", "expectation": "paper", "gamma": 0.2,
                 "half_life_s": None, "weigh_transitions": True, "gestures": False,
                 "n_levels": 2, "code_target": "kmeans", "feature_bank": "paper",
-                "refine_rate": None}
+                "refine_rate": None, "dynamics_s": None}
         base.update(overrides)
         return cls(**base)
 
@@ -282,21 +291,37 @@ class ListenerModel:
 
         self.gestures_, self.trigger_ = None, None
         self.gestures_found_: dict[str, int] | None = None
+        self.gesture_kinds_found_: dict[str, int] | None = None
         if s.gestures:
-            # nods: found in the listener's motion, taken out of what the graph plays, and
-            # learned as a layer timed by the voice
+            # brief head gestures of every kind: found in the listener's motion, taken out
+            # of what the graph plays, and learned as a layer timed by the voice (a trigger
+            # per kind)
             t0 = time.perf_counter()
-            nods = [find_nods(m) for m in motions]
-            self.gestures_, motions = GestureLibrary.from_motions(motions, nods, seed=s.seed)
-            self.trigger_ = NodTrigger(seed=s.seed).fit([t.features.values for t in takes],
-                                                        [n[:, 0] for n in nods], fps)
+            found = [find_gestures(m) for m in motions]
+            # keep the kinds the listener really makes: at least min_gestures_per_min over the
+            # capture (an idle person's odd chin lift or tilt, one or two a take, is idle
+            # motion: left to the graph, not given a trigger fitted to a handful of events)
+            minutes = sum(m.duration_s for m in motions) / 60.0
+            kinds_found = {k: int(sum(len(g[k]) for g in found)) for k in GESTURE_KINDS}
+            keep = [k for k, n in kinds_found.items()
+                    if n >= max(3, s.min_gestures_per_min * minutes)]
+            found = [{k: g[k] for k in keep} for g in found]
+            self.gestures_, motions = GestureLibrary.from_motions(motions, found, seed=s.seed)
+            self.trigger_ = GestureTriggers.fit([t.features.values for t in takes], found, fps,
+                                                seed=s.seed)
             timings["gestures_s"] = time.perf_counter() - t0
-            self.gestures_found_ = {n: int(len(k)) for n, k in zip(names, nods, strict=True)}
+            self.gestures_found_ = {n: int(sum(len(v) for v in g.values()))
+                                    for n, g in zip(names, found, strict=True)}
+            self.gesture_kinds_found_ = kinds_found
             total = sum(self.gestures_found_.values())
-            say(f"gestures: {total} nods found ("
-                + ", ".join(f"{n} {k}" for n, k in self.gestures_found_.items())
-                + (f"), trigger F1 on the training takes {self.trigger_.train_f1_:.2f}"
-                   if self.trigger_.fires_ else "), no trigger"))
+            trig = self.trigger_.triggers
+            say(f"gestures: {total} found ("
+                + ", ".join(f"{n} {k}" for n, k in self.gestures_found_.items()) + "); "
+                + (", ".join(f"{k} {c}" + (f" (trigger F1 on the training takes "
+                                           f"{trig[k].train_f1_:.2f})" if k in trig and
+                                          trig[k].fires_ else " (no trigger)")
+                             for k, c in self.gesture_kinds_found_.items() if c)
+                   or "no trigger"))
 
         from kinesics.graph.build import build_graph  # training only (scipy.sparse)
 
@@ -356,14 +381,24 @@ class ListenerModel:
             # was answering (lagged as the response axis), instead of the clip's own frames
             lag = int(round(resp.lag_s * fps))
             v0_levels = level_given_codes(levels, target, quant.n_levels_, lag, groups)
-        vf.fit(table, v0_levels, quant.combinations_, index, groups)
         # each edge's motion as a histogram of the codes its frames have (refinement spreads a
-        # label to edges of alike motion)
+        # label to edges of alike motion; the listener's dynamics weigh edges by it)
         K = int(np.max(target)) + 1
         hist = np.zeros((table.n_edges, K))
         for k in range(K):  # one running count per code: memory O(frames)
             c = np.concatenate([[0], np.cumsum(target == k)])
             hist[:, k] = c[table.motion_stop] - c[table.motion_start]
+        V0 = None
+        if s.dynamics_s is not None and s.code_target == "response":
+            # the listener's own dynamics: what the voice was, given the code it moves to
+            # and the code it was in dynamics_s before; an edge is valued from the code of
+            # the node it leaves (the character's own state when it is chosen)
+            pairs = level_given_code_pairs(levels, target, quant.n_levels_, lag,
+                                           int(round(s.dynamics_s * fps)), groups)
+            src_code = target[graph.node_frame[table.src]]
+            shares = hist / np.maximum(hist.sum(axis=1, keepdims=True), 1.0)
+            V0 = state_match_values(pairs, shares, src_code, quant.combinations_)
+        vf.fit(table, v0_levels, quant.combinations_, index, groups, V0=V0)
         vf.set_edge_codes(hist)
         timings["value_s"] = time.perf_counter() - t0
         say(f"value: {vf.sweeps_} sweeps over {table.n_edges} edges x "
@@ -426,11 +461,25 @@ class ListenerModel:
         found = getattr(self, "gestures_found_", None)
         if lib is None and found is None:
             return None  # trained without the gesture layer
+        kinds_found = getattr(self, "gesture_kinds_found_", None)
+        clips = lib.counts() if lib is not None else {}
+        per_kind = {}
+        for k in GESTURE_KINDS:
+            t = trig.triggers.get(k) if trig is not None else None
+            n = (kinds_found or {}).get(k, clips.get(k, 0))
+            if not n and t is None:
+                continue
+            per_kind[k] = {"found": int(n), "clips": int(clips.get(k, 0)),
+                           "trigger_fires": bool(t is not None and t.fires_),
+                           "trigger_train_f1": (None if t is None or not np.isfinite(t.train_f1_)
+                                                else float(t.train_f1_))}
+        f1 = [v["trigger_train_f1"] for v in per_kind.values()
+              if v["trigger_fires"] and v["trigger_train_f1"] is not None]
         return {"found_per_take": dict(found) if found is not None else None,
                 "clips": int(lib.n_gestures) if lib is not None else 0,
                 "trigger_fires": bool(trig is not None and trig.fires_),
-                "trigger_train_f1": (None if trig is None or not np.isfinite(trig.train_f1_)
-                                     else float(trig.train_f1_))}
+                "trigger_train_f1": max(f1) if f1 else None,
+                "kinds": per_kind}
 
     def warnings(self) -> list[str]:
         """What a user must know about this model before trusting it, one sentence each:
@@ -439,8 +488,8 @@ class ListenerModel:
         out = []
         g = self._gesture_summary()
         if g is not None and (g["clips"] == 0 or not g["trigger_fires"]):
-            why = ("no nods found" if g["clips"] == 0 else
-                   "no voice cue times the nods found")
+            why = ("no nods found (nor any other head gesture)" if g["clips"] == 0 else
+                   "no voice cue times the head gestures found")
             out.append(f"{why}: the character will not nod")
         q = self.quantizer_
         chance = np.asarray(getattr(q, "chance_p95_", []), dtype=float)
@@ -582,13 +631,14 @@ class ListenerModel:
             "graph": gmeta,
             "timings": getattr(self, "timings_", {}),
             "gestures_found": getattr(self, "gestures_found_", None),
+            "gesture_kinds_found": getattr(self, "gesture_kinds_found_", None),
         }
         save_archive(path, MODEL_KIND, MODEL_VERSION, meta, arrays)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> ListenerModel:
         """Read a model file; refuses damaged, truncated, foreign or unknown-version files."""
-        meta, arrays, _ = load_archive(path, MODEL_KIND, (MODEL_VERSION,))
+        meta, arrays, _ = load_archive(path, MODEL_KIND, (1, MODEL_VERSION))
         # every field and array, its type, shape, range and cross-references, before use
         checked = check_model_archive(path, meta, arrays, TrainSettings)
         require(arrays, path, ["value.V0_base", "value.V0", "value.V", "value.P",
@@ -622,7 +672,7 @@ class ListenerModel:
             gestures = trigger = None
             if any(k.startswith("gest.") for k in arrays):
                 gestures = GestureLibrary.from_arrays(_prefixed(arrays, "gest."))
-                trigger = NodTrigger.from_arrays(_prefixed(arrays, "trig."))
+                trigger = GestureTriggers.from_arrays(_prefixed(arrays, "trig."))
         except ModelFileError:
             raise
         except (KeyError, TypeError, ValueError, IndexError, KinesicsError) as exc:
@@ -645,6 +695,9 @@ class ListenerModel:
         found = meta.get("gestures_found")
         model.gestures_found_ = ({str(k): int(v) for k, v in found.items()}
                                  if isinstance(found, dict) else None)
+        kf = meta.get("gesture_kinds_found")
+        model.gesture_kinds_found_ = ({str(k): int(v) for k, v in kf.items()}
+                                      if isinstance(kf, dict) else None)
         model.train_index_ = arrays["value.train_index"]
         model.path_ = Path(path)
         return model

@@ -115,7 +115,7 @@ def _run_length(mask: np.ndarray) -> np.ndarray:
 def posture_states(values: np.ndarray, fps: float, *, low: float, high: float,
                    hysteresis: float = 0.1, smooth_s: float = 0.0, delay_s: float = 0.5,
                    min_dwell_s: float = 1.0, high_state: int = 1, low_state: int = -1,
-                   initial: int = 0) -> np.ndarray:
+                   initial: int = 0, delay_up_s: float | None = None) -> np.ndarray:
     """Posture state per frame from one feature: the state machine of :class:`PostureRule`.
 
     Parameters
@@ -141,6 +141,10 @@ def posture_states(values: np.ndarray, fps: float, *, low: float, high: float,
         Posture codes (-1 slump, 0 neutral, +1 lean in) for the high and low levels.
     initial : int
         Posture before the first change and during the delay.
+    delay_up_s : float, optional
+        The reaction delay of changes towards leaning in (a higher posture code); ``delay_s``
+        is then that of changes towards slumping (a listener quick one way, slow the other).
+        None: ``delay_s`` both ways.
 
     Returns
     -------
@@ -182,7 +186,34 @@ def posture_states(values: np.ndarray, fps: float, *, low: float, high: float,
             level, since = new, 0
         since += 1
         out[t] = codes[level]
-    return _delay(out, _frames(delay_s, fps), np.int8(initial))
+    if delay_up_s is None:
+        return _delay(out, _frames(delay_s, fps), np.int8(initial))
+    return _delay_per_direction(out, _frames(delay_up_s, fps), _frames(delay_s, fps),
+                                np.int8(initial))
+
+
+def _delay_per_direction(states: np.ndarray, up: int, down: int, initial) -> np.ndarray:
+    """``states`` with each change moved later by ``up`` frames when it raises the code and by
+    ``down`` when it lowers it; a change overtaken by the next one's shifted time is lost."""
+    prior = np.r_[np.asarray(initial, dtype=states.dtype), states]
+    ch = np.flatnonzero(np.diff(prior))  # frames of states where the code changes
+    new = states[ch]
+    old = prior[ch]
+    at = ch + np.where(new > old, up, down)
+    out = np.full(states.shape, initial, dtype=states.dtype)
+    keep = np.ones(len(ch), dtype=bool)
+    for i in range(len(ch) - 2, -1, -1):  # changes only: a few per minute
+        nxt = np.flatnonzero(keep[i + 1:])
+        if len(nxt) and at[i] >= at[i + 1 + nxt[0]]:
+            keep[i] = False
+    prev = 0
+    level = initial
+    for c, v in zip(at[keep], new[keep], strict=True):
+        c = min(int(c), len(states))
+        out[prev:c] = level
+        level, prev = v, c
+    out[prev:] = level
+    return out
 
 
 # ---------------------------------------------------------------------------------- nods
@@ -379,6 +410,7 @@ class PostureRule:
     min_dwell_s: float = 1.0
     min_voiced_share: float = 0.2
     initial: int = 0
+    delay_up_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.split not in ("two_means", "quantile"):
@@ -418,7 +450,7 @@ class PostureRule:
                               high=self.high, hysteresis=self.hysteresis, smooth_s=self.smooth_s,
                               delay_s=self.delay_s, min_dwell_s=self.min_dwell_s,
                               high_state=self.high_state, low_state=self.low_state,
-                              initial=self.initial)
+                              initial=self.initial, delay_up_s=self.delay_up_s)
 
     def resolve(self, tracks: Sequence) -> PostureRule:
         """A copy with missing thresholds chosen from the smoothed feature of ``tracks``."""
@@ -441,9 +473,56 @@ class PostureRule:
         return dataclasses.replace(self, low=low, high=max(high, low))
 
 
+#: Head gestures a scripted listener can make (the kinds :mod:`kinesics.learn.gestures` finds).
+NOD_KINDS = ("nod", "lift", "shake", "tilt")
+#: Voice cues a scripted gesture can follow.
+NOD_CUES = ("fall_pause", "loud")
+
+
+def loud_onsets(intensity_db: np.ndarray, pitch_hz: np.ndarray, fps: float, *,
+                quantile: float = 0.75, min_loud_s: float = 0.2, delay_s: float = 0.4,
+                refractory_s: float = 2.0) -> np.ndarray:
+    """Gesture onset times at loud speech: ``delay_s`` after the voiced intensity has been
+    above the take's ``quantile`` of voiced intensity for 70 % of the last ``min_loud_s``.
+
+    Returns
+    -------
+    ndarray, shape (K,)
+        Onset times (s), increasing, all before ``T / fps``.
+    """
+    fps = _check_fps(fps)
+    inten = np.asarray(intensity_db, dtype=float)
+    f = np.asarray(pitch_hz, dtype=float)
+    if inten.shape != f.shape or inten.ndim != 1:
+        raise KinesicsError(f"intensity shape {inten.shape} != pitch shape {f.shape}")
+    voiced = np.isfinite(f) & (f > 0) & np.isfinite(inten)
+    T = inten.shape[0]
+    if voiced.sum() < 2:
+        return np.zeros(0)
+    level = float(np.quantile(inten[voiced], quantile))
+    loud = voiced & (inten >= level)
+    n = max(int(math.ceil(min_loud_s * fps - 1e-9)), 1)
+    # loud for most (70 %) of the last min_loud_s: a syllable's dip does not reset it
+    c = np.r_[0, np.cumsum(loud)]
+    share = (c[n:] - c[:-n]) / n  # window ending at frame n-1 .. T-1
+    on = np.r_[np.zeros(n - 1, dtype=bool), share >= 0.7]
+    out: list[float] = []
+    for i in np.flatnonzero(on & ~np.r_[False, on[:-1]]):  # rising edges only
+        t = (i + 1) / fps + delay_s
+        if t < T / fps and (not out or t - out[-1] >= refractory_s - 1e-9):
+            out.append(t)
+    return np.array(out, dtype=float)
+
+
 @dataclass(frozen=True)
 class NodRule:
-    """Rule (b): a nod after a pitch fall followed by a pause. See :func:`nod_onsets`.
+    """Rule (b): a head gesture at a voice cue; by default a down-nod after a pitch fall
+    followed by a pause (:func:`nod_onsets`).
+
+    ``kind`` is the gesture made (:data:`NOD_KINDS`: a down-nod, a chin lift, a head shake, a
+    tilt); ``cue`` what it answers: ``"fall_pause"`` (:func:`nod_onsets`) or ``"loud"``
+    (:func:`loud_onsets`: speech louder than the take's ``loud_quantile`` for
+    ``min_loud_s``).
 
     For a model fed ``kinesics.audio`` features to be able to time the nod, ``delay_s`` should
     exceed the features' latency (``kinesics.audio.describe_latency``: up to about 0.55 s with
@@ -456,10 +535,29 @@ class NodRule:
     delay_s: float = 0.3
     refractory_s: float = 1.5
     quiet_db: float | None = None
+    kind: str = "nod"
+    cue: str = "fall_pause"
+    loud_quantile: float = 0.75
+    min_loud_s: float = 0.2
+
+    def __post_init__(self) -> None:
+        if self.kind not in NOD_KINDS:
+            raise KinesicsError(f"NodRule kind must be one of {', '.join(NOD_KINDS)}, got "
+                                f"{self.kind!r}")
+        if self.cue not in NOD_CUES:
+            raise KinesicsError(f"NodRule cue must be one of {', '.join(NOD_CUES)}, got "
+                                f"{self.cue!r}")
 
     def onsets(self, pitch_hz: np.ndarray, fps: float,
                intensity_db: np.ndarray | None = None) -> np.ndarray:
-        """Nod onset times (K,) in seconds from a raw per-frame pitch track."""
+        """Gesture onset times (K,) in seconds from a raw per-frame pitch track (and the
+        intensity track, needed for ``cue="loud"``)."""
+        if self.cue == "loud":
+            if intensity_db is None:
+                raise KinesicsError("a gesture at loud speech needs the intensity track")
+            return loud_onsets(intensity_db, pitch_hz, fps, quantile=self.loud_quantile,
+                               min_loud_s=self.min_loud_s, delay_s=self.delay_s,
+                               refractory_s=self.refractory_s)
         return nod_onsets(pitch_hz, fps, fall_st=self.fall_st, fall_window_s=self.fall_window_s,
                           min_pause_s=self.min_pause_s, delay_s=self.delay_s,
                           refractory_s=self.refractory_s, intensity_db=intensity_db,
