@@ -88,7 +88,7 @@ RANGES = [
     (["quantize", "{o}", "--levels", "1"], "--levels"),
     (["quantize", "{o}", "--seed", "-1"], "--seed"),
     (["generate", "m.kin", "{wav}", "--out", "{o}/g.bvh", "--seed", "-1"], "--seed"),
-    (["refine", "m.kin", "f.csv", "--out", "{o}/n.kin", "--undo", "-1"], "--undo"),
+    (["refine", "m.kin", "f.csv", "--out", "{o}/n.kin", "--undo-last", "-1"], "--undo-last"),
     (["evaluate", "{o}", "--out", "{o}/r", "--folds", "1"], "--folds"),
     (["demo", "--out", "{o}/d", "--seconds", "1e9"], "--seconds"),
 ]

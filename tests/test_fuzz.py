@@ -199,7 +199,7 @@ def _meta_keys(meta: dict, prefix: tuple[str, ...] = ()) -> list[tuple[str, ...]
 
 @pytest.fixture(scope="module")
 def model_parts(interest_model):
-    meta, arrays, _ = load_archive(interest_model[1], "model", (1,))
+    meta, arrays, _ = load_archive(interest_model[1], "model", (2,))
     return meta, arrays
 
 
@@ -210,7 +210,7 @@ def test_structured_model_damage_is_caught_by_the_checks(work, model_parts, data
     edits = data.draw(archive_edits(sorted(arrays), sorted(_meta_keys(meta))))
     m, a = _apply(meta, arrays, edits)
     path = work / "s.kin"
-    save_archive(path, "model", 1, m, a)
+    save_archive(path, "model", 2, m, a)
     try:
         _load_model(path)
     except ModelFileError as exc:

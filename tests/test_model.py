@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import re
 import zipfile
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -15,7 +16,14 @@ from kinesics.audio import Audio, n_frames_for
 from kinesics.cli import main
 from kinesics.errors import KinesicsError, ModelFileError, NotFittedError
 from kinesics.fileio import load_archive, save_archive
-from kinesics.model import Feedback, ListenerModel, TrainSettings, generate, generate_file
+from kinesics.model import (
+    MODEL_VERSION,
+    Feedback,
+    ListenerModel,
+    TrainSettings,
+    generate,
+    generate_file,
+)
 from kinesics.motion.bvh import read_bvh
 from kinesics.synth.speech import synthesize_script
 
@@ -73,7 +81,7 @@ def test_damaged_and_foreign_files_are_refused(interest_model, tmp_path):
         assert "pickle" not in str(err.value)
     # a graph file is not a model file
     other = tmp_path / "graph.kin"
-    meta, arrays, _ = load_archive(path, "model", (1,))
+    meta, arrays, _ = load_archive(path, "model", (MODEL_VERSION,))
     save_archive(other, "graph", 1, {}, {"x": np.zeros(3)})
     with pytest.raises(ModelFileError, match="graph"):
         ListenerModel.load(other)
@@ -84,14 +92,15 @@ def test_damaged_and_foreign_files_are_refused(interest_model, tmp_path):
         ListenerModel.load(future)
     # missing array
     gone = tmp_path / "gone.kin"
-    save_archive(gone, "model", 1, meta, {k: v for k, v in arrays.items() if k != "value.V"})
+    save_archive(gone, "model", MODEL_VERSION, meta,
+                 {k: v for k, v in arrays.items() if k != "value.V"})
     with pytest.raises(ModelFileError, match="value.V"):
         ListenerModel.load(gone)
     # inconsistent value table
     wrong = tmp_path / "wrong.kin"
     arrays2 = dict(arrays)
     arrays2["value.V"] = arrays["value.V"][:-1]
-    save_archive(wrong, "model", 1, meta, arrays2)
+    save_archive(wrong, "model", MODEL_VERSION, meta, arrays2)
     with pytest.raises(ModelFileError, match="damaged"):
         ListenerModel.load(wrong)
     # a zip with a corrupted member
@@ -171,6 +180,7 @@ def test_generate_file_errors_leave_no_output(interest_model, tmp_path):
 def test_refine_history_undo_and_file(interest_model, tmp_path):
     model, path = interest_model
     m = ListenerModel.load(path)
+    m.settings = replace(m.settings, refine_rule="paper")  # one entry per label, as printed
     V_before = m.value_.V_.copy()
     V0_before = m.value_.V0_.copy()
     items = [Feedback(0, 0, "good"), Feedback(1, 1, "very_bad"), (2, 0, "bad")]
@@ -182,6 +192,7 @@ def test_refine_history_undo_and_file(interest_model, tmp_path):
     saved = tmp_path / "refined.kin"
     m.save(saved)
     back = ListenerModel.load(saved)
+    assert back.refine_rule == "paper"
     assert back.feedback_ == m.feedback_ and back.active_ == [True, True, True]
     np.testing.assert_allclose(back.value_.V_, m.value_.V_)
     back.undo(2)
@@ -212,7 +223,9 @@ def test_loose_refine_is_solved_fully_before_save(interest_model, tmp_path):
     loose.save(tmp_path / "loose.kin")  # polishes first
     back = ListenerModel.load(tmp_path / "loose.kin")
     np.testing.assert_allclose(back.value_.V_, full.value_.V_, atol=1e-4)
-    assert loose.polish() == 1  # already converged: one sweep to see it
+    # the saved values are solved again from V0: they depend on the labels only
+    full.polish()
+    np.testing.assert_array_equal(back.value_.V_, full.value_.V_)
 
 
 def test_cli_train_info_generate_refine(interest_capture, tmp_path, capsys):
@@ -240,7 +253,7 @@ def test_cli_train_info_generate_refine(interest_capture, tmp_path, capsys):
     assert main(["refine", str(model), str(fb), "--out", str(new), "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["applied"] == 1 and res["feedback_active"] == 1
-    assert main(["refine", str(new), "--undo", "1", "--out", str(tmp_path / "m3.kin")]) == 0
+    assert main(["refine", str(new), "--undo", "r1", "--out", str(tmp_path / "m3.kin")]) == 0
     capsys.readouterr()
     assert ListenerModel.load(tmp_path / "m3.kin").active_ == [False]
     bad = tmp_path / "bad.csv"

@@ -33,10 +33,15 @@ def test_a_sound_model_passes(archive):
 
 def _with_feedback(arrays, edge=3, combo=1, label=2, active=True, apply=True):
     a = dict(arrays)
-    a["feedback.edge"] = np.array([edge], dtype=np.int64)
-    a["feedback.combination"] = np.array([combo], dtype=np.int64)
-    a["feedback.label"] = np.array([label], dtype=np.int8)
-    a["feedback.active"] = np.array([active])
+    a["refine.edge"] = np.array([edge], dtype=np.int64)
+    a["refine.combination"] = np.array([combo], dtype=np.int64)
+    a["refine.label"] = np.array([label], dtype=np.int8)
+    a["refine.active"] = np.array([active])
+    a["refine.id"] = np.array(["r1"])
+    a["refine.source"] = np.array(["api"])
+    a["refine.scope"] = np.array([0], dtype=np.int8)
+    a["refine.time"] = np.array([0.0])
+    a["refine.frame_ptr"] = np.array([0, 0], dtype=np.int64)
     if apply:
         v0 = a["value.V0"].copy()
         v0[edge, combo] = [1.0, 0.0, -1.0][label]
@@ -79,12 +84,12 @@ ARRAY_CASES = {
                     r"field value\.train_index: expected feature combination"),
     "feedback edge out of range": (
         lambda a: _with_feedback(a, edge=10**6, apply=False),
-        r"field feedback\.edge: expected feedback edges <= \d+, found 1000000"),
+        r"field refine\.edge: expected refinement edges <= \d+, found 1000000"),
     "feedback label unknown": (lambda a: _with_feedback(a, label=7, apply=False),
-                               r"field feedback\.label: expected feedback labels <= 2"),
-    "feedback lengths": (lambda a: _set(_with_feedback(a), "feedback.active",
+                               r"field refine\.label: expected refinement labels <= 2"),
+    "feedback lengths": (lambda a: _set(_with_feedback(a), "refine.active",
                                         lambda x: np.array([True, False])),
-                         r"field feedback\.active: expected .* shape \(1,\)"),
+                         r"field refine\.active: expected .* shape \(1,\)"),
     "V0 changed without feedback": (
         lambda a: _set(a, "value.V0", lambda x: np.where(np.arange(x.size).reshape(x.shape) == 4,
                                                          0.5 * x, x)),

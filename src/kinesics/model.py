@@ -8,6 +8,7 @@ take names, the software version and the append-only history of refinement feedb
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -34,16 +35,30 @@ from kinesics.learn.codes import ResponseAxis
 from kinesics.learn.gestures import GestureLibrary, NodTrigger, find_nods
 from kinesics.learn.quantize import DEFAULT_N_SHIFTS
 from kinesics.learn.value import (
+    FORBID_SHARE,
     LABELS,
+    SCOPES,
     ValueFunction,
+    clip_shares,
     edge_table_from_graph,
     level_given_codes,
+    shown_frames,
 )
 from kinesics.modelcheck import check_model_archive
 from kinesics.runtime import ArgmaxRule, ListenerSession, RatioRule, RuntimeModel
 
 MODEL_KIND = "model"
-MODEL_VERSION = 1
+#: Version 2 records refinements as labelled motion (``refine.*``); version 1 files (edge
+#: labels, ``feedback.*``) still load, their labels as the paper's edge rule.
+MODEL_VERSION = 2
+
+#: How a refinement label reaches the value table: ``"motion"`` (the motion that was on
+#: screen, on every edge that shows it or alike motion) or ``"paper"`` (one edge's V0 entry).
+REFINE_RULES = ("motion", "paper")
+
+#: Frames count as alike motion when their frame distance to a labelled frame is below this
+#: many times the graph's transition threshold.
+ALIKE_FACTOR = 1.0
 
 
 @dataclass(frozen=True)
@@ -85,6 +100,7 @@ class TrainSettings:
     weigh_transitions: bool = False
     transition_cost: float = 0.1
     refine_rate: float | None = None
+    refine_rule: str = "motion"
     transition: str = "edge"
     expectation: str = "exact"
     choice: str = "argmax"
@@ -103,6 +119,9 @@ class TrainSettings:
         if not isinstance(self.graph, GraphConfig):
             raise KinesicsError(f"TrainSettings.graph must be a GraphConfig, got "
                                 f"{type(self.graph).__name__}")
+        if self.refine_rule not in REFINE_RULES:
+            raise KinesicsError(f"TrainSettings.refine_rule must be one of "
+                                f"{', '.join(REFINE_RULES)}, got {self.refine_rule!r}")
         if self.prosody is not None and not isinstance(self.prosody, ProsodyConfig):
             raise KinesicsError(f"TrainSettings.prosody must be a ProsodyConfig or None, got "
                                 f"{type(self.prosody).__name__}")
@@ -115,7 +134,7 @@ class TrainSettings:
                 "transition": "one_step", "expectation": "paper", "gamma": 0.2,
                 "half_life_s": None, "weigh_transitions": True, "gestures": False,
                 "n_levels": 2, "code_target": "kmeans", "feature_bank": "paper",
-                "refine_rate": None}
+                "refine_rate": None, "refine_rule": "paper"}
         base.update(overrides)
         return cls(**base)
 
@@ -173,16 +192,89 @@ class TrainSettings:
 
 @dataclass(frozen=True)
 class Feedback:
-    """One refinement label: the edge and feature combination it applies to."""
+    """One refinement label on an edge: "the motion of that edge's clip, in that context"
+    (a ``kinesics refine`` CSV row). ``scope="everywhere"`` applies it in every context."""
 
     edge: int
     combination: int
     label: str  # "good" | "bad" | "very_bad"
+    scope: str = "context"
 
     def __post_init__(self) -> None:
         if self.label not in LABELS:
             raise KinesicsError(f"feedback label {self.label!r} is not one of "
                                 f"{', '.join(LABELS)}")
+        if self.scope not in SCOPES:
+            raise KinesicsError(f"feedback scope {self.scope!r} is not one of "
+                                f"{', '.join(SCOPES)}")
+
+
+@dataclass(frozen=True)
+class Refinement:
+    """One refinement label as a model keeps it: the one representation every path (page,
+    protocol, feedback log, CSV, Python API) turns into; the value-table edit is derived from
+    it alone (:meth:`ListenerModel.refine`), so equal refinements give equal models.
+
+    Attributes
+    ----------
+    label : str
+        ``"good"`` raises, ``"bad"`` lowers, ``"very_bad"`` forbids.
+    combination : int
+        The voice context (feature combination) it was given in.
+    scope : str
+        ``"context"``: that combination only; ``"everywhere"``: every combination.
+    frames : tuple of int
+        Frame-store frames that were on screen (the labelled motion); empty for a label the
+        paper's rule gave to ``edge`` only.
+    weights : tuple of float
+        Each frame's share of the picture, in (0, 1].
+    edge : int
+        The edge the paper's rule rates (the decision current at the reaction time); -1 when
+        unknown.
+    id, time, source : str, float, str
+        Press id (or ``r<n>`` for labels without one), wall-clock time (s since the epoch, 0
+        when unknown) and where it came from; they never change the edit.
+    """
+
+    label: str
+    combination: int
+    scope: str = "context"
+    frames: tuple[int, ...] = ()
+    weights: tuple[float, ...] = ()
+    edge: int = -1
+    id: str = ""
+    time: float = 0.0
+    source: str = "api"
+
+    def __post_init__(self) -> None:
+        if self.label not in LABELS:
+            raise KinesicsError(f"refinement label {self.label!r} is not one of "
+                                f"{', '.join(LABELS)}")
+        if self.scope not in SCOPES:
+            raise KinesicsError(f"refinement scope {self.scope!r} is not one of "
+                                f"{', '.join(SCOPES)}")
+        if len(self.frames) != len(self.weights):
+            raise KinesicsError(f"refinement {self.id!r}: {len(self.frames)} frames but "
+                                f"{len(self.weights)} weights")
+        if not self.frames and self.edge < 0:
+            raise KinesicsError(f"refinement {self.id!r} names neither frames nor an edge")
+        if any(not (0.0 < float(w) <= 1.0) for w in self.weights):
+            raise KinesicsError(f"refinement {self.id!r}: frame weights must be in (0, 1]")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form (a feedback-log line's ``refinement``)."""
+        return {"label": self.label, "combination": int(self.combination), "scope": self.scope,
+                "frames": [int(f) for f in self.frames],
+                "weights": [float(w) for w in self.weights], "edge": int(self.edge)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], **extra: Any) -> Refinement:
+        """Inverse of :meth:`to_dict` (``extra``: id, time, source)."""
+        return cls(label=str(d["label"]), combination=int(d["combination"]),
+                   scope=str(d.get("scope", "context")),
+                   frames=tuple(int(f) for f in d.get("frames", ())),
+                   weights=tuple(float(w) for w in d.get("weights", ())),
+                   edge=int(d.get("edge", -1)), **extra)
 
 
 #: Lags the response lag is chosen from, seconds.
@@ -371,8 +463,9 @@ class ListenerModel:
         self.feature_names_ = feat_names
         self.fps_ = float(fps)
         self.prosody_ = capture.prosody  # generation must use the same feature settings
-        self.feedback_: list[Feedback] = []
+        self.feedback_: list[Refinement] = []
         self.active_: list[bool] = []
+        self.reports_: dict[str, dict[str, Any]] = {}
         self.timings_ = timings
         self.train_index_ = index
         return self
@@ -408,6 +501,8 @@ class ListenerModel:
             "sigma": float(self.value_.sigma_),
             "feedback": len(self.feedback_),
             "feedback_active": int(sum(self.active_)),
+            "refine_rule": self.refine_rule,
+            "refinements": self.refinements(),
             "seconds": {k: round(v, 3) for k, v in getattr(self, "timings_", {}).items()},
             "settings": self.settings.to_dict(),
         }
@@ -421,8 +516,9 @@ class ListenerModel:
         (compile again, or :meth:`~kinesics.runtime.ListenerSession.swap_values`)."""
         self._require()
         vf = self.value_
+        V, V0 = vf.tables()
         return RuntimeModel.build(
-            self.graph_, self.table_, {"value": vf.V_.copy(), "greedy": vf.V0_.copy()},
+            self.graph_, self.table_, {"value": V, "greedy": V0},
             vf.p_t_, self.quantizer_, self.feature_names_, self.prosody_,
             rule=self.settings.choice_rule(), gestures=getattr(self, "gestures_", None),
             trigger=getattr(self, "trigger_", None),
@@ -439,45 +535,169 @@ class ListenerModel:
         return self.quantizer_.encode(self.quantizer_.transform(features.values))
 
     # ------------------------------------------------------------------ refinement
-    def refine(self, feedback: Sequence[Feedback | tuple[int, int, str]],
-               tol: float | None = None) -> int:
-        """Apply refinement labels (method step 7) and re-solve ``V*`` warm-started.
+    @property
+    def refine_rule(self) -> str:
+        """How labels reach the value table (:data:`REFINE_RULES`; the settings' rule)."""
+        return self.settings.refine_rule
 
-        Each item sets ``V0`` of its edge and feature combination to 1 (good), 0 (bad) or
-        -1 (very bad); later items win. Items are appended to the model's history (never
-        removed: :meth:`undo` only deactivates them). Returns the sweeps used.
+    def as_refinement(self, item: Refinement | Feedback | tuple, source: str = "api"
+                      ) -> Refinement:
+        """The :class:`Refinement` a label means: a Refinement as it is; a :class:`Feedback` or
+        ``(edge, combination, label[, scope])`` tuple is the motion of that edge's clip in
+        that context (:func:`clip_refinement`)."""
+        self._require()
+        if isinstance(item, Refinement):
+            return item
+        f = item if isinstance(item, Feedback) else Feedback(int(item[0]), int(item[1]),
+                                                             str(item[2]),
+                                                             *(str(x) for x in item[3:4]))
+        E = self.table_.n_edges
+        if not 0 <= f.edge < E:
+            raise KinesicsError(f"feedback edge {f.edge} outside 0..{E - 1}")
+        return clip_refinement(self.graph_, self.table_, f, source)
+
+    def refine(self, feedback: Sequence[Refinement | Feedback | tuple],
+               tol: float | None = None) -> int:
+        """Apply refinement labels (method step 7, see :meth:`edit`) and re-solve ``V*``
+        warm-started.
+
+        Items are :class:`Refinement` objects, :class:`Feedback` objects or ``(edge,
+        combination, label[, scope])`` tuples (:meth:`as_refinement`); later items win. They
+        are appended to the model's history (never removed: :meth:`undo` only deactivates
+        them); what each did is in :attr:`reports_` under its id. Returns the sweeps used.
 
         ``tol`` (default: the value function's own, 1e-6) stops the re-solve earlier: the live
-        server solves to 1e-3 so that new values reach the character sooner (the choices
-        they make differ from the converged ones on about 0.01 % of nodes); :meth:`save`
-        then finishes the solve (:meth:`polish`) before writing.
+        server solves to 1e-3 so that new values reach the character sooner; :meth:`save`
+        then solves again from ``V0`` to the full tolerance (:meth:`polish`), so a saved model
+        depends on its labels only, not on the order of the solves that led to it.
         """
         self._require()
-        items = [f if isinstance(f, Feedback) else Feedback(int(f[0]), int(f[1]), str(f[2]))
-                 for f in feedback]
+        items = [self.as_refinement(f) for f in feedback]
         E, n_f = self.value_.V0_.shape
-        for f in items:
-            if not 0 <= f.edge < E:
-                raise KinesicsError(f"feedback edge {f.edge} outside 0..{E - 1}")
-            if not 0 <= f.combination < n_f:
-                raise KinesicsError(f"feedback feature combination {f.combination} outside "
+        n = len(self.feedback_)
+        for i, r in enumerate(items):
+            if not 0 <= r.combination < n_f:
+                raise KinesicsError(f"feedback feature combination {r.combination} outside "
                                     f"0..{n_f - 1}")
+            if r.edge >= E:
+                raise KinesicsError(f"feedback edge {r.edge} outside 0..{E - 1}")
+            if r.frames and (min(r.frames) < 0 or max(r.frames) >= len(self.train_index_)):
+                raise KinesicsError(f"refinement frames outside the model's "
+                                    f"{len(self.train_index_)} frames")
+            if not r.id:
+                items[i] = replace(r, id=f"r{n + i + 1}")
+        ids = {r.id for r in self.feedback_}
+        for r in items:
+            if r.id in ids:
+                raise KinesicsError(f"refinement id {r.id!r} is already in the history")
+            ids.add(r.id)
         self.feedback_ = self.feedback_ + items
         self.active_ = self.active_ + [True] * len(items)
         if not items:
             return 0
-        sweeps = self.value_.refine(np.array([f.edge for f in items]),
-                                    np.array([f.combination for f in items]),
-                                    np.array([LABELS[f.label] for f in items]), tol=tol)
-        self._loose = tol is not None and tol > self.value_.tol  # as solved just now
-        return sweeps
+        vf = self.value_
+        forbid = vf.forbid_.copy() if vf.forbid_ is not None else np.zeros(vf.V0_.shape, bool)
+        before = vf.forbid_report()
+        V0 = vf.V0_.copy()
+        for r in items:
+            self.reports_[r.id] = self._apply_one(V0, forbid, r)
+        return self._resolve(V0, forbid, tol, items, before)
+
+    def _edge_shares(self, r: Refinement) -> np.ndarray:
+        """How much of each edge's shown frames is the labelled motion or alike motion,
+        shape (E,) (cached per refinement)."""
+        cache = self.__dict__.setdefault("_share_cache", {})
+        key = (r.frames, r.weights)
+        if key in cache:
+            return cache[key]
+        T = len(self.train_index_)
+        w = np.zeros(T)
+        np.maximum.at(w, np.asarray(r.frames, dtype=np.int64), np.asarray(r.weights))
+        seen = np.flatnonzero(w > 0)
+        feats = self._frame_features()
+        radius = ALIKE_FACTOR * float(self.graph_.stats.get("threshold", 0.0))
+        if radius > 0 and len(seen):
+            left = feats.left[seen]
+            ws = w[seen][:, None]
+            for a in range(0, T, 65536):  # blocks: memory bounded at any corpus size
+                b = min(a + 65536, T)
+                S = left @ np.ascontiguousarray(feats.right[a:b].T)
+                alike = np.max(np.where(S < radius, ws, 0.0), axis=0)
+                w[a:b] = np.maximum(w[a:b], alike)
+        t = self.table_
+        k = int(self.graph_.blend_frames)
+        start = np.where((t.kind == TRANSITION) & (t.duration_frames > k),
+                         t.motion_start - k, t.motion_start)
+        shares = clip_shares(w, start, t.motion_stop)
+        if len(cache) > 4096:
+            cache.clear()
+        cache[key] = shares
+        return shares
+
+    def prepare_refine(self) -> None:
+        """Compute now what the first motion label needs (the frame store's frame-distance
+        features, a second or so per 10k frames), so that no press waits for it."""
+        self._require()
+        if self.refine_rule == "motion":
+            self._frame_features()
+
+    def _frame_features(self):
+        """The graph's frame-distance features of the frame store (computed once)."""
+        ff = self.__dict__.get("_ff")
+        if ff is None:
+            from kinesics.graph.features import compute_features
+
+            g = self.graph_
+            o = g.take_offsets
+            takes = [g.frames[int(o[i]):int(o[i + 1])] for i in range(len(o) - 1)]
+            ff = compute_features(takes, GraphConfig.from_dict(g.config))
+            self._ff = ff
+        return ff
+
+    def _apply_one(self, V0: np.ndarray, forbid: np.ndarray, r: Refinement) -> dict[str, Any]:
+        """Apply one refinement to ``V0`` and the forbidden mask in place (see
+        :meth:`edit`); return what it touched."""
+        n_f = V0.shape[1]
+        cols = np.arange(n_f) if r.scope == "everywhere" else np.array([r.combination])
+        target = LABELS[r.label]
+        if self.refine_rule == "paper" or not r.frames:
+            if r.edge < 0:
+                return {"edges": 0, "forbidden_edges": 0, "frames": 0}
+            V0[r.edge, cols] = target
+            return {"edges": 1, "forbidden_edges": 0, "frames": len(r.frames)}
+        share = self._edge_shares(r)
+        hit = np.flatnonzero(share > 0)
+        sub = np.ix_(hit, cols)
+        V0[sub] += share[hit][:, None] * (target - V0[sub])
+        strong = hit[share[hit] >= FORBID_SHARE]
+        forbid[np.ix_(strong, cols)] = r.label == "very_bad"
+        return {"edges": int(len(hit)), "forbidden_edges": int(len(strong))
+                if r.label == "very_bad" else 0, "frames": int(len(r.frames))}
+
+    def _resolve(self, V0: np.ndarray, forbid: np.ndarray, tol: float | None,
+                 new: Sequence[Refinement] = (), before: dict | None = None) -> int:
+        vf = self.value_
+        vf.V0_ = V0
+        vf.set_forbidden(forbid)
+        vf.V_, vf.sweeps_ = vf.solve(V0, warm=vf.V_, tol=tol)
+        self._loose = True  # a saved model is solved again from V0 (polish)
+        if new:
+            after = vf.forbid_report()
+            notes = _forbid_notes(before or {}, after)
+            for r in new:
+                rep = self.reports_[r.id]
+                rep["scope"] = r.scope
+                rep["label"] = r.label
+                rep["could_not"] = notes if r.label == "very_bad" else []
+        return vf.sweeps_
 
     def polish(self) -> int:
-        """Solve ``V*`` to the value function's own tolerance, warm-started (after a
-        :meth:`refine` or :meth:`undo` with a looser ``tol``). Returns the sweeps used."""
+        """Solve ``V*`` again from ``V0`` to the value function's own tolerance (after
+        :meth:`refine` or :meth:`undo`): the solved values then depend on the active labels
+        only. Returns the sweeps used."""
         self._require()
         vf = self.value_
-        vf.V_, vf.sweeps_ = vf.solve(vf.V0_, warm=vf.V_)
+        vf.V_, vf.sweeps_ = vf.solve(vf.V0_)
         self._loose = False
         return vf.sweeps_
 
@@ -495,16 +715,46 @@ class ListenerModel:
             self.active_[i] = False
         return self._rebuild(tol)
 
+    def undo_id(self, ids: str | Sequence[str], tol: float | None = None) -> int:
+        """Deactivate the active refinements with these ids (a press id, or ``r<n>``) and
+        re-solve; the later ones stay applied, in their order. Returns the sweeps used."""
+        self._require()
+        want = [ids] if isinstance(ids, str) else list(ids)
+        where = {r.id: i for i, r in enumerate(self.feedback_)}
+        for x in want:
+            i = where.get(x)
+            if i is None or not self.active_[i]:
+                known = [r.id for r, a in zip(self.feedback_, self.active_, strict=True) if a]
+                raise KinesicsError(f"no active refinement {x!r}; active: "
+                                    f"{', '.join(known) or 'none'}")
+            self.active_[i] = False
+        return self._rebuild(tol)
+
     def _rebuild(self, tol: float | None = None) -> int:
         vf = self.value_
-        act = [f for f, a in zip(self.feedback_, self.active_, strict=True) if a]
-        V0 = vf.apply(vf.V0_base_, np.array([f.edge for f in act], dtype=np.int64),
-                      np.array([f.combination for f in act], dtype=np.int64),
-                      np.array([LABELS[f.label] for f in act]))
-        vf.V0_ = V0
-        vf.V_, vf.sweeps_ = vf.solve(V0, warm=vf.V_, tol=tol)
-        self._loose = tol is not None and tol > vf.tol
-        return vf.sweeps_
+        V0 = vf.V0_base_.copy()
+        forbid = np.zeros(V0.shape, dtype=bool)
+        for r, a in zip(self.feedback_, self.active_, strict=True):
+            if a:
+                self.reports_[r.id] = self._apply_one(V0, forbid, r)
+        return self._resolve(V0, forbid, tol)
+
+    def refinements(self, active_only: bool = True) -> list[dict[str, Any]]:
+        """The refinement history, oldest first: id, label, scope, context, frames and edges
+        affected, source, time, active (what ``kinesics info`` and ``refine --list`` show)."""
+        self._require()
+        out = []
+        for r, a in zip(self.feedback_, self.active_, strict=True):
+            if active_only and not a:
+                continue
+            rep = self.reports_.get(r.id, {})
+            out.append({"id": r.id, "label": r.label, "scope": r.scope,
+                        "combination": int(r.combination), "frames": len(r.frames),
+                        "first_frame": int(min(r.frames)) if r.frames else None,
+                        "edge": int(r.edge), "edges": rep.get("edges"),
+                        "forbidden_edges": rep.get("forbidden_edges"), "source": r.source,
+                        "time": r.time, "active": bool(a)})
+        return out
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> None:
@@ -521,12 +771,9 @@ class ListenerModel:
         vf = self.value_
         arrays.update({f"value.{k}": v for k, v in vf.to_arrays().items()})
         arrays["value.train_index"] = np.asarray(self.train_index_, dtype=np.int32)
-        fb = self.feedback_
-        arrays["feedback.edge"] = np.array([f.edge for f in fb], dtype=np.int64)
-        arrays["feedback.combination"] = np.array([f.combination for f in fb], dtype=np.int64)
-        arrays["feedback.label"] = np.array([list(LABELS).index(f.label) for f in fb],
-                                            dtype=np.int8)
-        arrays["feedback.active"] = np.array(self.active_, dtype=bool)
+        arrays.update(_refinement_arrays(self.feedback_, self.active_))
+        if vf.forbid_ is not None:
+            arrays["value.forbid"] = np.asarray(vf.forbid_, dtype=bool)
         if getattr(self, "gestures_", None) is not None:
             arrays.update({f"gest.{k}": v for k, v in self.gestures_.to_arrays().items()})
             arrays.update({f"trig.{k}": v for k, v in self.trigger_.to_arrays().items()})
@@ -545,15 +792,18 @@ class ListenerModel:
     @classmethod
     def load(cls, path: str | os.PathLike) -> ListenerModel:
         """Read a model file; refuses damaged, truncated, foreign or unknown-version files."""
-        meta, arrays, _ = load_archive(path, MODEL_KIND, (MODEL_VERSION,))
+        meta, arrays, version = load_archive(path, MODEL_KIND, (1, MODEL_VERSION))
         # every field and array, its type, shape, range and cross-references, before use
         check_model_archive(path, meta, arrays, TrainSettings)
+        history = (["feedback.edge", "feedback.combination", "feedback.label",
+                    "feedback.active"] if version == 1 else
+                   [f"refine.{k}" for k in _REFINE_ARRAYS])
         require(arrays, path, ["value.V0_base", "value.V0", "value.V", "value.P",
-                               "value.sigma", "value.sweeps",
-                               "value.train_index", "feedback.edge", "feedback.combination",
-                               "feedback.label", "feedback.active"])
+                               "value.sigma", "value.sweeps", "value.train_index", *history])
         try:
             settings = TrainSettings.from_dict(meta["settings"])
+            if version == 1:  # its labels were edge labels: keep reading them so
+                settings = replace(settings, refine_rule="paper")
             model = cls(settings)
             graph = MotionGraph.from_arrays(meta["graph"], _prefixed(arrays, "graph."), path)
             codes = MotionCodes.from_arrays(_prefixed(arrays, "codes."))
@@ -570,10 +820,18 @@ class ListenerModel:
                 raise ModelFileError(f"{path}: damaged model: the value table has "
                                      f"{vf.n_combinations_} feature combinations, the "
                                      f"quantizer {quant.n_combinations_}")
-            labels = list(LABELS)
-            fb = [Feedback(int(e), int(c), labels[int(lab)]) for e, c, lab in
-                  zip(arrays["feedback.edge"], arrays["feedback.combination"],
-                      arrays["feedback.label"], strict=True)]
+            if version == 1:
+                labels = list(LABELS)
+                fb = [Refinement(labels[int(lab)], int(c), edge=int(e), id=f"r{i + 1}",
+                                 source="model v1")
+                      for i, (e, c, lab) in enumerate(zip(
+                          arrays["feedback.edge"], arrays["feedback.combination"],
+                          arrays["feedback.label"], strict=True))]
+                active = [bool(a) for a in arrays["feedback.active"]]
+            else:
+                fb, active = _refinements_from_arrays(_prefixed(arrays, "refine."))
+            if "value.forbid" in arrays:
+                vf.set_forbidden(np.asarray(arrays["value.forbid"], dtype=bool))
             prosody = ProsodyConfig(**meta["prosody"])
             gestures = trigger = None
             if any(k.startswith("gest.") for k in arrays):
@@ -594,7 +852,8 @@ class ListenerModel:
         model.prosody_ = prosody
         model.gestures_, model.trigger_ = gestures, trigger
         model.feedback_ = fb
-        model.active_ = [bool(a) for a in arrays["feedback.active"]]
+        model.active_ = active
+        model.reports_ = {}
         if len(model.active_) != len(fb):
             raise ModelFileError(f"{path}: damaged model: feedback history is inconsistent")
         model.timings_ = dict(meta.get("timings", {}))
@@ -607,6 +866,109 @@ def load_runtime(path: str | os.PathLike) -> RuntimeModel:
     """A :class:`~kinesics.runtime.RuntimeModel` straight from a model file (what a server or
     ``kinesics generate`` plays)."""
     return ListenerModel.load(path).compile()
+
+
+_REFINE_ARRAYS = ("id", "label", "scope", "combination", "edge", "active", "time", "source",
+                  "frame_ptr", "frames", "weights")
+
+
+def reaction_window(time_s: float, reaction_s: float, window_s: float, fps: float
+                    ) -> tuple[int, int, int]:
+    """The output frames a press at ``time_s`` rates: ``(centre, first, stop)``, the frame
+    ``reaction_s`` before the press and the frames ``[first, stop)`` within ``window_s / 2``
+    of it (may reach before frame 0; the caller clamps to what it recorded)."""
+    centre = int(math.floor((time_s - reaction_s) * float(fps) + 1e-9))
+    half = 0.5 * window_s * float(fps)
+    first = int(math.ceil(centre - half - 1e-9))
+    stop = int(math.floor(centre + half + 1e-9)) + 1
+    return centre, first, stop
+
+
+def seen_refinement(graph, table, label: str, combination: int, scope: str,
+                    edges: np.ndarray, offsets: np.ndarray, edge: int = -1,
+                    source: str = "press") -> Refinement:
+    """The :class:`Refinement` of a press: the frame-store frames shown by output frames that
+    played decision edges ``edges`` at ``offsets`` frames since each decision (the reaction
+    window), in the context ``combination``; ``edge`` is what the paper's rule rates."""
+    fa, wa, fb, wb = shown_frames(graph.node_frame, table, graph.blend_frames, edges, offsets)
+    frames, weights = _frame_weights(np.concatenate([fa, fb]), np.concatenate([wa, wb]))
+    return Refinement(label, int(combination), scope, frames, weights, int(edge),
+                      source=source)
+
+
+def clip_refinement(graph, table, feedback: Feedback, source: str = "api") -> Refinement:
+    """The :class:`Refinement` of an edge label (a CSV row): the frames the edge shows from
+    its choice to the next (a blend frame shows two), in its context and scope."""
+    e = int(feedback.edge)
+    n = int(table.duration_frames[e])
+    r = seen_refinement(graph, table, feedback.label, feedback.combination, feedback.scope,
+                        np.full(n, e), np.arange(n), e, source)
+    return r
+
+
+def _refinement_arrays(items: Sequence[Refinement], active: Sequence[bool]
+                       ) -> dict[str, np.ndarray]:
+    """The refinement history as the model file's ``refine.*`` arrays."""
+    labels, scopes = list(LABELS), list(SCOPES)
+    ptr = np.concatenate(([0], np.cumsum([len(r.frames) for r in items]))).astype(np.int64)
+    return {
+        "refine.id": np.array([r.id for r in items], dtype="U64").reshape(-1),
+        "refine.label": np.array([labels.index(r.label) for r in items], dtype=np.int8),
+        "refine.scope": np.array([scopes.index(r.scope) for r in items], dtype=np.int8),
+        "refine.combination": np.array([r.combination for r in items], dtype=np.int64),
+        "refine.edge": np.array([r.edge for r in items], dtype=np.int64),
+        "refine.active": np.array(list(active), dtype=bool),
+        "refine.time": np.array([r.time for r in items], dtype=float),
+        "refine.source": np.array([r.source for r in items], dtype="U32").reshape(-1),
+        "refine.frame_ptr": ptr,
+        "refine.frames": np.array([f for r in items for f in r.frames], dtype=np.int64),
+        "refine.weights": np.array([w for r in items for w in r.weights], dtype=float),
+    }
+
+
+def _refinements_from_arrays(a: dict[str, np.ndarray]) -> tuple[list[Refinement], list[bool]]:
+    labels, scopes = list(LABELS), list(SCOPES)
+    ptr = a["frame_ptr"]
+    out = []
+    for i in range(len(a["label"])):
+        p0, p1 = int(ptr[i]), int(ptr[i + 1])
+        out.append(Refinement(labels[int(a["label"][i])], int(a["combination"][i]),
+                              scopes[int(a["scope"][i])],
+                              tuple(int(f) for f in a["frames"][p0:p1]),
+                              tuple(float(w) for w in a["weights"][p0:p1]),
+                              int(a["edge"][i]), str(a["id"][i]), float(a["time"][i]),
+                              str(a["source"][i])))
+    return out, [bool(x) for x in a["active"]]
+
+
+def _frame_weights(frames: np.ndarray, weights: np.ndarray
+                   ) -> tuple[tuple[int, ...], tuple[float, ...]]:
+    """Frames with positive weight, sorted and unique (the largest weight of each), as the
+    tuples a :class:`Refinement` holds."""
+    frames = np.asarray(frames, dtype=np.int64)
+    weights = np.asarray(weights, dtype=float)
+    keep = weights > 0
+    frames, weights = frames[keep], np.minimum(weights[keep], 1.0)
+    u, inv = np.unique(frames, return_inverse=True)
+    w = np.zeros(len(u))
+    np.maximum.at(w, inv, weights)
+    return tuple(int(f) for f in u), tuple(float(x) for x in w)
+
+
+def _forbid_notes(before: dict, after: dict) -> list[str]:
+    """What a "very bad" label could not do, from the value function's forbid reports before
+    and after it (sentences for the ack and the page)."""
+    notes = []
+    if after.get("empty", 0) > before.get("empty", 0):
+        notes.append(f"it would forbid every edge in {after['empty']} voice context(s): there "
+                     "nothing is forbidden, the motion is only lowered")
+    if after.get("dead_ends", 0) > before.get("dead_ends", 0):
+        notes.append(f"{after['dead_ends'] - before.get('dead_ends', 0)} (node, context) "
+                     "places can only play this motion: there it is lowered, not forbidden")
+    if after.get("unreachable", 0) > before.get("unreachable", 0):
+        notes.append(f"{after['unreachable'] - before.get('unreachable', 0)} (node, context) "
+                     "places are now reached only through forbidden motion")
+    return notes
 
 
 def _prefixed(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:

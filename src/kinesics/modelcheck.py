@@ -183,15 +183,37 @@ def check_model_archive(path: str | os.PathLike, meta: Any, arrays: dict[str, np
     f.array("train_index", "int", (F,), lo=0, hi=n_f - 1,
             what="feature combination of every training frame")
 
-    # ---- feedback history
-    f = ArchiveFields(path, _part(arrays, "feedback."), "feedback.")
-    edge = f.array("edge", "int", (None,), lo=0, hi=E - 1, what="feedback edges")
-    H = edge.shape[0]
-    combo = f.array("combination", "int", (H,), lo=0, hi=n_f - 1,
-                    what="feedback feature combinations")
-    label = f.array("label", "int", (H,), lo=0, hi=len(LABELS) - 1, what="feedback labels")
-    active = f.array("active", "bool", (H,))
-    del combo, label
+    # ---- refinement history: labelled motion (version 2) or edge labels (version 1)
+    if any(k.startswith("refine.") for k in arrays):
+        f = ArchiveFields(path, _part(arrays, "refine."), "refine.")
+        label = f.array("label", "int", (None,), lo=0, hi=len(LABELS) - 1,
+                        what="refinement labels")
+        H = label.shape[0]
+        f.array("id", "str", (H,))
+        f.array("source", "str", (H,))
+        f.array("scope", "int", (H,), lo=0, hi=1, what="refinement scopes")
+        f.array("combination", "int", (H,), lo=0, hi=n_f - 1,
+                what="refinement feature combinations")
+        f.array("edge", "int", (H,), lo=-1, hi=E - 1, what="refinement edges")
+        f.array("time", "float", (H,))
+        active = f.array("active", "bool", (H,))
+        ptr = f.array("frame_ptr", "int", (H + 1,), lo=0, what="frame offsets")
+        if ptr[0] != 0 or np.any(np.diff(ptr) < 0):
+            raise f.fail("frame_ptr", "increasing offsets from 0", "a decreasing one")
+        n = int(ptr[-1])
+        f.array("frames", "int", (n,), lo=0, hi=F - 1, what="refinement frames")
+        f.array("weights", "float", (n,), lo=0.0, hi=1.0, what="refinement frame weights")
+    else:
+        f = ArchiveFields(path, _part(arrays, "feedback."), "feedback.")
+        edge = f.array("edge", "int", (None,), lo=0, hi=E - 1, what="feedback edges")
+        H = edge.shape[0]
+        f.array("combination", "int", (H,), lo=0, hi=n_f - 1,
+                what="feedback feature combinations")
+        f.array("label", "int", (H,), lo=0, hi=len(LABELS) - 1, what="feedback labels")
+        active = f.array("active", "bool", (H,))
+    fvf = ArchiveFields(path, _part(arrays, "value."), "value.")
+    if fvf.has("forbid"):
+        fvf.array("forbid", "bool", (E, n_f))
     if not active.any() and not np.array_equal(V0, V0_base):
         # without active feedback the refined table is the trained one (how active feedback
         # changes it depends on the refinement rule, ValueFunction.apply)

@@ -244,3 +244,56 @@ def test_unconverged_iteration_warns():
 
     with pytest.warns(KinesicsWarning, match="without converging"):
         ValueFunction(gamma=0.9, max_sweeps=2).fit(toy_table(), LEVELS, COMBOS, LEVELS[:, 0])
+
+
+def test_forbidden_pairs_leave_the_choices_and_the_look_ahead():
+    from kinesics.learn.value import FORBIDDEN
+
+    table = toy_table()
+    vf = ValueFunction(gamma=0.5, sigma=1.0, prior=0.0, tol=1e-12).fit(
+        table, LEVELS, COMBOS, LEVELS[:, 0])
+    free = vf.V_.copy()
+    mask = np.zeros((4, 2), dtype=bool)
+    mask[3, 0] = True  # the transition 1 -> 0, in combination 0 only
+    vf.set_forbidden(mask)
+    vf.V_, _ = vf.solve(vf.V0_, warm=vf.V_)
+    assert vf.V_[3, 0] == FORBIDDEN and vf.V_[3, 1] > FORBIDDEN / 2
+    # at node 1 in combination 0 only the continuation is left: the expectation is its value
+    assert vf.node_values(vf.V_)[1, 0] == pytest.approx(vf.V_[1, 0], abs=1e-12)
+    V, V0 = vf.tables()
+    assert V0[3, 0] == FORBIDDEN and V0[3, 1] == vf.V0_[3, 1] and np.isfinite(V).all()
+    assert vf.forbid_report() == {"forbidden": 1, "dead_ends": 0, "unreachable": 0,
+                                  "empty": 0}
+    # node 0's only out-edge forbidden: a dead end, played (lowered, not forbidden) there
+    mask[0, 1] = True
+    vf.set_forbidden(mask)
+    vf.V_, _ = vf.solve(vf.V0_, warm=vf.V_)
+    assert vf.V_[0, 1] > FORBIDDEN / 2
+    rep = vf.forbid_report()
+    assert rep["dead_ends"] == 1 and rep["forbidden"] == 1
+    # lifting the mask: a warm start from the forbidden values reaches the free solution
+    vf.set_forbidden(None)
+    V2, _ = vf.solve(vf.V0_, warm=vf.V_)
+    np.testing.assert_allclose(V2, free, atol=1e-9)
+    with pytest.raises(KinesicsError, match="shape"):
+        vf.set_forbidden(np.ones((3, 2), dtype=bool))
+
+
+def test_shown_frames_and_clip_shares():
+    from kinesics.graph.blend import smoothstep
+    from kinesics.learn.value import clip_shares, shown_frames
+
+    table = toy_table()
+    node_frame = np.array([0, 3, 6])
+    # e1 plays frames 3..5; e2 (2 -> 0) first shows a 1-frame blend of source frame 6 into
+    # the frame before node 0 (clipped to frame 0), then e0's frames 0..2
+    fa, wa, fb, wb = shown_frames(node_frame, table, 1, np.array([1, 1, 1, 2, 2, 2, 2]),
+                                  np.array([0, 1, 2, 0, 1, 2, 3]))
+    a = smoothstep(1)[0]
+    assert fa.tolist() == [3, 4, 5, 0, 0, 1, 2]
+    np.testing.assert_allclose(wa, [1, 1, 1, a, 1, 1, 1])
+    assert fb[3] == 6 and wb[3] == pytest.approx(1 - a) and np.all(wb[[0, 1, 2, 4, 5, 6]] == 0)
+    w = np.zeros(9)
+    w[3:5] = 1.0
+    np.testing.assert_allclose(clip_shares(w, table.motion_start, table.motion_stop),
+                               [0, 2 / 3, 0, 0])

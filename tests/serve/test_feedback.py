@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from kinesics.errors import KinesicsError
-from kinesics.model import Feedback
+from kinesics.graph.blend import smoothstep
+from kinesics.learn.value import EdgeTable
+from kinesics.model import Refinement
 from kinesics.serve.feedback import (
     FeedbackLog,
     Press,
@@ -20,25 +22,72 @@ from kinesics.serve.feedback import (
     read_feedback_log,
 )
 
-RT = SimpleNamespace(fps=10.0)
+
+def _runtime():
+    """Ten nodes 10 frames apart, continuations 0..8 (node i -> i+1, frames 10i..10i+9), and
+    one transition (edge 9: node 2 -> node 5, a 2-frame blend, then node 5's clip)."""
+    node_frame = np.arange(0, 100, 10)
+    src = np.r_[np.arange(9), 2]
+    kind = np.r_[np.zeros(9, dtype=np.int8), 1].astype(np.int8)
+    start = np.r_[node_frame[:9], 50]
+    stop = np.r_[node_frame[1:], 60]
+    nxt = np.r_[np.arange(1, 10), 6]
+    table = EdgeTable(n_nodes=10, src=src, next_node=nxt, kind=kind, distance=np.zeros(10),
+                      duration_frames=np.r_[np.full(9, 10), 12], motion_start=start,
+                      motion_stop=stop, fps=10.0)
+    return SimpleNamespace(fps=10.0, table=table,
+                           graph=SimpleNamespace(node_frame=node_frame, blend_frames=2))
 
 
-def _log(edges, combos, history_s=100.0):
+RT = _runtime()
+
+
+def _log(edges, combos, history_s=100.0, decision=None):
     log = SessionLog(10.0, history_s)
-    log.record(0, np.array(edges), np.array(combos))
+    log.record(0, np.array(edges), np.array(combos), decision)
     return log
 
 
-def test_the_press_rates_the_edge_and_combination_a_reaction_allowance_earlier():
-    # frames 0..9: edge 3, then edge 7 from frame 10; combination changes at frame 12
+def _ref(label, comb, frames, edge, weights=None, scope="context"):
+    frames = tuple(frames)
+    return Refinement(label, comb, scope, frames, tuple(weights or [1.0] * len(frames)), edge,
+                      source="press")
+
+
+def test_a_press_rates_the_frames_on_screen_in_its_reaction_window():
+    # output frames 0..9 play edge 3 (store frames 30..39), then edge 7 (70..79) from frame
+    # 10; the combination changes at frame 12
     log = _log([3] * 10 + [7] * 10, [0] * 12 + [2] * 8)
-    assert attribute(Press("good", 19, 1.9, 0.5), log, RT) == [Feedback(7, 2, "good")]
-    assert attribute(Press("bad", 16, 1.6, 0.5), log, RT) == [Feedback(7, 0, "bad")]
-    assert attribute(Press("very_bad", 14, 1.4, 0.5), log, RT) == [Feedback(3, 0, "very_bad")]
-    # no allowance: the frame itself
-    assert attribute(Press("good", 12, 1.2, 0.0), log, RT) == [Feedback(7, 2, "good")]
-    # before the first frame: the first clip
-    assert attribute(Press("good", 2, 0.2, 0.5), log, RT) == [Feedback(3, 0, "good")]
+    # press at frame 19, 0.5 s allowance: the window is frames 12..16 around frame 14
+    assert attribute(Press("good", 19, 1.9, 0.5), log, RT) == [_ref("good", 2, range(72, 77),
+                                                                    7)]
+    # a window across the decision shows both clips; the context is the centre's
+    assert attribute(Press("bad", 16, 1.6, 0.5), log, RT) == [
+        _ref("bad", 0, [39, 70, 71, 72, 73], 7)]
+    assert attribute(Press("very_bad", 12, 1.2, 0.5, scope="everywhere"), log, RT) == [
+        _ref("very_bad", 0, range(35, 40), 3, scope="everywhere")]
+    # a narrow window: the frame itself
+    assert attribute(Press("good", 12, 1.2, 0.0, window_s=0.0), log, RT) == [
+        _ref("good", 2, [72], 7)]
+    # before the first frame: the first frames
+    assert attribute(Press("good", 2, 0.2, 0.5), log, RT) == [_ref("good", 0, [30], 3)]
+
+
+def test_a_blend_shows_both_of_its_takes():
+    # the transition (edge 9) plays a 2-frame blend of 20, 21 into 48, 49, then 50..59
+    log = _log([9] * 12, [1] * 12)
+    (r,) = attribute(Press("bad", 6, 0.6, 0.5, window_s=0.2), log, RT)  # frames 0..2
+    blend = smoothstep(2)
+    assert r.frames == (20, 21, 48, 49, 50) and r.edge == 9
+    np.testing.assert_allclose(r.weights, [1 - blend[0], 1 - blend[1], blend[0], blend[1], 1])
+
+
+def test_offsets_follow_decisions_across_blocks():
+    log = SessionLog(10.0, 100.0)
+    log.record(0, np.array([3, 3, 3]), np.zeros(3), np.array([True, False, False]))
+    log.record(3, np.array([3, 3, 3]), np.zeros(3), np.array([False, True, False]))  # again 3
+    edges, offs = log.window(0, 6)
+    assert edges.tolist() == [3] * 6 and offs.tolist() == [0, 1, 2, 3, 0, 1]
 
 
 def test_nothing_to_rate_before_any_frame():
@@ -68,7 +117,7 @@ def _write_log(path, entries, model=None):
             continue
         pid = log.next_id()
         ids.append(pid)
-        items = [Feedback(*it) for it in e]
+        items = [Refinement(lab, c, "context", (10 * ed,), (1.0,), ed) for ed, c, lab in e]
         log.write(press_record(pid, Press(items[0].label, 30, 3.0, 0.5, "s1"), items))
     log.close()
     return ids
@@ -84,12 +133,18 @@ def test_log_lines_and_replay_without_undone_presses(tmp_path):
     assert {k: p[k] for k in ("session", "frame", "time_s", "edge", "combination", "label")} \
         == {"session": "s1", "frame": 30, "time_s": 3.0, "edge": 1, "combination": 2,
             "label": "good"}
-    assert read_feedback_log(path, edges=50, combinations=4) == [(1, 2, "good"),
-                                                                  (9, 3, "very_bad")]
+    assert _triples(read_feedback_log(path, edges=50, combinations=4)) == [
+        (1, 2, "good"), (9, 3, "very_bad")]
+    back = read_feedback_log(path)
+    assert back[0].frames == (10,) and back[0].id == p["press"] and back[0].source == "log"
     # a second run appends (never truncates), with its own ids
     _write_log(path, [[(7, 1, "good")]])
-    assert read_feedback_log(path)[-1] == (7, 1, "good")
+    assert _triples(read_feedback_log(path))[-1] == (7, 1, "good")
     assert sum(json.loads(s)["type"] == "open" for s in path.read_text().splitlines()) == 2
+
+
+def _triples(items):
+    return [(r.edge, r.combination, r.label) for r in items]
 
 
 def test_a_line_cut_by_a_crash_is_skipped_but_damage_elsewhere_is_refused(tmp_path):
@@ -97,7 +152,7 @@ def test_a_line_cut_by_a_crash_is_skipped_but_damage_elsewhere_is_refused(tmp_pa
     _write_log(path, [[(1, 2, "good")]])
     with open(path, "ab") as fh:
         fh.write(b'{"type":"press","press":"x-9","ite')  # never acknowledged
-    assert read_feedback_log(path) == [(1, 2, "good")]
+    assert _triples(read_feedback_log(path)) == [(1, 2, "good")]
     # the next run starts on a line of its own
     _write_log(path, [[(3, 3, "bad")]])
     text = path.read_text().splitlines()
@@ -131,8 +186,10 @@ def test_refine_replays_a_log(interest_model, tmp_path):
     assert [(f.edge, f.combination, f.label) for f in m.feedback_] == [(5, 0, "bad"),
                                                                        (2, 1, "very_bad")]
     ref = ListenerModel.load(path)
-    ref.refine([(5, 0, "bad"), (2, 1, "very_bad")])
+    ref.refine([(5, 0, "bad"), *read_feedback_log(log)])
+    ref.polish()
     assert np.array_equal(m.value_.V0_, ref.value_.V0_)
+    assert np.array_equal(m.value_.V_, ref.value_.V_)
     wrong = tmp_path / "wrong.jsonl"
     _write_log(wrong, [[(1, 0, "good")]], {"path": "x", "edges": E + 1, "combinations": n_f})
     assert main(["refine", str(path), "--log", str(wrong), "--out", str(out)]) == 2

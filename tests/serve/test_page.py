@@ -391,3 +391,51 @@ def test_the_viewer_draws_the_reactidle_rig_without_doubled_offsets(browser, tmp
     assert np.abs(results[True] - own).max() < 1e-4
     assert np.abs(results[False] - fixed).max() < 1e-4
 
+
+
+def test_key_presses_give_the_same_refined_model_as_the_log_the_cli_and_the_api(
+        browser, interest_model, tmp_path):
+    """Shift+3 (very bad, everywhere) and 2 (bad, in context) at the page: the model the
+    server saves on exit is bit-identical to the log replayed by ``kinesics refine --log``
+    and to the logged refinements given to the Python API."""
+    from kinesics.cli import main
+    from kinesics.model import ListenerModel
+    from kinesics.serve.feedback import read_feedback_log
+
+    saved = tmp_path / "saved.kin"
+    proc, url, log = _serve(interest_model[1], tmp_path, "--save-to", str(saved))
+    try:
+        page = browser.new_page()
+        page.goto(url + "/")
+        page.click("#mic")
+        page.wait_for_function("() => window.kinesics.frames >= 40", timeout=20000)
+        page.keyboard.press("Shift+3")
+        page.wait_for_function("() => kinesics.acks.length >= 1", timeout=10000)
+        page.keyboard.press("2")
+        page.wait_for_function("() => kinesics.acks.length >= 2 && kinesics.values >= 2",
+                               timeout=20000)
+        acks = page.evaluate("kinesics.acks")
+        assert [(a["label"], a["scope"]) for a in acks] == [("very_bad", "everywhere"),
+                                                             ("bad", "context")]
+        assert "edges changed" in page.locator("#log").inner_text()
+        page.close()
+    finally:
+        _stop(proc)
+    lines = [json.loads(x) for x in log.read_text().splitlines()]
+    presses = [r for r in lines if r["type"] == "press"]
+    assert [r["refinements"][0]["scope"] for r in presses] == ["everywhere", "context"]
+    assert all(r["refinements"][0]["frames"] for r in presses)
+    server_model = ListenerModel.load(saved)
+    replayed = tmp_path / "replayed.kin"
+    assert main(["refine", str(interest_model[1]), "--log", str(log), "--out",
+                 str(replayed)]) == 0
+    by_cli = ListenerModel.load(replayed)
+    by_api = ListenerModel.load(interest_model[1])
+    by_api.refine(read_feedback_log(log))
+    by_api.polish()
+    for other in (by_cli, by_api):
+        for name in ("V0_", "V_"):
+            assert np.array_equal(getattr(server_model.value_, name),
+                                  getattr(other.value_, name)), name
+        assert np.array_equal(server_model.value_.forbid_, other.value_.forbid_)
+    assert server_model.value_.forbid_.all(axis=1).any()  # "everywhere": every context

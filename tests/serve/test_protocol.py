@@ -130,9 +130,12 @@ def test_press_is_logged_fsynced_acked_then_new_values_apply_at_next_decision(
         # combination of frame 80 - 0.5 s = frame 65
         assert ack["id"] == "p-1" and ack["logged"] and ack["frame"] == 80
         target = 80 - int(round(0.5 * rt.fps))
-        assert ack["attributed"] == [{"edge": int(rec["edge"][target]),
-                                      "combination": int(rec["combination"][target]),
-                                      "label": "very_bad"}]
+        (att,) = ack["attributed"]
+        assert {k: att[k] for k in ("edge", "combination", "label", "scope")} == {
+            "edge": int(rec["edge"][target]), "combination": int(rec["combination"][target]),
+            "label": "very_bad", "scope": "context"}
+        # the frames on screen 0.25-0.75 s before the press: 0.5 s of them
+        assert att["frames"] >= int(0.5 * rt.fps) - 1
         # the log line was on disk (fsynced) before the ack
         lines = [json.loads(s) for s in log.read_text().splitlines()]
         assert [x["type"] for x in lines] == ["open", "press"]
@@ -145,9 +148,12 @@ def test_press_is_logged_fsynced_acked_then_new_values_apply_at_next_decision(
         assert values["version"] == 1 and values["presses"] == [ack["press"]]
         assert values["press_to_values_ms"][ack["press"]] < 2000
         # the server's model is refined; the same refinement done here gives the same V*
+        from kinesics.serve.feedback import read_feedback_log
+
         ref = ListenerModel.load(interest_model[1])
-        ref.refine([(line["edge"], line["combination"], "very_bad")], tol=live.refine_tol)
-        new = ref.value_.V_
+        ref.refine(read_feedback_log(log), tol=live.refine_tol)
+        new = ref.value_.tables()[0]
+        assert line["refinements"][0]["frames"] == list(ref.feedback_[0].frames)
         assert np.array_equal(live.model.value_.V_, new)
         n_before = len(ws.frames)
         swapped_at = end
@@ -238,18 +244,18 @@ def test_undo_is_selective_per_session(serve_app, ws_client, speech, tmp_path,
         v = a.next_event("values")
         assert v["undone"] == [ack_a["press"]] and v["version"] == 3
         # what remains is b's press alone
+        from kinesics.serve.feedback import read_feedback_log
+
         ref = ListenerModel.load(interest_model[1])
-        it = ack_b["attributed"][0]
-        ref.refine([(it["edge"], it["combination"], it["label"])])
+        (kept,) = read_feedback_log(log)
+        assert kept.id == ack_b["press"]
+        ref.refine([kept])
         assert np.array_equal(live.model.value_.V0_, ref.value_.V0_)
         live.model.polish()  # the live re-solves stop at refine_tol; converged, they agree
         assert np.allclose(live.model.value_.V_, ref.value_.V_, atol=1e-4)
         a.send(type="undo")
         assert a.next_event("error")["code"] == "nothing_to_undo"
         # the log replays to the same state
-        from kinesics.serve.feedback import read_feedback_log
-
-        assert read_feedback_log(log) == [(it["edge"], it["combination"], it["label"])]
         assert [json.loads(s)["type"] for s in log.read_text().splitlines()] == [
             "open", "press", "press", "undo"]
 

@@ -72,16 +72,29 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("refine", help="apply good/bad/very_bad feedback to a model",
                        description="FEEDBACK.csv has columns edge, combination, label "
-                                   "(good | bad | very_bad); the ids are those written by "
-                                   "'generate --features-out'. --log replays the feedback log "
-                                   "of 'kinesics serve' (every press not undone, in order).")
+                                   "(good | bad | very_bad) and optionally scope (context | "
+                                   "everywhere); a row means the motion of that edge's clip in "
+                                   "that voice context (the ids are those written by 'generate "
+                                   "--features-out'). --log replays the feedback log of "
+                                   "'kinesics serve' (every press not undone, in order). good "
+                                   "raises that motion's value, bad lowers it, very_bad forbids "
+                                   "it (scope everywhere: never play it).")
     p.add_argument("model", metavar="MODEL")
     p.add_argument("feedback", metavar="FEEDBACK.csv", nargs="?", default=None)
     p.add_argument("--log", metavar="FEEDBACK.jsonl", default=None,
                    help="a feedback log written by 'kinesics serve' (applied after the CSV)")
-    p.add_argument("--out", required=True, metavar="NEW_MODEL")
-    add_number(p, "--undo", kind=int, lo=0, hi=10**6, default=0, metavar="N",
-               help="first deactivate the last N active feedback items")
+    p.add_argument("--out", default=None, metavar="NEW_MODEL",
+                   help="the refined model to write (needed unless --list)")
+    p.add_argument("--list", action="store_true",
+                   help="list the model's refinements (after the changes asked for)")
+    p.add_argument("--all", action="store_true", help="with --list: also the undone ones")
+    p.add_argument("--undo", action="append", default=[], metavar="ID",
+                   help="deactivate the refinement with this id (see --list; repeatable)")
+    add_number(p, "--undo-last", kind=int, lo=0, hi=10**6, default=0, metavar="N",
+               help="first deactivate the last N active refinements")
+    p.add_argument("--paper", action="store_true",
+                   help="the paper's rule: a label sets V0 of its one edge (the model keeps "
+                        "this rule from now on)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_refine)
 
@@ -162,6 +175,8 @@ def format_summary(s: dict) -> str:
                          f"{sel.get('joint_chance_mean_bits') or 0:.4f}")
     lines.append(f"value        {s['sweeps']} sweeps, sigma {s['sigma']:.4g}; feedback "
                  f"{s.get('feedback_active', 0)} active of {s.get('feedback', 0)}")
+    if s.get("refinements"):
+        lines.append(format_refinements(s))
     secs = s.get("seconds", {})
     if secs:
         lines.append("seconds      " + ", ".join(f"{k[:-2]} {v:.2f}" for k, v in secs.items()))
@@ -227,7 +242,7 @@ def read_feedback(path: str, edges: int | None = None,
     import io
 
     from kinesics.fileio import check_input_file
-    from kinesics.learn.value import LABELS
+    from kinesics.learn.value import LABELS, SCOPES
 
     check_input_file(path, KinesicsError, "feedback CSV file")
     try:
@@ -245,7 +260,7 @@ def read_feedback(path: str, edges: int | None = None,
                             ) from None
     reader = csv.reader(io.StringIO(text, newline=""))
     need = ("edge", "combination", "label")
-    items: list[tuple[int, int, str]] = []
+    items: list[tuple] = []
     header: list[str] | None = None
     line = 0
     try:
@@ -261,6 +276,7 @@ def read_feedback(path: str, edges: int | None = None,
                                         f"edge, combination, label; found {header} (missing "
                                         f"{', '.join(missing)})")
                 col = [header.index(c) for c in need]
+                scope_col = header.index("scope") if "scope" in header else None
                 continue
             if len(row) != len(header):
                 raise KinesicsError(f"{path}:{line}: expected {len(header)} fields "
@@ -281,7 +297,11 @@ def read_feedback(path: str, edges: int | None = None,
             if label not in LABELS:
                 raise KinesicsError(f"{path}:{line}: label must be one of "
                                     f"{', '.join(LABELS)}, found {label[:40]!r}")
-            items.append((ids[0], ids[1], label))
+            scope = row[scope_col].strip() if scope_col is not None else ""
+            if scope and scope not in SCOPES:
+                raise KinesicsError(f"{path}:{line}: scope must be one of "
+                                    f"{', '.join(SCOPES)} (or empty), found {scope[:40]!r}")
+            items.append((ids[0], ids[1], label, scope or "context"))
     except csv.Error as exc:
         raise KinesicsError(f"{path}:{reader.line_num or line or 1}: not a valid CSV row "
                             f"({exc})") from None
@@ -292,36 +312,87 @@ def read_feedback(path: str, edges: int | None = None,
 
 
 def cmd_refine(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from kinesics.model import ListenerModel
 
-    check_outputs(args.out)
+    if args.out is None and not args.list:
+        raise KinesicsError("give --out NEW_MODEL for the refined model (or --list to list "
+                            "the refinements)")
+    changes = bool(args.undo or args.undo_last or args.feedback or args.log or args.paper)
+    if args.out is not None:
+        check_outputs(args.out)
+        if not changes:
+            raise KinesicsError("nothing to do: give a FEEDBACK.csv, --log FEEDBACK.jsonl, "
+                                "--undo ID and/or --undo-last N")
     model = ListenerModel.load(args.model)
+    if args.paper:
+        model.settings = replace(model.settings, refine_rule="paper")
     t0 = time.perf_counter()
     sweeps = 0
+    if args.undo_last:
+        sweeps += model.undo(args.undo_last)
     if args.undo:
-        sweeps += model.undo(args.undo)
+        sweeps += model.undo_id(args.undo)
     n = 0
+    E, n_f = model.value_.V0_.shape
     if args.feedback:
-        E, n_f = model.value_.V0_.shape
         items = read_feedback(args.feedback, edges=E, combinations=n_f)
         n = len(items)
-        sweeps += model.refine(items)
+        sweeps += model.refine([model.as_refinement(it, source="csv") for it in items])
     if args.log:
         from kinesics.serve.feedback import read_feedback_log
 
-        E, n_f = model.value_.V0_.shape
         items = read_feedback_log(args.log, edges=E, combinations=n_f)
         n += len(items)
         sweeps += model.refine(items)
-    if not args.undo and not args.feedback and not args.log:
-        raise KinesicsError("nothing to do: give a FEEDBACK.csv, --log FEEDBACK.jsonl and/or "
-                            "--undo N")
+    if args.paper and not (n or args.undo or args.undo_last):
+        sweeps += model._rebuild()  # the active labels again, by the paper's rule
     solve_s = time.perf_counter() - t0
+    if args.list:
+        rows = model.refinements(active_only=not args.all)
+        if args.out is None:
+            _print({"model": str(args.model), "refine_rule": model.refine_rule,
+                    "refinements": rows}, args.json, format_refinements)
+            return 0
     model.save(args.out)
-    out = {"model": str(args.out), "applied": n, "undone": args.undo, "sweeps": sweeps,
-           "solve_s": round(solve_s, 4), "feedback": len(model.feedback_),
-           "feedback_active": int(sum(model.active_))}
-    _print(out, args.json, lambda r: (
-        f"wrote {args.out}: applied {n}, undid {args.undo}, {sweeps} sweeps in "
-        f"{solve_s * 1000:.1f} ms; history {r['feedback_active']} active of {r['feedback']}"))
+    out = {"model": str(args.out), "applied": n, "undone": args.undo_last + len(args.undo),
+           "sweeps": sweeps, "solve_s": round(solve_s, 4), "feedback": len(model.feedback_),
+           "feedback_active": int(sum(model.active_)), "refine_rule": model.refine_rule,
+           "reports": {r.id: model.reports_.get(r.id) for r in model.feedback_[
+               len(model.feedback_) - n:]} if n else {}}
+    if args.list:
+        out["refinements"] = model.refinements(active_only=not args.all)
+
+    def fmt(r: dict) -> str:
+        text = (f"wrote {args.out}: applied {n}, undid {r['undone']}, {sweeps} sweeps in "
+                f"{solve_s * 1000:.1f} ms; history {r['feedback_active']} active of "
+                f"{r['feedback']} ({r['refine_rule']} rule)")
+        notes = [f"  {i}: could not: {c}" for i, rep in r["reports"].items() if rep
+                 for c in rep.get("could_not", [])]
+        if args.list:
+            notes.append(format_refinements(r))
+        return "\n".join([text, *notes])
+
+    _print(out, args.json, fmt)
     return 0
+
+
+def format_refinements(r: dict) -> str:
+    """The refinement history as a table (``kinesics info`` and ``refine --list``)."""
+    rows = r.get("refinements") or []
+    if not rows:
+        return "refinements  none"
+    lines = [f"refinements  {len(rows)} ({r.get('refine_rule', '?')} rule)",
+             "  id              label     scope       context  frames  edges  forbidden  "
+             "source   time"]
+    for x in rows:
+        when = (time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(x["time"])) if x["time"]
+                else "-")
+        def n(v):
+            return "-" if v is None else str(v)
+
+        lines.append(f"  {x['id']:<15} {x['label']:<9} {x['scope']:<11} {x['combination']:>7}"
+                     f"  {x['frames']:>6}  {n(x['edges']):>5}  {n(x['forbidden_edges']):>9}  "
+                     f"{x['source']:<8} {when}{'' if x['active'] else '  (undone)'}")
+    return "\n".join(lines)

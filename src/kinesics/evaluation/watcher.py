@@ -1,191 +1,229 @@
 """A simulated watcher: presses good / bad / very bad while a character listens to one voice.
 
-For a capture with a known answer, :func:`watch` plays a model's character on one take's
-voice, live (a :class:`~kinesics.runtime.ListenerSession` fed 0.1 s blocks), and presses at
-random times (about one press every ``every_s`` seconds): it looks at the character's posture a
-human reaction time earlier (uniform in ``delay_s``) and presses *good* when it agrees with the
-answer, *very bad* when it is the opposite posture (lean in for slump, or back), else *bad*. The
-press is attributed by :func:`attribute` (the paper's rule: the decision current a reaction
-allowance before the press; or what was seen then, as an answer to the voice heard a response
-lag before), applied at once (``ListenerModel.refine``) and swapped
-into the running session, so later presses judge the refined character. The take loops until
-``n_presses`` presses have been made.
+:func:`watch` plays a model's character on one voice, live (a
+:class:`~kinesics.runtime.ListenerSession` fed 0.1 s blocks), and asks a *judge* what it thinks
+of every frame it shows (``judge(frames) -> labels``, ``None`` for "nothing to say"; the judge
+sees which frame-store frames were on screen, :class:`Shown`). When the judge objects to (or
+likes) a frame, the watcher presses that label a human reaction time later (uniform in
+``delay_s``, 0.3-0.8 s), then looks again only after ``cooldown_s``. A press is turned into a
+:class:`~kinesics.model.Refinement` exactly as the live server turns a page's press into one
+(the frames on screen during the reaction window, :func:`kinesics.model.seen_refinement`, in
+the voice context of the window's centre), applied at once and swapped into the running
+session, so later presses judge the refined character. The voice loops until ``n_presses``
+presses have been made or ``max_loops`` passes found nothing more to press.
 
-:func:`refinement_curve` trains once, lets the watcher press on one voice, and measures the
-balanced accuracy of the posture on *other* voices after the first N presses, for several N.
+``labels="random"`` presses random labels at random times (about one every ``every_s``): the
+noise floor of a measurement.
+
+Judges: :func:`flaw_judge` (very bad wherever a planted flaw is on screen) and
+:func:`posture_judge` (bad where the character's posture is the wrong one for the voice).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from kinesics.errors import KinesicsError
-from kinesics.evaluation import metrics as M
 
-__all__ = ["attribute", "refinement_curve", "watch"]
-
-LABEL_OF = {1: "good", 0: "bad", -1: "very_bad"}
+__all__ = ["Shown", "flaw_judge", "posture_judge", "screen_share", "watch"]
 
 
-def attribute(edges: np.ndarray, combinations: np.ndarray, press_frame: int,
-              reaction_frames: int, lag_frames: int = 0, rule: str = "seen"):
-    """What a press at ``press_frame`` is about, from the per-frame history of the session
-    (``edges[i]``, ``combinations[i]`` of output frame ``i``).
+@dataclass(frozen=True)
+class Shown:
+    """What a stretch of output frames showed.
 
-    ``rule="paper"``: the edge and feature combination current ``reaction_frames`` before the
-    press. ``rule="seen"`` (beyond the paper): the watcher judged the motion shown a reaction
-    time before the press as an answer to the voice the listener answers, ``lag_frames`` (the
-    model's response lag) before that: the edge of the frame seen, with the feature
-    combination of ``lag_frames`` earlier. Returns ``(edge, combination)`` or None when the
-    history does not reach back that far.
+    Attributes
+    ----------
+    start : int
+        Output frame of the first row.
+    frames : ndarray of int, shape (n,)
+        The frame-store frame mostly on screen (a blend frame's larger share).
+    motion : Motion
+        The output frames so far (all of them, from frame 0).
     """
-    seen = press_frame - reaction_frames
-    if seen < 0 or seen >= len(edges):
-        return None
-    heard = seen - (lag_frames if rule == "seen" else 0)
-    if heard < 0:
-        return None
-    return int(edges[seen]), int(combinations[heard])
+
+    start: int
+    frames: np.ndarray
+    motion: Any
 
 
-def watch(model, take, answer, thresholds, n_presses: int, seed: int = 0, *,
-          every_s: float = 5.0, delay_s: tuple[float, float] = (0.3, 0.8),
-          reaction_s: float = 0.5, labels: str = "answer", max_loops: int = 20,
-          rule: str = "seen") -> list[tuple[int, int, str]]:
-    """Let a simulated watcher press ``n_presses`` times on ``take``'s voice (module notes).
+def screen_share(model_or_runtime, edges: np.ndarray, decisions: np.ndarray,
+                 flags: np.ndarray) -> float:
+    """Share of output frames whose picture is flagged motion: mean over frames of the
+    flagged weight of what they show (a blend frame counts each of its two frames by its
+    share).
+
+    Parameters
+    ----------
+    model_or_runtime : ListenerModel or RuntimeModel
+    edges, decisions : ndarray, shape (T,)
+        Per output frame its decision edge and whether a new clip starts there.
+    flags : ndarray of float, shape (F,)
+        Per frame-store frame, 1 where the motion is the flaw (0..1 allowed).
+    """
+    fa, wa, fb, wb = _shown(model_or_runtime, edges, decisions)
+    f = np.asarray(flags, dtype=float)
+    return float(np.mean(wa * f[fa] + wb * f[fb])) if len(fa) else 0.0
+
+
+def _graph_table(m):
+    if hasattr(m, "graph_"):
+        return m.graph_, m.table_
+    return m.graph, m.table
+
+
+def _offsets(decisions: np.ndarray) -> np.ndarray:
+    d = np.asarray(decisions, dtype=bool).copy()
+    if len(d):
+        d[0] = True
+    i = np.arange(len(d))
+    return i - np.maximum.accumulate(np.where(d, i, 0))
+
+
+def _shown(m, edges, decisions):
+    from kinesics.learn.value import shown_frames
+
+    g, t = _graph_table(m)
+    return shown_frames(g.node_frame, t, g.blend_frames, np.asarray(edges, dtype=np.int64),
+                        _offsets(decisions))
+
+
+def flaw_judge(flags: np.ndarray, label: str = "very_bad") -> Callable[[Shown], list]:
+    """A judge that says ``label`` wherever the frame on screen is flagged (``flags`` per
+    frame-store frame, > 0.5 = the flaw)."""
+    f = np.asarray(flags, dtype=float)
+
+    def judge(shown: Shown) -> list:
+        return [label if f[x] > 0.5 else None for x in shown.frames]
+
+    return judge
+
+
+def posture_judge(truth: np.ndarray, thresholds, label: str = "bad",
+                  settle_s: float = 1.0, fps: float = 30.0) -> Callable[[Shown], list]:
+    """A judge that says ``label`` where the character's posture (classified as in the
+    evaluation) differs from the known answer ``truth`` of the voice, except within
+    ``settle_s`` of a change of the answer (a listener may take that long to follow)."""
+    from kinesics.evaluation.measure import classify_posture, posture_signal
+
+    truth = np.asarray(truth, dtype=np.int64)
+    ch = np.flatnonzero(np.diff(truth)) + 1
+    recent = np.zeros(len(truth), dtype=bool)
+    k = int(round(settle_s * fps))
+    for c in ch:
+        recent[c:c + k] = True
+
+    def judge(shown: Shown) -> list:
+        m = shown.motion
+        a = shown.start
+        sig = posture_signal(m[max(0, a - 2):])
+        st = classify_posture(sig, thresholds)[-len(shown.frames):]
+        out = []
+        for i, s in enumerate(st):
+            t = (a + i) % len(truth)
+            out.append(label if (not recent[t] and int(s) != int(truth[t])) else None)
+        return out
+
+    return judge
+
+
+def watch(model, features: np.ndarray, n_presses: int, seed: int = 0, *,
+          judge: Callable[[Shown], list] | None = None, labels: str = "judge",
+          scope: str = "context", delay_s: tuple[float, float] = (0.3, 0.8),
+          reaction_s: float = 0.5, window_s: float = 0.5, cooldown_s: float = 1.5,
+          every_s: float = 4.0, max_loops: int = 6, tol: float | None = 1e-3) -> list:
+    """Let a simulated watcher press up to ``n_presses`` times on one voice (module notes).
 
     Parameters
     ----------
     model : ListenerModel
         Refined in place, press by press.
-    take : Take
-        With features; the voice watched.
-    answer : BehaviourSchedule
-        The take's known answer.
-    thresholds : (float, float)
-        Posture thresholds of :func:`kinesics.evaluation.measure.classify_posture`.
-    labels : {"answer", "random"}
-        ``"random"``: presses with random labels (the noise a careless watcher adds).
+    features : ndarray, shape (T, D)
+        The raw voice features of the voice watched (the model's feature columns).
+    judge : callable, optional
+        ``judge(Shown) -> list`` of a label or None per frame (needed unless
+        ``labels="random"``).
+    labels : {"judge", "random"}
+    scope : {"context", "everywhere"}
+        Scope of every press.
 
     Returns
     -------
-    list of (edge, combination, label)
-        The feedback items, in order.
+    list of Refinement
+        The presses, in order (as applied).
     """
-    from kinesics.evaluation.measure import classify_posture, posture_signal
+    from kinesics.model import reaction_window, seen_refinement
     from kinesics.motion import Motion
     from kinesics.runtime import ListenerSession
 
-    if labels not in ("answer", "random"):
-        raise KinesicsError(f"labels must be 'answer' or 'random', got {labels!r}")
+    if labels not in ("judge", "random"):
+        raise KinesicsError(f"labels must be 'judge' or 'random', got {labels!r}")
+    if labels == "judge" and judge is None:
+        raise KinesicsError("a judging watcher needs a judge")
     rng = np.random.default_rng([int(seed), 99])
-    fps = float(take.fps)
-    x = take.features.values
-    truth = np.asarray(answer.posture, dtype=np.int64)
+    x = np.asarray(features, dtype=float)
     T = len(x)
+    fps = float(model.fps_)
     block = max(1, int(round(0.1 * fps)))
-    items: list[tuple[int, int, str]] = []
+    presses: list = []
+    names = ("good", "bad", "very_bad")
     for loop in range(max_loops):
         runtime = model.compile()
-        session = ListenerSession(runtime, "value", seed=int(seed) + 31 * loop,
-                                  keep_decisions=2000)
-        t_next = rng.exponential(every_s) + 2.0
-        tr, rr, ee, cc = [], [], [], []
-        lag = int(round(getattr(model, "response_lag_s_", 0.0) * fps))
+        session = ListenerSession(runtime, "value", seed=int(seed) + 31 * loop)
+        ee, dd, cc, tr, rr = [], [], [], [], []
+        pending: list[tuple[float, str]] = []  # (press time s, label)
+        busy_until = 2.0  # the watcher settles in first
+        t_random = 2.0 + rng.exponential(every_s)
+        n_before = len(presses)
         for a in range(0, T, block):
             b = session.push_features(x[a:a + block])
+            ee.append(b.edge)
+            dd.append(b.decision)
+            cc.append(b.combination)
             tr.append(b.translations)
             rr.append(b.rotations)
-            ee.append(b.edge)
-            cc.append(b.combination)
-            now = (a + len(b)) / fps
-            while now >= t_next and len(items) < n_presses:
-                seen = int(round((t_next - rng.uniform(*delay_s)) * fps))
-                seen = min(max(seen, 0), a + len(b) - 1)
+            n = a + len(b)
+            now = n / fps
+            if labels == "random":
+                while t_random <= now:
+                    pending.append((t_random, names[int(rng.integers(3))]))
+                    t_random += rng.exponential(every_s)
+            elif now > busy_until:
+                fa, wa, fb, wb = _shown(runtime, np.concatenate(ee), np.concatenate(dd))
+                top = np.where(wa >= wb, fa, fb)[a:n]
                 motion = Motion(runtime.skeleton, np.concatenate(tr), np.concatenate(rr), fps)
-                st = int(classify_posture(posture_signal(motion[max(0, seen - 1):seen + 1]),
-                                          thresholds)[-1])
-                want = int(truth[seen])
-                lab = (1 if st == want else -1 if st == -want != 0 else 0)
-                if labels == "random":
-                    lab = int(rng.integers(-1, 2))
-                hit = attribute(np.concatenate(ee), np.concatenate(cc),
-                                int(round(t_next * fps)), int(round(reaction_s * fps)), lag,
-                                rule)
-                if hit is not None:
-                    item = (int(hit[0]), int(hit[1]), LABEL_OF[lab])
-                    items.append(item)
-                    model.refine([item])
-                    session.swap_values(model.value_.V_)
-                t_next += rng.exponential(every_s)
-            if len(items) >= n_presses:
-                return items
-    return items
-
-
-def refinement_curve(capture, train: Sequence[str], watched: str, test: Sequence[str],
-                     settings, presses: Sequence[int] = (5, 10, 20, 50), seeds: int = 3,
-                     labels: str = "answer", seed: int = 0, rule: str = "seen"
-                     ) -> dict[str, Any]:
-    """Balanced accuracy on the ``test`` voices after the first N presses on ``watched``.
-
-    Returns
-    -------
-    dict
-        ``before`` (pooled balanced accuracy, no feedback), ``after[N]`` (per watcher seed),
-        ``delta[N] = {mean, std, min, max}`` over watcher seeds.
-    """
-    from kinesics.evaluation.measure import classify_posture, posture_signal
-    from kinesics.evaluation.run import _answers, _posture_thresholds
-    from kinesics.model import ListenerModel, fit_features
-    from kinesics.motion import Motion
-    from kinesics.runtime import ListenerSession
-
-    cap = fit_features(capture, settings)
-    answers = _answers(cap)
-    tr_takes = [cap[n] for n in train]
-    th = _posture_thresholds(tr_takes, answers)
-
-    def score(model) -> float:
-        rt = model.compile()
-        pairs = []
-        for k, name in enumerate(test):
-            take = cap[name]
-            for s in range(2):
-                b = ListenerSession(rt, "value", seed=1000 + 7 * k + s).push_features(
-                    take.features.values)
-                st = classify_posture(posture_signal(
-                    Motion(rt.skeleton, b.translations, b.rotations, rt.fps)), th)
-                pairs.append((st, np.asarray(answers[name][0].posture)))
-        return M.balanced_accuracy_pooled(pairs, cap.takes[0].fps)
-
-    base = ListenerModel(settings).fit(cap.subset(list(train)))
-    before = score(base)
-    after: dict[int, list[float]] = {int(n): [] for n in presses}
-    for sd in range(int(seeds)):
-        model = _copy(base)
-        items = watch(model, cap[watched], answers[watched][0], th, max(presses),
-                      seed=seed + sd, labels=labels, rule=rule)
-        for n in presses:
-            m = _copy(base)
-            m.refine(items[:int(n)])
-            after[int(n)].append(score(m))
-    delta = {n: _spread([a - before for a in v]) for n, v in after.items()}
-    return {"before": before, "after": after, "delta": delta, "watched": watched,
-            "test": list(test), "labels": labels}
-
-
-def _copy(model):
-    """A deep copy of a fitted ListenerModel (refining it leaves the original alone)."""
-    import copy
-
-    return copy.deepcopy(model)
-
-
-def _spread(v: Sequence[float]) -> dict[str, float]:
-    a = np.asarray(v, dtype=float)
-    return {"mean": float(a.mean()), "std": float(a.std()), "min": float(a.min()),
-            "max": float(a.max()), "n": int(len(a))}
+                said = judge(Shown(a, top, motion))
+                for i, lab in enumerate(said):
+                    t_seen = (a + i) / fps
+                    if lab is not None and t_seen >= busy_until:
+                        pending.append((t_seen + rng.uniform(*delay_s), lab))
+                        busy_until = t_seen + cooldown_s
+                        break
+            due = [p for p in pending if p[0] <= now]
+            pending = [p for p in pending if p[0] > now]
+            for t_press, lab in due:
+                if len(presses) >= n_presses:
+                    break
+                edges = np.concatenate(ee)
+                offs = _offsets(np.concatenate(dd))
+                combos = np.concatenate(cc)
+                centre, first, stop = reaction_window(t_press, reaction_s, window_s, fps)
+                first, stop = max(first, 0), min(stop, n)
+                centre = min(max(centre, 0), n - 1)
+                if stop <= first:
+                    continue
+                r = seen_refinement(runtime.graph, runtime.table, lab, int(combos[centre]),
+                                    scope, edges[first:stop], offs[first:stop],
+                                    int(edges[centre]), source="watcher")
+                model.refine([r], tol=tol)
+                presses.append(model.feedback_[-1])
+                session.swap_values(model.value_.tables()[0])
+            if len(presses) >= n_presses:
+                return presses
+        if len(presses) == n_before and labels == "judge":
+            return presses  # a whole pass with nothing to press: the watcher is content
+    return presses

@@ -38,6 +38,19 @@ from kinesics.graph.graph import CONTINUATION, TRANSITION, adjacency
 
 LABELS = {"good": 1.0, "bad": 0.0, "very_bad": -1.0}
 
+#: Where a label applies: in the voice context (feature combination) it was given in, or in
+#: every context ("never play this motion" for very bad).
+SCOPES = ("context", "everywhere")
+
+#: The value ``V*`` of a forbidden (edge, combination) pair: below anything a choice compares
+#: it with, so no choice and no look-ahead expectation takes it while an alternative exists
+#: (the model file's value range is +-1e6).
+FORBIDDEN = -1e5
+
+#: A "very bad" label forbids every edge whose shown frames are at least this share of the
+#: labelled motion (edges with less of it are lowered in proportion).
+FORBID_SHARE = 0.5
+
 
 @dataclass(frozen=True, eq=False)
 class EdgeTable:
@@ -135,6 +148,59 @@ def edge_table_from_graph(graph) -> EdgeTable:
         distance=np.asarray(graph.edge_distance, dtype=float), duration_frames=duration,
         motion_start=start, motion_stop=stop, fps=float(graph.fps),
     )
+
+
+def shown_frames(node_frame: np.ndarray, table: EdgeTable, blend_frames: int,
+                 edges: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                                np.ndarray, np.ndarray]:
+    """The frame-store frames on screen when a decision edge has played ``offsets`` frames.
+
+    A continuation shows its own take's frames. A transition first shows its blend, frame
+    ``t`` mixing the source ``node_frame[src] + t`` (weight ``1 - a``) with the destination
+    ``motion_start - k + t`` (weight ``a``, the blend's smoothstep), then the continuation
+    clip of its end node (``motion_start ...``).
+
+    Parameters
+    ----------
+    node_frame : ndarray of int, shape (N,)
+    table : EdgeTable
+    blend_frames : int
+        ``k``, the blend length of the graph.
+    edges, offsets : ndarray of int, shape (n,)
+        Decision edge of each output frame and frames played since that decision.
+
+    Returns
+    -------
+    frame_a, weight_a, frame_b, weight_b : ndarrays, shape (n,)
+        Two frames and their shares of the picture (``weight_b`` is 0 outside blends).
+    """
+    from kinesics.graph.blend import smoothstep
+
+    edges = np.asarray(edges, dtype=np.int64)
+    off = np.asarray(offsets, dtype=np.int64)
+    k = max(int(blend_frames), 1)
+    start = table.motion_start[edges]
+    tr = table.kind[edges] == TRANSITION
+    # a transition with a continuation shows k blend frames, then its motion (so k frames
+    # late); one without shows the blend only, its motion being the k frames it blends into
+    shift = np.where(tr & (table.duration_frames[edges] > k), k, 0)
+    last = start - shift + table.duration_frames[edges] - 1
+    frame_a = np.clip(start - shift + off, 0, last)
+    in_blend = tr & (off < k)
+    a = smoothstep(k)[np.clip(off, 0, k - 1)]
+    frame_b = np.where(in_blend, node_frame[table.src[edges]] + np.clip(off, 0, k - 1), 0)
+    weight_a = np.where(in_blend, a, 1.0)
+    weight_b = np.where(in_blend, 1.0 - a, 0.0)
+    return frame_a, weight_a, frame_b, weight_b
+
+
+def clip_shares(weights: np.ndarray, start: np.ndarray, stop: np.ndarray) -> np.ndarray:
+    """Mean of per-frame ``weights`` (shape (T,)) over each range ``[start, stop)``, shape
+    (E,): how much of each edge's clip is the weighted motion."""
+    c = np.concatenate(([0.0], np.cumsum(np.asarray(weights, dtype=float))))
+    start = np.asarray(start, dtype=np.int64)
+    stop = np.asarray(stop, dtype=np.int64)
+    return (c[stop] - c[start]) / np.maximum(stop - start, 1)
 
 
 def feature_transition_matrix(index: np.ndarray, n_combinations: int,
@@ -420,8 +486,64 @@ class ValueFunction:
         self.P_ = feature_transition_matrix(feature_index, self.n_combinations_, groups,
                                             self.prior)
         self._prepare(table)
+        self.set_forbidden(None)
         self.V_, self.sweeps_ = self.solve(self.V0_)
         return self
+
+    # ------------------------------------------------------------------ forbidden motion
+    def set_forbidden(self, mask: np.ndarray | None) -> None:
+        """Forbid (edge, combination) pairs: ``mask`` bool, shape (E, n_f), or None.
+
+        A forbidden pair is left out of every choice and of the look-ahead's expectation
+        (its ``V*`` is :data:`FORBIDDEN`) wherever its node has an allowed out-edge in that
+        combination. Where it has none (a *dead end* of that combination), its out-edges stay
+        choosable with their values (the labels have lowered them), since something must
+        play; :meth:`forbid_report` counts such places. Takes effect at the next solve.
+        """
+        table = self.table_
+        if mask is None or not np.any(mask):
+            self.forbid_ = None
+            self._eff = None
+            self._dead = None
+            return
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != (table.n_edges, self.n_combinations_):
+            raise KinesicsError(f"forbidden mask must have shape ({table.n_edges}, "
+                                f"{self.n_combinations_}), got {mask.shape}")
+        allowed = (~mask[self._order]).astype(np.int32)
+        starts = self._ptr[:-1][self._has_out]
+        count = np.zeros((table.n_nodes, mask.shape[1]), dtype=np.int64)
+        count[self._has_out] = np.add.reduceat(allowed, starts, axis=0)
+        dead = self._has_out[:, None] & (count == 0)
+        self.forbid_ = mask
+        self._dead = dead
+        self._eff = mask & ~dead[table.src]
+
+    def forbid_report(self) -> dict[str, int]:
+        """What the forbidden pairs leave: ``forbidden`` pairs in force, ``dead_ends``
+        (node, combination) pairs with nothing allowed to play (there the forbidden motion
+        is only lowered), ``unreachable`` (node, combination) pairs every way into which is
+        forbidden, ``empty`` combinations with no allowed edge at all."""
+        if self._eff is None:
+            return {"forbidden": 0, "dead_ends": 0, "unreachable": 0, "empty": 0}
+        table = self.table_
+        eff = self._eff
+        n_f = eff.shape[1]
+        into = np.zeros((table.n_nodes, n_f), dtype=np.int64)
+        np.add.at(into, table.next_node, (~eff).astype(np.int64))
+        had = np.bincount(table.next_node, minlength=table.n_nodes) > 0
+        return {"forbidden": int(eff.sum()), "dead_ends": int(self._dead.sum()),
+                "unreachable": int(np.sum(had[:, None] & (into == 0))),
+                "empty": int(np.sum(self._dead[self._has_out].all(axis=0)))}
+
+    def tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """The tables sessions play: ``V*`` and ``V0`` (the greedy policy's), forbidden pairs
+        at :data:`FORBIDDEN` in both (copies)."""
+        self._require()
+        V0 = self.V0_.copy()
+        if getattr(self, "_eff", None) is not None:
+            V0[self._eff] = FORBIDDEN
+        return self.V_.copy(), V0
 
     def _prepare(self, table: EdgeTable) -> None:
         D = np.asarray(table.distance, dtype=float)
@@ -509,6 +631,7 @@ class ValueFunction:
         self.V0_ = np.array(arrays["V0"], dtype=float)
         self.V_ = V.copy()
         self.sweeps_ = int(arrays["sweeps"])
+        self.set_forbidden(None)  # the model restores its refinements' mask
         if "edge_codes" in arrays:
             self.set_edge_codes(arrays["edge_codes"])
         return self
@@ -572,6 +695,11 @@ class ValueFunction:
         table = self.table_
         tol = self.tol if tol is None else float(tol)
         V = (V0 if warm is None else warm).astype(float, copy=True)
+        eff = getattr(self, "_eff", None)
+        if warm is not None:  # pairs forbidden before but not now start from their V0
+            V[V <= FORBIDDEN] = V0[V <= FORBIDDEN]
+        if eff is not None:
+            V[eff] = FORBIDDEN
         nxt = table.next_node
         for sweep in range(1, self.max_sweeps + 1):
             W = self.node_values(V)[nxt]  # (E, n_f): value of the next choice per next feature
@@ -579,6 +707,8 @@ class ValueFunction:
             for li, idx in self._groups:
                 new[idx] = W[idx] @ self._P_powers[li].T
             new = V0 - self._cost + self._discount[:, None] * new
+            if eff is not None:
+                new[eff] = FORBIDDEN
             delta = float(np.max(np.abs(new - V))) if V.size else 0.0
             V = new
             if delta < tol:

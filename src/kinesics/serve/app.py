@@ -230,7 +230,8 @@ class Connection:
             return "stop"
         cid = fields.get("id")
         if kind == "press":
-            coro = self.live.press(self.ls, fields["label"], fields["frame"], t)
+            coro = self.live.press(self.ls, fields["label"], fields["frame"], t,
+                                   fields["scope"])
         elif kind == "undo":
             coro = self.live.undo(self.ls)
         else:

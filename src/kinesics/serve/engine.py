@@ -46,6 +46,13 @@ class ModelEngine:
         """Deactivate the last ``n`` active items; return the sweeps used."""
         raise NotImplementedError
 
+    def undo_id(self, ids: list[str], tol: float | None = None) -> int:
+        """Deactivate the refinements with these ids; return the sweeps used."""
+        raise NotImplementedError
+
+    #: What the latest refine did, per refinement id (:attr:`ListenerModel.reports_`).
+    reports: dict = {}
+
     def save(self, path: str | Path) -> None:
         """Write the model (atomic)."""
         raise NotImplementedError
@@ -63,19 +70,25 @@ class LocalEngine(ModelEngine):
 
     def __init__(self, model):
         self.model = model
+        model.prepare_refine()
 
     def refine(self, items, tol=None):
-        return self.model.refine(items, tol=tol)
+        sweeps = self.model.refine(items, tol=tol)
+        self.reports = {r.id: self.model.reports_.get(r.id) for r in self.model.feedback_[
+            len(self.model.feedback_) - len(items):]}
+        return sweeps
 
     def undo(self, n, tol=None):
         return self.model.undo(n, tol=tol)
+
+    def undo_id(self, ids, tol=None):
+        return self.model.undo_id(ids, tol=tol)
 
     def save(self, path):
         self.model.save(path)
 
     def tables(self):
-        vf = self.model.value_
-        return np.array(vf.V_), np.array(vf.V0_)
+        return self.model.value_.tables()
 
 
 def _write(fh, payload: bytes) -> None:
@@ -134,12 +147,16 @@ class ProcessEngine(ModelEngine):
 
     def refine(self, items, tol=None):
         reply, _ = self._call({"op": "refine", "tol": tol,
-                               "items": [[int(f.edge), int(f.combination), str(f.label)]
-                                         if hasattr(f, "edge") else list(f) for f in items]})
+                               "items": [_item_json(f) for f in items]})
+        self.reports = dict(reply.get("reports", {}))
         return int(reply["sweeps"])
 
     def undo(self, n, tol=None):
         return int(self._call({"op": "undo", "n": int(n), "tol": tol})[0]["sweeps"])
+
+    def undo_id(self, ids, tol=None):
+        return int(self._call({"op": "undo_id", "ids": [str(x) for x in ids],
+                               "tol": tol})[0]["sweeps"])
 
     def save(self, path):
         self._call({"op": "save", "path": str(path)})
@@ -160,6 +177,26 @@ class ProcessEngine(ModelEngine):
             except (OSError, subprocess.TimeoutExpired, ValueError):
                 self.proc.kill()
                 self.proc.wait()
+
+
+def _item_json(item) -> Any:
+    """A refinement item for the pipe: a Refinement as its dict (with id, time, source), a
+    Feedback or tuple as a list."""
+    if hasattr(item, "frames"):
+        return {**item.to_dict(), "id": item.id, "time": item.time, "source": item.source}
+    if hasattr(item, "edge"):
+        return [int(item.edge), int(item.combination), str(item.label), str(item.scope)]
+    return list(item)
+
+
+def _item_from_json(x) -> Any:
+    from kinesics.model import Refinement
+
+    if isinstance(x, dict):
+        d = dict(x)
+        extra = {k: d.pop(k) for k in ("id", "time", "source") if k in d}
+        return Refinement.from_dict(d, **extra)
+    return tuple(x)
 
 
 def make_engine(kind: str, model, path: str | Path | None) -> ModelEngine:
@@ -184,6 +221,7 @@ def main() -> None:  # pragma: no cover - runs in the child (tested through Proc
         from kinesics.model import ListenerModel
 
         model = ListenerModel.load(sys.argv[1])
+        model.prepare_refine()
     except Exception as exc:  # noqa: BLE001 - reported to the parent
         _write(out, json.dumps({"ok": False, "error": str(exc)}).encode())
         return
@@ -198,17 +236,22 @@ def main() -> None:  # pragma: no cover - runs in the child (tested through Proc
         try:
             reply: dict[str, Any] = {"ok": True}
             if op == "refine":
-                reply["sweeps"] = model.refine([tuple(x) for x in req["items"]],
+                n0 = len(model.feedback_)
+                reply["sweeps"] = model.refine([_item_from_json(x) for x in req["items"]],
                                                tol=req.get("tol"))
+                reply["reports"] = {r.id: model.reports_.get(r.id)
+                                    for r in model.feedback_[n0:]}
             elif op == "undo":
                 reply["sweeps"] = model.undo(int(req["n"]), tol=req.get("tol"))
+            elif op == "undo_id":
+                reply["sweeps"] = model.undo_id(list(req["ids"]), tol=req.get("tol"))
             elif op == "save":
                 model.save(req["path"])
             elif op == "tables":
-                vf = model.value_
-                reply["shape"] = list(vf.V_.shape)
-                extra = [np.ascontiguousarray(vf.V_, dtype="<f8").tobytes(),
-                         np.ascontiguousarray(vf.V0_, dtype="<f8").tobytes()]
+                v, v0 = model.value_.tables()
+                reply["shape"] = list(v.shape)
+                extra = [np.ascontiguousarray(v, dtype="<f8").tobytes(),
+                         np.ascontiguousarray(v0, dtype="<f8").tobytes()]
             elif op == "stop":
                 return
             else:

@@ -1,11 +1,14 @@
 """Feedback while watching: which decision a press refers to, and the feedback log on disk.
 
-- :func:`attribute` turns one press into feedback items. It is the one place that decides
-  which edge and feature combination a press rates and how far it spreads, and it is passed to
-  the server as a parameter, so that another rule can replace it without touching the server.
-  The rule implemented is the paper's: the edge being played and the feature combination
-  current a *reaction allowance* (default 0.5 s) before the frame the viewer showed at the
-  press, labelled as pressed.
+- :func:`attribute` turns one press into a :class:`~kinesics.model.Refinement`. It is the one
+  place that decides what a press rates, and it is passed to the server as a parameter, so that
+  another rule can replace it without touching the server. A press rates the motion that was
+  on screen: the frame-store frames shown during the *reaction window* (``window_s`` wide,
+  centred ``reaction_s``, default 0.5 s, before the frame the viewer showed at the press), in
+  the voice context (feature combination) current at its centre, with the scope pressed. It
+  also names the edge played then, which the paper's rule (``refine_rule="paper"``) rates
+  instead; the model's rule decides which is used (:meth:`ListenerModel.refine
+  <kinesics.model.ListenerModel.refine>`).
 - :class:`SessionLog` is what a rule may look at: the session's recent decisions and, per frame
   of the last ``history_s`` seconds, the edge played and the feature combination.
 - :class:`FeedbackLog` appends one JSON line per press (and per undo) and fsyncs it before the
@@ -29,16 +32,22 @@ import numpy as np
 
 from kinesics import __version__
 from kinesics.errors import KinesicsError
-from kinesics.model import Feedback
+from kinesics.learn.value import SCOPES
+from kinesics.model import Refinement, reaction_window, seen_refinement
 
-__all__ = ["DEFAULT_REACTION_S", "AttributeRule", "FeedbackLog", "Press", "SessionLog",
-           "attribute", "press_record", "read_feedback_log", "target_frame"]
+__all__ = ["DEFAULT_REACTION_S", "DEFAULT_WINDOW_S", "AttributeRule", "FeedbackLog", "Press",
+           "SessionLog", "attribute", "press_record", "read_feedback_log", "target_frame"]
 
 #: Default reaction allowance: a press refers to what was on screen this long before it.
 DEFAULT_REACTION_S = 0.5
+#: Width of the reaction window centred ``reaction_s`` before the press: with the defaults, a
+#: press rates what was on screen 0.25-0.75 s before it (people react 0.3-0.8 s after seeing).
+DEFAULT_WINDOW_S = 0.5
 
 LOG_KIND = "kinesics-feedback-log"
-LOG_VERSION = 1
+#: Version 2 lines carry the press's ``refinement`` (frames seen, context, scope); version 1
+#: lines (edge items only) are still read.
+LOG_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -58,6 +67,10 @@ class Press:
         The reaction allowance in force.
     session : str
         The session pressed in.
+    scope : str
+        ``"context"`` (the voice context of the moment) or ``"everywhere"``.
+    window_s : float
+        Width of the reaction window.
     """
 
     label: str
@@ -65,6 +78,13 @@ class Press:
     time_s: float
     reaction_s: float = DEFAULT_REACTION_S
     session: str = ""
+    scope: str = "context"
+    window_s: float = DEFAULT_WINDOW_S
+
+    def __post_init__(self) -> None:
+        if self.scope not in SCOPES:
+            raise KinesicsError(f"press scope must be one of {', '.join(SCOPES)}, got "
+                                f"{self.scope!r}")
 
 
 class SessionLog:
@@ -95,6 +115,8 @@ class SessionLog:
         self.capacity = max(1, int(math.ceil(history_s * fps)))
         self._edge = np.full(self.capacity, -1, dtype=np.int64)
         self._comb = np.zeros(self.capacity, dtype=np.int64)
+        self._off = np.zeros(self.capacity, dtype=np.int64)  # frames since the decision
+        self._last_off = -1
         self.next_frame = 0  # frames recorded so far
         self._decisions = decisions
 
@@ -108,20 +130,47 @@ class SessionLog:
         """Oldest frame still recorded."""
         return max(0, self.next_frame - self.capacity)
 
-    def record(self, start: int, edge: np.ndarray, combination: np.ndarray) -> None:
-        """Add the per-frame edge and combination of frames ``start, start + 1, ...``."""
+    def record(self, start: int, edge: np.ndarray, combination: np.ndarray,
+               decision: np.ndarray | None = None) -> None:
+        """Add the per-frame edge, combination and decision flag (a new clip starts) of
+        frames ``start, start + 1, ...`` (without flags: a new clip wherever the edge
+        changes)."""
         n = len(edge)
         if start != self.next_frame:
             raise KinesicsError(f"session log: frames must come in order, expected frame "
                                 f"{self.next_frame}, got {start}")
+        edge = np.asarray(edge, dtype=np.int64)
+        if decision is None:
+            prev = self.at(start - 1)[0] if start else -1
+            decision = np.diff(np.concatenate(([prev], edge))) != 0
+        # frames since the latest decision, carried over from the previous block
+        dec = np.asarray(decision, dtype=bool)
+        i = np.arange(n)
+        last = np.maximum.accumulate(np.where(dec, i, -1)) if n else i
+        off = np.where(last >= 0, i - last, self._last_off + 1 + i)
+        if n:
+            self._last_off = int(off[-1])
         if n > self.capacity:
-            edge, combination, start = edge[-self.capacity:], combination[-self.capacity:], \
-                start + n - self.capacity
+            edge, combination, off = (edge[-self.capacity:], combination[-self.capacity:],
+                                      off[-self.capacity:])
+            start = start + n - self.capacity
             n = self.capacity
         idx = (start + np.arange(n)) % self.capacity
         self._edge[idx] = edge
         self._comb[idx] = combination
+        self._off[idx] = off
         self.next_frame = start + n if n else self.next_frame
+
+    def window(self, first: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(edges, offsets)`` of the recorded frames in ``[first, stop)`` (clamped to the
+        recorded range; empty when nothing of it is recorded)."""
+        a = max(int(first), self.first_frame)
+        b = min(int(stop), self.next_frame)
+        if b <= a:
+            z = np.zeros(0, dtype=np.int64)
+            return z, z
+        idx = np.arange(a, b) % self.capacity
+        return self._edge[idx].copy(), self._off[idx].copy()
 
     def at(self, frame: int) -> tuple[int, int]:
         """``(edge, combination)`` of a recorded frame (clamped to the recorded range);
@@ -133,12 +182,12 @@ class SessionLog:
 
 
 #: The type of an attribution rule (:func:`attribute` is the default).
-AttributeRule = Callable[[Press, SessionLog, Any], list[Feedback]]
+AttributeRule = Callable[[Press, SessionLog, Any], list[Refinement]]
 
 
-def attribute(press: Press, session_log: SessionLog, runtime) -> list[Feedback]:
-    """The paper's rule: the edge and the feature combination current ``reaction_s`` before
-    the pressed frame, labelled as pressed (one item).
+def attribute(press: Press, session_log: SessionLog, runtime) -> list[Refinement]:
+    """What a press rates: the motion on screen during its reaction window, in the voice
+    context current at the window's centre (module notes).
 
     Parameters
     ----------
@@ -146,21 +195,32 @@ def attribute(press: Press, session_log: SessionLog, runtime) -> list[Feedback]:
     session_log : SessionLog
         The session's recent frames and decisions.
     runtime : RuntimeModel
-        The model played (only its frame rate is used by this rule).
+        The model played (its graph and edge table say which frames each edge shows).
 
     Returns
     -------
-    list of Feedback
-        Empty when the session has not played any frame yet. A target time before the oldest
-        recorded frame is clamped to it (a press in the first ``reaction_s`` seconds rates the
-        first clip).
+    list of Refinement
+        One item; empty when the session has not played any frame yet. A window before the
+        oldest recorded frame is clamped to it (a press in the first ``reaction_s`` seconds
+        rates the first frames).
     """
     if session_log.next_frame == 0:
         return []
-    edge, comb = session_log.at(target_frame(press, runtime.fps))
-    if edge < 0:
+    fps = float(runtime.fps)
+    centre, first, stop = reaction_window(press.time_s, press.reaction_s, press.window_s, fps)
+    lo, hi = session_log.first_frame, session_log.next_frame
+    if stop <= lo:
+        first, stop = lo, lo + 1
+    elif first >= hi:
+        first, stop = hi - 1, hi
+    edges, offsets = session_log.window(first, stop)
+    keep = edges >= 0
+    edges, offsets = edges[keep], offsets[keep]
+    edge, comb = session_log.at(centre)
+    if edge < 0 or not len(edges):
         return []
-    return [Feedback(edge, comb, press.label)]
+    return [seen_refinement(runtime.graph, runtime.table, press.label, comb, press.scope,
+                            edges, offsets, edge)]
 
 
 def target_frame(press: Press, fps: float) -> int:
@@ -251,19 +311,22 @@ class FeedbackLog:
             self._fd = -1
 
 
-def press_record(press_id: str, press: Press, items: Sequence[Feedback]) -> dict[str, Any]:
+def press_record(press_id: str, press: Press, items: Sequence[Refinement]) -> dict[str, Any]:
     """The log line of a press: its session, the pressed frame and time, the reaction
-    allowance, the first item's edge, combination and label, and every item applied."""
+    allowance and window, the label and scope, the edge and combination the paper's rule
+    rates, and the ``refinement`` (frames seen, context, scope) the model applies."""
     first = items[0]
     return {"type": "press", "press": press_id, "session": press.session,
             "wall_time": round(time.time(), 6), "frame": press.frame,
             "time_s": round(press.time_s, 6), "reaction_s": press.reaction_s,
-            "edge": first.edge, "combination": first.combination, "label": press.label,
-            "items": [[f.edge, f.combination, f.label] for f in items]}
+            "window_s": press.window_s, "edge": first.edge,
+            "combination": first.combination, "label": press.label, "scope": press.scope,
+            "items": [[f.edge, f.combination, f.label] for f in items],
+            "refinements": [f.to_dict() for f in items]}
 
 
 def read_feedback_log(path: str | os.PathLike, edges: int | None = None,
-                      combinations: int | None = None) -> list[tuple[int, int, str]]:
+                      combinations: int | None = None) -> list[Refinement | tuple]:
     """The feedback items of a log, in order, without the undone presses.
 
     Parameters
@@ -274,8 +337,10 @@ def read_feedback_log(path: str | os.PathLike, edges: int | None = None,
 
     Returns
     -------
-    list of (edge, combination, label)
-        Ready for :meth:`kinesics.model.ListenerModel.refine`.
+    list of Refinement (version 2 lines) or (edge, combination, label) (version 1 lines)
+        Ready for :meth:`kinesics.model.ListenerModel.refine`; a Refinement carries its press
+        id (``-2``, ``-3`` ... appended when one press gave several), wall time and
+        ``source="log"``.
 
     Raises
     ------
@@ -290,7 +355,7 @@ def read_feedback_log(path: str | os.PathLike, edges: int | None = None,
         raise KinesicsError(f"{p}: cannot read the feedback log ({exc.strerror})") from None
     lines = data.split(b"\n")
     tail_incomplete = not data.endswith(b"\n")
-    presses: dict[str, list[tuple[int, int, str]]] = {}
+    presses: dict[str, list] = {}
     order: list[str] = []
     undone: set[str] = set()
     seen_open = False
@@ -308,9 +373,9 @@ def read_feedback_log(path: str | os.PathLike, edges: int | None = None,
         kind = rec.get("type")
         try:
             if kind == "open":
-                if rec.get("kind") != LOG_KIND or rec.get("version") != LOG_VERSION:
-                    raise KinesicsError(f"{p}:{no}: not a kinesics feedback log of version "
-                                        f"{LOG_VERSION} (found {rec.get('kind')!r} version "
+                if rec.get("kind") != LOG_KIND or rec.get("version") not in (1, LOG_VERSION):
+                    raise KinesicsError(f"{p}:{no}: not a kinesics feedback log of version 1 "
+                                        f"or {LOG_VERSION} (found {rec.get('kind')!r} version "
                                         f"{rec.get('version')!r})")
                 for key, want in (("edges", edges), ("combinations", combinations)):
                     if want is not None and rec.get(key) != want:
@@ -321,10 +386,18 @@ def read_feedback_log(path: str | os.PathLike, edges: int | None = None,
                 seen_open = True
             elif kind == "press":
                 pid = str(rec["press"])
-                items = [(int(e), int(c), str(lab)) for e, c, lab in rec["items"]]
-                for _, _, lab in items:
-                    if lab not in ("good", "bad", "very_bad"):
-                        raise ValueError(f"label {lab!r}")
+                if "refinements" in rec:
+                    wall = float(rec.get("wall_time", 0.0))
+                    items = [Refinement.from_dict(d, id=pid if i == 0 else f"{pid}-{i + 1}",
+                                                  time=wall, source="log")
+                             for i, d in enumerate(rec["refinements"])]
+                    for r in items:
+                        _check_refinement(r, edges, combinations)
+                else:
+                    items = [(int(e), int(c), str(lab)) for e, c, lab in rec["items"]]
+                    for _, _, lab in items:
+                        if lab not in ("good", "bad", "very_bad"):
+                            raise ValueError(f"label {lab!r}")
                 presses[pid] = items
                 order.append(pid)
             elif kind == "undo":
@@ -337,8 +410,15 @@ def read_feedback_log(path: str | os.PathLike, edges: int | None = None,
             raise KinesicsError(f"{p}:{no}: damaged feedback log line ({exc})") from None
         if kind != "open" and not seen_open:
             raise KinesicsError(f"{p}:{no}: the log does not start with an 'open' line")
-    out: list[tuple[int, int, str]] = []
+    out: list = []
     for pid in order:
         if pid not in undone:
             out += presses[pid]
     return out
+
+
+def _check_refinement(r: Refinement, edges: int | None, combinations: int | None) -> None:
+    if combinations is not None and not 0 <= r.combination < combinations:
+        raise ValueError(f"combination {r.combination} outside 0..{combinations - 1}")
+    if edges is not None and r.edge >= edges:
+        raise ValueError(f"edge {r.edge} outside 0..{edges - 1}")

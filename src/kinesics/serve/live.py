@@ -37,13 +37,15 @@ import time
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from kinesics.errors import KinesicsError
+from kinesics.learn.value import SCOPES
+from kinesics.model import Refinement, clip_refinement
 from kinesics.runtime import FrameBlock, ListenerSession
 from kinesics.serve.feedback import (
     DEFAULT_REACTION_S,
@@ -255,7 +257,7 @@ class LiveSession:
             self.pending_version = carry
         if n == 0:
             return 0
-        self.log.record(block.start, block.edge, block.combination)
+        self.log.record(block.start, block.edge, block.combination, block.decision)
         events: list[dict] = []
         if len(where):
             log = self.session.decisions[-len(where):]
@@ -511,7 +513,7 @@ class LiveModel:
 
     # ------------------------------------------------------------------ feedback
     async def press(self, ls: LiveSession, label: str, frame: int | None,
-                    t_recv: float | None = None) -> dict[str, Any]:
+                    t_recv: float | None = None, scope: str = "context") -> dict[str, Any]:
         """Attribute a press, log it (fsynced), queue its refinement; return the ``ack``.
 
         The attribution happens now (synchronously, on the session's history as it is at the
@@ -541,19 +543,26 @@ class LiveModel:
             raise ProtocolError("nothing_to_rate", f"frame {frame} is older than the "
                                                    f"{self.history_s:g} s the server keeps",
                                 fatal=False)
-        press = Press(label, f, f / self.runtime.fps, self.reaction_s, ls.id)
-        items = list(self.attribute_rule(press, ls.log, self.runtime))
+        if scope not in SCOPES:
+            raise ProtocolError("bad_message", f"scope must be one of {', '.join(SCOPES)}")
+        press = Press(label, f, f / self.runtime.fps, self.reaction_s, ls.id, scope)
+        items = [it if isinstance(it, Refinement) else
+                 clip_refinement(self.runtime.graph, self.runtime.table, it, "press")
+                 for it in self.attribute_rule(press, ls.log, self.runtime)]
         if not items:
             raise ProtocolError("nothing_to_rate", "the press refers to no decision",
                                 fatal=False)
         E, n_f = self.runtime.table.n_edges, self.runtime.n_combinations
         for it in items:
-            if not (0 <= it.edge < E and 0 <= it.combination < n_f):
+            if not (it.edge < E and 0 <= it.combination < n_f):
                 raise ProtocolError("internal", f"the attribution rule gave edge {it.edge}, "
                                                 f"combination {it.combination} outside the "
                                                 "model")
         self._n_presses += 1
         pid = self.log.next_id() if self.log is not None else f"p{self._n_presses}"
+        wall = round(time.time(), 6)
+        items = [replace(it, id=pid if i == 0 else f"{pid}-{i + 1}", time=wall)
+                 for i, it in enumerate(items)]
         ls.pending_presses += 1
         ls.presses += 1
 
@@ -568,10 +577,14 @@ class LiveModel:
                 ls.pending_presses -= 1
 
         await self._protected(commit())
-        return {"type": "ack", "press": pid, "label": label, "frame": f,
+        return {"type": "ack", "press": pid, "label": label, "scope": scope, "frame": f,
                 "time_s": press.time_s, "logged": self.log is not None,
                 "attributed": [{"edge": it.edge, "combination": it.combination,
-                                "label": it.label} for it in items]}
+                                "label": it.label, "scope": it.scope,
+                                "frames": len(it.frames),
+                                "first_frame": min(it.frames) if it.frames else None,
+                                "last_frame": max(it.frames) if it.frames else None}
+                               for it in items]}
 
     async def undo(self, ls: LiveSession) -> dict[str, Any]:
         """Undo the latest active press made in this session (logged, fsynced); return the
@@ -690,14 +703,8 @@ class LiveModel:
                 flush()
                 entry = arg
                 if entry in self._applied:
-                    i = self._applied.index(entry)
-                    later = self._applied[i + 1:]
-                    k = len(entry.items) + sum(len(e.items) for e in later)
-                    sweeps += model.undo(k, tol=self.refine_tol)
-                    if later:  # re-apply the presses made after it, in their order
-                        sweeps += model.refine([it for e in later for it in e.items],
-                                               tol=self.refine_tol)
-                    del self._applied[i]
+                    sweeps += model.undo_id([it.id for it in entry.items], tol=self.refine_tol)
+                    self._applied.remove(entry)
                     changed = True
             elif kind == "save":
                 flush()
@@ -709,7 +716,8 @@ class LiveModel:
                     saves.append((fut, exc))
         flush()
         out: dict[str, Any] = {"changed": changed, "saves": saves, "sweeps": sweeps,
-                               "solve_s": time.perf_counter() - t0}
+                               "solve_s": time.perf_counter() - t0,
+                               "reports": dict(model.reports)}
         if changed:
             v, v0 = model.tables()
             out["tables"] = {"value": v, "greedy": v0}
@@ -742,8 +750,10 @@ class LiveModel:
         for e in presses:
             self.stats.press(now - e.t_recv)
             times[e.id] = round((now - e.t_recv) * 1000, 3)
+        reports = {e.id: result["reports"].get(e.items[0].id) for e in presses
+                   if e.items and result["reports"].get(e.items[0].id) is not None}
         self._broadcast({"type": "values", "version": self.version,
-                         "presses": [e.id for e in presses],
+                         "presses": [e.id for e in presses], "reports": reports,
                          "undone": [op[1].id for op in ops if op[0] == "undo"],
                          "sweeps": result["sweeps"],
                          "solve_ms": round(result["solve_s"] * 1000, 3),

@@ -47,6 +47,8 @@ FRAME_KIND = 1
 FRAME_HEADER_BYTES = 48
 #: Feedback labels a press may carry (method step 7: V0 set to 1, 0, -1).
 LABELS = ("good", "bad", "very_bad")
+#: Where a press's label applies: the voice context of the moment, or every context.
+SCOPES = ("context", "everywhere")
 #: ``live``: the client sends audio and gets its own listener; ``watch``: the client follows
 #: the server's ``--play`` session (no audio from the client).
 MODES = ("live", "watch")
@@ -126,7 +128,7 @@ class Start:
 
 _START_FIELDS = {"type", "protocol", "mode", "sample_rate", "channels", "format", "channel",
                  "policy", "seed", "raw_features", "joint_translations"}
-_CONTROL_FIELDS = {"press": {"type", "label", "frame", "id"}, "undo": {"type", "id"},
+_CONTROL_FIELDS = {"press": {"type", "label", "frame", "id", "scope"}, "undo": {"type", "id"},
                    "save": {"type", "id"}, "stop": {"type"}}
 MESSAGE_TYPES = ("start", *_CONTROL_FIELDS)
 
@@ -206,8 +208,11 @@ def parse_text(text: str, policies: tuple[str, ...] = ("value", "greedy", "rando
         label = d.get("label")
         if label not in LABELS:
             raise _bad(f"press 'label' must be one of {', '.join(LABELS)}, got {label!r}")
+        scope = d.get("scope", "context")
+        if scope not in SCOPES:
+            raise _bad(f"press 'scope' must be one of {', '.join(SCOPES)}, got {scope!r}")
         return kind, {"label": label, "frame": _int(d, "frame", 0, 2**32 - 1),
-                      "id": _client_id(d)}
+                      "id": _client_id(d), "scope": scope}
     if kind in ("undo", "save"):
         return kind, {"id": _client_id(d)}
     return kind, {}

@@ -144,7 +144,8 @@ class Session {
         state.acks.push(ev);
         const li = document.querySelector(`#log li[data-key="${ev.id}"]`);
         const a = (ev.attributed || [])[0];
-        const what = a ? ` edge ${a.edge}, combination ${a.combination}` : '';
+        const what = a ? ` ${a.frames} frames seen (from ${a.first_frame}), combination `
+          + `${a.combination}${a.scope === 'everywhere' ? ', everywhere' : ''}` : '';
         const text = `#${ev.press} ${ev.label} at ${Number(ev.time_s).toFixed(2)} s:${what}, logged`;
         if (li) { li.textContent = text; li.dataset.press = ev.press; } else logLine(text);
         break;
@@ -161,6 +162,13 @@ class Session {
         const ms = Object.values(ev.press_to_values_ms || {});
         $('values').textContent = `version ${ev.version} (solve ${Number(ev.solve_ms).toFixed(0)} ms`
           + (ms.length ? `, press to values ${Number(ms[ms.length - 1]).toFixed(0)} ms)` : ')');
+        for (const [pid, rep] of Object.entries(ev.reports || {})) {
+          // what each press changed, and what it could not do (dead ends, an empty graph)
+          const li = document.querySelector(`#log li[data-press="${pid}"]`);
+          const did = `${rep.edges} edges changed` + (rep.forbidden_edges ? `, ${rep.forbidden_edges} forbidden` : '');
+          if (li) li.textContent += `; ${did}`;
+          for (const note of rep.could_not || []) logLine(`#${pid} could not: ${note}`, 'error');
+        }
         break;
       }
       case 'error':
@@ -358,13 +366,16 @@ async function playFile(file) {
 }
 
 // ------------------------------------------------------------------ feedback
-function press(label) {
+function press(label, everywhere = $('everywhere').checked) {
+  // a press rates the motion on screen a reaction time ago, in the voice context of then
+  // (scope "context") or in every context ("everywhere": very bad = never play this motion)
   if (!session || !state.header) return;
   const id = ++pressId;
   const frame = state.shown >= 0 ? state.shown : undefined;
-  session.control({type: 'press', label, frame, id});
+  const scope = everywhere ? 'everywhere' : 'context';
+  session.control({type: 'press', label, frame, id, scope});
   if (chart && latest) chart.mark(latest.time, label);
-  logLine(`${label} at frame ${frame ?? '?'}: sent`, '', id);
+  logLine(`${label}${everywhere ? ' (everywhere)' : ''} at frame ${frame ?? '?'}: sent`, '', id);
 }
 
 function undo() {
@@ -378,8 +389,10 @@ for (const id of ['good', 'bad', 'very_bad']) {
 $('undo').addEventListener('click', undo);
 document.addEventListener('keydown', (ev) => {
   if (ev.target instanceof HTMLInputElement || ev.ctrlKey && ev.key !== 'z' || ev.altKey || ev.metaKey) return;
-  const label = {1: 'good', 2: 'bad', 3: 'very_bad'}[ev.key];
-  if (label) { ev.preventDefault(); press(label); } else if (ev.key === 'u' || ev.key === 'U' || (ev.ctrlKey && ev.key === 'z')) {
+  // Shift+1/2/3 arrive as !, @, # (or the layout's own): ev.code names the key itself
+  const digit = /^Digit[123]$/.test(ev.code) ? ev.code.slice(5) : ev.key;
+  const label = {1: 'good', 2: 'bad', 3: 'very_bad'}[digit];
+  if (label) { ev.preventDefault(); press(label, ev.shiftKey || $('everywhere').checked); } else if (ev.key === 'u' || ev.key === 'U' || (ev.ctrlKey && ev.key === 'z')) {
     ev.preventDefault(); undo();
   }
 });
