@@ -6,15 +6,17 @@
 
 Captures: the benchmark's scripted listener (``bench_listener.py``: real ReActIdle motion of
 person 007, real speech, a listener rule with delay, dwell and hysteresis) on seven voices;
-the model trains on the first four, the watcher presses on the fifth, and every figure is
-measured on the other two (new voices), 2 controller seeds each. Each flaw kind is planted
+the model trains on the first four (BEAT and ZEGGS), the watcher presses on the seventh
+(RAVDESS), and every figure is measured on the other two (EMO-DB, new voices), 2 controller
+seeds each. Each flaw kind is planted
 into two of the four training takes (never into the voices evaluated):
 
 - ``look_away``: whenever the listener leans in, the head turns 60 degrees away (neck twist,
   faded in and out over 0.3 s);
 - ``raised_arm``: whenever the listener slumps, the right upper arm swings up 75 degrees;
-- ``jerky``: one second in every eight, the spine, neck, head and arms shake (6 degrees of
-  frame-to-frame noise: a broken stretch of capture);
+- ``jerky``: 1.5 s in every eight, the spine, neck, head and arms shake (2.5 degrees of
+  frame-to-frame noise: a broken stretch of capture; 6 degrees made the stretches so unlike
+  any other motion that the graph hardly ever played them);
 - ``wrong_response``: the listener leans back where the others lean in, and in where they lean
   back (the takes come from the same rule with its states swapped); the answer is the rule's.
 
@@ -22,8 +24,9 @@ The watcher (:func:`kinesics.evaluation.watcher.watch`) reacts 0.3-0.8 s after i
 flaw on screen: "very bad" with scope everywhere on an unrelated action or broken stretch
 (Shift+3 on the page), "bad" in context on the wrong posture. Rules: ``motion`` (the default:
 the frames on screen, every edge that shows them or alike motion), ``paper`` (the edge played
-at the reaction time, the paper's), ``random`` (random labels at random times, the motion rule:
-the noise floor). For N presses, a fresh copy of the model gets the watcher's first N.
+at the reaction time, the paper's, with the same labels and scopes), ``random`` (random labels
+at random times, in context, the motion rule: the noise floor). For N presses, a fresh copy of
+the model gets the watcher's first N.
 
 Figures per (flaw, rule, N), mean and min-max over watcher seeds: the flaw's screen time on the
 new voices (share of output frames whose picture is flawed motion) before and after, posture
@@ -105,12 +108,12 @@ def plant(capture_dir: Path, out: Path, kind: str, train: list[str], flipped: Pa
                 mask = np.zeros(m.n_frames, dtype=bool)
                 step = int(round(8.0 * fps))
                 for a in range(int(rng.integers(0, step)), m.n_frames, step):
-                    mask[a:a + int(round(1.0 * fps))] = True
+                    mask[a:a + int(round(1.5 * fps))] = True
                 w = mask.astype(float)
                 rot = m.rotations.copy()
                 for jn in ("spine", "spine.001", "neck", "face", "upper_arm.L", "upper_arm.R"):
                     j = m.skeleton.names.index(jn)
-                    noise = rng.normal(0.0, np.radians(6.0) / np.sqrt(3), (m.n_frames, 3))
+                    noise = rng.normal(0.0, np.radians(2.5) / np.sqrt(3), (m.n_frames, 3))
                     dq = quat.from_rotvec(noise * mask[:, None])
                     rot[:, j] = quat.normalize(quat.mul(rot[:, j], dq))
                 m = replace(m, rotations=rot)
@@ -210,6 +213,9 @@ def main(argv=None) -> int:
     settings = TrainSettings()
     print(f"listener {args.listener}; train on {', '.join(train)}; watch {watched}; "
           f"test on {', '.join(test)}; {args.seeds} watcher seeds")
+    # posture thresholds from the clean training takes (a flaw must not move the yardstick)
+    clean_cap = fit_features(load_capture(clean), settings)
+    th = _posture_thresholds([clean_cap[n] for n in train], _answers(clean_cap))
     results: dict = {}
     for kind in args.flaws:
         t0 = time.perf_counter()
@@ -217,7 +223,6 @@ def main(argv=None) -> int:
                               args.capture_seed)
         cap = fit_features(load_capture(folder), settings)
         answers = _answers(cap)
-        th = _posture_thresholds([cap[n] for n in train], answers)
         base_model = ListenerModel(settings).fit(cap.subset(train))
         store = np.concatenate([flags[n] for n in train])
         before = _score(base_model, cap, test, answers, th, store)
@@ -239,8 +244,10 @@ def main(argv=None) -> int:
                 m = copy.deepcopy(base_model)
                 if rname == "paper":
                     m.settings = replace(m.settings, refine_rule="paper")
+                # random presses: random labels at random times, in context (a careless
+                # watcher, the noise floor)
                 items = watch(m, cap[watched].features.values, max(args.presses), seed=sd,
-                              judge=judge, scope=scope,
+                              judge=judge, scope="context" if rname == "random" else scope,
                               labels="random" if rname == "random" else "judge")
                 for n in args.presses:
                     mm = copy.deepcopy(base_model)

@@ -313,3 +313,116 @@ def test_written_files_get_ordinary_permissions(tmp_path):
     os.umask(umask)
     assert stat.S_IMODE(target.stat().st_mode) == 0o666 & ~umask
     assert target.read_text() == "hello"
+
+
+def _played(model, wav_features, seed=0):
+    from kinesics.evaluation.watcher import _shown
+    from kinesics.runtime import ListenerSession
+
+    rt = model.compile()
+    b = ListenerSession(rt, "value", seed=seed).push_features(wav_features)
+    fa, wa, fb, wb = _shown(rt, b.edge, b.decision)
+    return b, fa, wa
+
+
+def test_very_bad_everywhere_takes_the_motion_off_the_screen(interest_model, interest_capture):
+    from kinesics.capture import load_capture
+    from kinesics.learn.value import FORBIDDEN
+
+    model, path = interest_model
+    cap = load_capture(interest_capture).with_features(model.prosody_)
+    x = cap.takes[1].features.values
+    m = ListenerModel.load(path)
+    b, fa, wa = _played(m, x)
+    # the clip the character played most: label it never to be played again
+    e = int(np.bincount(b.edge[b.decision]).argmax())
+    r = m.as_refinement((e, int(b.combination[0]), "very_bad", "everywhere"))
+    seen = np.zeros(len(m.train_index_), dtype=bool)
+    seen[list(r.frames)] = True
+    before = float(np.mean(seen[fa]))
+    assert before > 0.01
+    m.refine([r])
+    rep = m.reports_[m.feedback_[-1].id]
+    assert rep["forbidden_edges"] >= 1 and rep["edges"] >= rep["forbidden_edges"]
+    vf = m.value_
+    assert vf.forbid_[e].all()  # every context
+    V, V0 = vf.tables()
+    eff = vf._eff  # the forbidden pairs in force (not at a dead end)
+    assert eff.any() and np.all(V[eff] == FORBIDDEN) and np.all(V0[eff] == FORBIDDEN)
+    assert np.all(V[~eff] > FORBIDDEN)
+    _, fa2, _ = _played(m, x)
+    assert float(np.mean(seen[fa2])) < 0.2 * before
+    # in context only: the other contexts keep the motion
+    c = ListenerModel.load(path)
+    c.refine([replace(r, scope="context", id="")])
+    others = np.arange(V.shape[1]) != r.combination
+    assert c.value_.forbid_[e, r.combination] and not c.value_.forbid_[:, others].any()
+    # good on the same motion lifts the ban (later labels win), undo by id too
+    m.refine([replace(r, label="good", id="")])
+    assert m.value_.forbid_ is None  # nothing is forbidden any more
+    m.undo_id("r2")
+    assert m.value_.forbid_[e].all()
+    assert [x["id"] for x in m.refinements()] == ["r1"]
+    assert [x["active"] for x in m.refinements(active_only=False)] == [True, False]
+    with pytest.raises(KinesicsError, match="no active refinement 'r2'"):
+        m.undo_id("r2")
+
+
+def test_the_same_labels_give_the_same_model_by_the_api_the_csv_and_the_log(
+        interest_model, tmp_path, capsys):
+    from kinesics.serve.feedback import FeedbackLog, Press, press_record
+
+    _, path = interest_model
+    labels = [(7, 1, "very_bad", "everywhere"), (30, 0, "bad", "context"),
+              (12, 2, "good", "context")]
+    api = ListenerModel.load(path)
+    api.refine(labels)
+    api.polish()
+    csv = tmp_path / "f.csv"
+    csv.write_text("edge,combination,label,scope\n"
+                   + "".join(f"{e},{c},{lab},{s}\n" for e, c, lab, s in labels))
+    assert main(["refine", str(path), str(csv), "--out", str(tmp_path / "csv.kin")]) == 0
+    log = FeedbackLog(tmp_path / "f.jsonl", {"path": str(path), "edges": api.table_.n_edges,
+                                            "combinations": api.quantizer_.n_combinations_})
+    for e, c, lab, s in labels:
+        r = api.as_refinement((e, c, lab, s))
+        log.write(press_record(log.next_id(), Press(lab, 0, 0.0, 0.5, "s1", s), [r]))
+    log.close()
+    assert main(["refine", str(path), "--log", str(tmp_path / "f.jsonl"), "--out",
+                 str(tmp_path / "log.kin")]) == 0
+    capsys.readouterr()
+    for other in (ListenerModel.load(tmp_path / "csv.kin"),
+                  ListenerModel.load(tmp_path / "log.kin")):
+        assert np.array_equal(other.value_.V0_, api.value_.V0_)
+        assert np.array_equal(other.value_.V_, api.value_.V_)
+        assert np.array_equal(other.value_.forbid_, api.value_.forbid_)
+    # the history is listed by refine --list and info
+    assert main(["refine", str(tmp_path / "csv.kin"), "--list", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["refinements"]
+    assert [(x["label"], x["scope"], x["source"]) for x in rows] == [
+        ("very_bad", "everywhere", "csv"), ("bad", "context", "csv"), ("good", "context", "csv")]
+    assert main(["refine", str(tmp_path / "csv.kin"), "--undo", "r2", "--out",
+                 str(tmp_path / "u.kin")]) == 0
+    capsys.readouterr()
+    assert main(["info", str(tmp_path / "u.kin")]) == 0
+    text = capsys.readouterr().out
+    assert "refinements  2 (motion rule)" in text and "very_bad" in text and " r2 " not in text
+
+
+def test_a_version_1_model_file_still_loads_with_its_edge_labels(interest_model, tmp_path):
+    _, path = interest_model
+    meta, arrays, _ = load_archive(path, "model", (MODEL_VERSION,))
+    old = {k: v for k, v in arrays.items() if not k.startswith("refine.")}
+    old["feedback.edge"] = np.array([3], dtype=np.int64)
+    old["feedback.combination"] = np.array([0], dtype=np.int64)
+    old["feedback.label"] = np.array([2], dtype=np.int8)
+    old["feedback.active"] = np.array([True])
+    v0 = old["value.V0"].copy()
+    v0[3, 0] = -1.0
+    old["value.V0"] = v0
+    save_archive(tmp_path / "v1.kin", "model", 1, meta, old)
+    m = ListenerModel.load(tmp_path / "v1.kin")
+    assert m.refine_rule == "paper"
+    assert [(r.edge, r.combination, r.label) for r in m.feedback_] == [(3, 0, "very_bad")]
+    m.undo(1)
+    np.testing.assert_array_equal(m.value_.V0_, arrays["value.V0_base"])
