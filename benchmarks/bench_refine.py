@@ -182,7 +182,14 @@ def main(argv=None) -> int:
     ap.add_argument("--capture-seed", type=int, default=0)
     ap.add_argument("--out", default=None, help="folder for the captures")
     ap.add_argument("--json", default=None, help="write every figure to this file")
+    ap.add_argument("--alike", type=float, default=None,
+                    help="alike-motion radius in graph thresholds (default: the library's, "
+                         "kinesics.model.ALIKE_FACTOR)")
     args = ap.parse_args(argv)
+    if args.alike is not None:
+        import kinesics.model
+
+        kinesics.model.ALIKE_FACTOR = float(args.alike)
 
     from kinesics.capture import load_capture
     from kinesics.evaluation.run import _answers, _posture_thresholds

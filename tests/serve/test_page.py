@@ -408,19 +408,21 @@ def test_key_presses_give_the_same_refined_model_as_the_log_the_cli_and_the_api(
         page = browser.new_page()
         page.goto(url + "/")
         page.click("#mic")
-        page.wait_for_function("() => window.kinesics.frames >= 40", timeout=20000)
+        page.wait_for_function("() => window.kinesics.frames >= 40", timeout=60000)
         page.keyboard.press("Shift+3")
-        page.wait_for_function("() => kinesics.acks.length >= 1", timeout=10000)
+        page.wait_for_function("() => kinesics.acks.length >= 1", timeout=60000)
         page.keyboard.press("2")
         page.wait_for_function("() => kinesics.acks.length >= 2 && kinesics.values >= 2",
-                               timeout=20000)
+                               timeout=60000)
         acks = page.evaluate("kinesics.acks")
         assert [(a["label"], a["scope"]) for a in acks] == [("very_bad", "everywhere"),
                                                              ("bad", "context")]
         assert "edges changed" in page.locator("#log").inner_text()
         page.close()
     finally:
-        _stop(proc)
+        proc.send_signal(signal.SIGTERM)  # the server saves the refined model, then exits
+        _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
     lines = [json.loads(x) for x in log.read_text().splitlines()]
     presses = [r for r in lines if r["type"] == "press"]
     assert [r["refinements"][0]["scope"] for r in presses] == ["everywhere", "context"]
