@@ -9,7 +9,7 @@ person 007, real speech, a listener rule with delay, dwell and hysteresis) on se
 the model trains on the first four (BEAT and ZEGGS), the watcher presses on the seventh
 (RAVDESS), and every figure is measured on the other two (EMO-DB, new voices), 2 controller
 seeds each. Each flaw kind is planted
-into two of the four training takes (never into the voices evaluated):
+into two of the four training takes (the jerky stretches into all four):
 
 - ``look_away``: whenever the listener leans in, the head turns 60 degrees away (neck twist,
   faded in and out over 0.3 s);
@@ -87,8 +87,9 @@ def plant(capture_dir: Path, out: Path, kind: str, train: list[str], flipped: Pa
         shutil.rmtree(out)
     shutil.copytree(capture_dir, out)
     rng = np.random.default_rng([seed, 7])
-    # two of the four training takes, those where the flawed posture is frequent
-    which = {"look_away": (2, 3), "raised_arm": (1, 3), "jerky": (0, 2),
+    # two of the four training takes, those where the flawed posture is frequent (jerky
+    # stretches in all four: in two, the voice watched hardly ever showed them)
+    which = {"look_away": (2, 3), "raised_arm": (1, 3), "jerky": (0, 1, 2, 3),
              "wrong_response": (0, 3)}[kind]
     flags = {}
     for i, name in enumerate(train):

@@ -275,7 +275,7 @@ def test_feedback_csv_reader_raises_only_errors_with_file_and_line(work, pieces,
     except KinesicsError as exc:
         assert str(exc).startswith(f"{path}:"), exc  # FILE:LINE: ...
         return
-    assert all(0 <= e < 10 and 0 <= c < 4 for e, c, _ in items)
+    assert all(0 <= it[0] < 10 and 0 <= it[1] < 4 for it in items)
 
 
 @fuzz(12)
