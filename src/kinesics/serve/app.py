@@ -258,7 +258,8 @@ class Connection:
         if self.audience is not None and kind in ("press", "undo"):
             coro = self._audience_text(kind, fields, t)
         elif kind == "press":
-            coro = self.live.press(self.ls, fields["label"], fields["frame"], t)
+            coro = self.live.press(self.ls, fields["label"], fields["frame"], t,
+                                   fields["scope"])
         elif kind == "undo":
             coro = self.live.undo(self.ls)
         else:
@@ -272,7 +273,7 @@ class Connection:
         """A press or undo in audience mode: for ``character`` or, without it, for all."""
         if kind == "press":
             return await self.audience.press(fields["label"], fields["frame"], t,
-                                             fields.get("character"))
+                                             fields.get("character"), fields["scope"])
         return await self.audience.undo(fields.get("character"))
 
     async def _save(self) -> dict:

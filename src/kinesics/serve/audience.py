@@ -238,11 +238,11 @@ class AudienceStream:
         return [self.characters[i]]
 
     async def press(self, label: str, frame: int | None, t_recv: float,
-                    character: int | None) -> dict[str, Any]:
+                    character: int | None, scope: str = "context") -> dict[str, Any]:
         """A press for one character or for all; one ``ack`` per character (the first
         returned, the others queued), each tagged with its character."""
         targets = self.character(character)
-        acks = await asyncio.gather(*(live.press(ls, label, frame, t_recv)
+        acks = await asyncio.gather(*(live.press(ls, label, frame, t_recv, scope)
                                       for live, ls in targets), return_exceptions=True)
         return self._replies(targets, acks)
 
