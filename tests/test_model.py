@@ -89,7 +89,12 @@ def test_damaged_and_foreign_files_are_refused(interest_model, tmp_path):
     if any(k.startswith("trig.nod.") for k in arrays) and \
             not any(k.startswith("trig.") and not k.startswith("trig.nod.") for k in arrays):
         old = {("trig." + k[len("trig.nod."):] if k.startswith("trig.nod.") else k): v
-               for k, v in arrays.items() if k != "gest.kinds"}
+               for k, v in arrays.items() if k != "gest.kinds"
+               and not k.startswith("refine.") and k != "value.forbid"}
+        old.update({"feedback.edge": np.zeros(0, np.int64),  # format 1's edge labels
+                    "feedback.combination": np.zeros(0, np.int64),
+                    "feedback.label": np.zeros(0, np.int8),
+                    "feedback.active": np.zeros(0, bool)})
         v1 = tmp_path / "v1.kin"
         save_archive(v1, "model", 1, meta, old)
         back = ListenerModel.load(v1)

@@ -709,7 +709,7 @@ class ListenerModel:
         feats = self._frame_features()
         radius = ALIKE_FACTOR * float(self.graph_.stats.get("threshold", 0.0))
         if radius > 0 and len(seen):
-            left = feats.left[seen]
+            left = feats.left_rows(seen)
             ws = w[seen][:, None]
             for a in range(0, T, 65536):  # blocks: memory bounded at any corpus size
                 b = min(a + 65536, T)

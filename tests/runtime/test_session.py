@@ -341,16 +341,19 @@ def test_load_runtime_straight_from_a_model_file(interest_model, runtime, rng):
 #: capture (built-in 'interest' scenario, seed 3; 40 codes, 20 shifts, no gesture layer) and the
 #: test speech, seed 3. First recorded with the Controller before the runtime seam existed (the
 #: seam reproduced it bit for bit); re-recorded once when the default method changed (rich
-#: features, response codes, time-discounted look-ahead, 0.67 s blends, two-posture scenarios).
+#: features, response codes, time-discounted look-ahead, 0.67 s blends, two-posture scenarios),
+#: and again when the transition threshold across takes got its perceptual floor (issue 19:
+#: 5 degrees per joint; the procedural figure's quantile lies below it, so its graph has more
+#: transitions; the real 60k graph is unchanged).
 #: A change of these hashes is a change of the method's output: say why in the commit. Numbers
 #: are written with 6 decimals, so tiny platform differences in floating point could change
 #: them: the test is pinned to the numpy version it was recorded with.
 PIN = {
     "numpy": "2.4",
-    "value": ("f09339743a3c794a70a147e870cbe02979025112f5cc9e972930c46b0d08fa53",
-              "577239e3835b956ec76ce155fe5ec471706097a15c5afd56747f347610534f66"),
-    "random": ("7b4dbc046d3e81bbf60ff532f2431c8d3753121d363708e28eecf89400f1c4b3",
-               "448d3c1e1e32e2b5efe90fceeeceb7cd03eaac87a76ab651fce562860a8abf72"),
+    "value": ("57d6f8fef5d406a02c6dc9c0f9f4705f9c1af0d24794f6c9e7ae5647eb2924c3",
+              "a748271d7099b3738098e3336471dc6a185c841eec4d2bbb8a8499402cb3381c"),
+    "random": ("2360915fd2ef07b98d8a0b3c8bda2f77c065d722c7649f6d88df1cf44d7aa374",
+               "4776ab1766027104da4a5bac337e5fc48c7e94fc1ceeb1336b538d1b8e293e5b"),
 }
 
 
