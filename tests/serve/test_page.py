@@ -427,7 +427,10 @@ def test_key_presses_give_the_same_refined_model_as_the_log_the_cli_and_the_api(
             assert np.array_equal(getattr(server_model.value_, name),
                                   getattr(other.value_, name)), name
         assert np.array_equal(server_model.value_.forbid_, other.value_.forbid_)
-    assert server_model.value_.forbid_.all(axis=1).any()  # "everywhere": every context
+    # "everywhere" edits the motion's edges in every context (forbidden where that leaves a way
+    # on, else lowered; which, depends on what was on screen at the press)
+    vf = server_model.value_
+    assert (vf.V0_ != vf.V0_base_).all(axis=1).any()
 
 
 def test_beyond_loopback_the_page_works_with_its_token_and_a_foreign_page_cannot_connect(
