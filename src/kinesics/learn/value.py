@@ -329,23 +329,29 @@ def level_given_codes(levels: np.ndarray, codes: np.ndarray, n_levels: np.ndarra
     levels = np.asarray(levels, dtype=np.int64)
     codes = np.asarray(codes, dtype=np.int64)
     T, S = levels.shape
-    src = np.arange(T) - int(lag_frames)
-    if groups is not None:
-        g = np.asarray(groups)
-        first = np.searchsorted(g, g, side="left") if np.all(np.diff(g) >= 0) else None
-        if first is None:
-            raise KinesicsError("groups must be contiguous and increasing")
-        src = np.maximum(src, first)
-    src = np.maximum(src, 0)
+    src = np.maximum(np.arange(T) - int(lag_frames), _take_starts(groups, T))
     K = int(codes.max(initial=0)) + 1
-    out = []
-    for s in range(S):
-        L = int(n_levels[s])
-        counts = np.full((K, L), float(prior))
-        np.add.at(counts, (codes, levels[src, s]), 1.0)
-        table = counts / counts.sum(axis=1, keepdims=True)
-        out.append(table[codes])
-    return out
+    return [_level_table(codes, levels[src, s], K, int(n_levels[s]), prior)[codes]
+            for s in range(S)]
+
+
+def _take_starts(groups: np.ndarray | None, T: int) -> np.ndarray:
+    """The first frame of each frame's take, shape ``(T,)`` (all 0 without ``groups``)."""
+    if groups is None:
+        return np.zeros(T, dtype=np.int64)
+    g = np.asarray(groups)
+    if not np.all(np.diff(g) >= 0):
+        raise KinesicsError("groups must be contiguous and increasing")
+    return np.searchsorted(g, g, side="left")
+
+
+def _level_table(codes: np.ndarray, levels: np.ndarray, K: int, L: int,
+                 prior: float) -> np.ndarray:
+    """``P(level | code)``, shape ``(K, L)``: counts of ``(codes, levels)`` plus ``prior``
+    per cell, normalised per code."""
+    counts = np.full((K, L), float(prior))
+    np.add.at(counts, (codes, levels), 1.0)
+    return counts / counts.sum(axis=1, keepdims=True)
 
 
 def level_given_code_pairs(levels: np.ndarray, codes: np.ndarray, n_levels: np.ndarray,
@@ -381,21 +387,14 @@ def level_given_code_pairs(levels: np.ndarray, codes: np.ndarray, n_levels: np.n
     levels = np.asarray(levels, dtype=np.int64)
     codes = np.asarray(codes, dtype=np.int64)
     T, S = levels.shape
-    first = np.zeros(T, dtype=np.int64)
-    if groups is not None:
-        g = np.asarray(groups)
-        if not np.all(np.diff(g) >= 0):
-            raise KinesicsError("groups must be contiguous and increasing")
-        first = np.searchsorted(g, g, side="left")
+    first = _take_starts(groups, T)
     src = np.maximum(np.arange(T) - int(lag_frames), first)
     before = codes[np.maximum(np.arange(T) - int(prev_frames), first)]
     K = int(codes.max(initial=0)) + 1
     out = []
     for s in range(S):
         L = int(n_levels[s])
-        single = np.full((K, L), float(prior))
-        np.add.at(single, (codes, levels[src, s]), 1.0)
-        single /= single.sum(axis=1, keepdims=True)
+        single = _level_table(codes, levels[src, s], K, L, prior)
         counts = np.zeros((K, K, L))
         np.add.at(counts, (codes, before, levels[src, s]), 1.0)
         counts += float(backoff) * single[:, None, :]

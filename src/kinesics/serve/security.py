@@ -165,8 +165,11 @@ class Policy:
             except KinesicsError:
                 return f"Origin {origin!r} is not allowed"
             web = "https" if scheme in ("https", "wss") else "http"
-            own = {normalize_origin(f"{s}://{host}") for s in (web,)} if host else set()
-            if o not in own and o not in self.allow_origins:
+            try:  # the page this request was sent to (a Host that is no origin: none)
+                own = normalize_origin(f"{web}://{host}") if host else None
+            except KinesicsError:
+                own = None
+            if o != own and o not in self.allow_origins:
                 return (f"Origin {origin!r} is not allowed (only this server's own page, or "
                         "an origin given with --allow-origin)")
         elif not (client_host is not None and is_loopback_host(client_host)) and not has_token:
