@@ -2,6 +2,7 @@
 // microphone or from a file, the character and the strip chart (viewer.js), feedback buttons.
 import * as THREE from './vendor/three/three.module.min.js';
 import {Figure, StripChart, decodeFrame, edgeKind, formatFps} from './viewer.js';
+import {TAP} from './capture.js';
 
 const $ = (id) => document.getElementById(id);
 const config = JSON.parse($('config').textContent || '{}');
@@ -291,23 +292,6 @@ function micViaProcessor(s, stream, track) {
     }
   })().catch((err) => status('microphone: ' + err.message, true));
 }
-
-const TAP = `class KinesicsTap extends AudioWorkletProcessor {
-  constructor() { super(); this.buf = new Float32Array(1024); this.n = 0; }
-  process(inputs) {
-    const inp = inputs[0];
-    if (!inp || !inp.length) return true;
-    const ch = inp.length, m = inp[0].length;
-    for (let i = 0; i < m; i++) {
-      let s = 0;
-      for (let c = 0; c < ch; c++) s += inp[c][i];
-      this.buf[this.n++] = s / ch;
-      if (this.n === this.buf.length) { this.port.postMessage(this.buf.slice(0)); this.n = 0; }
-    }
-    return true;
-  }
-}
-registerProcessor('kinesics-tap', KinesicsTap);`;
 
 async function micViaWorklet(s, stream, track) {
   // the fallback: may insert or drop 10 ms blocks (docs: DESIGN.md, live audio in a browser)

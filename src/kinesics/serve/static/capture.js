@@ -3,7 +3,8 @@
 // delivered every sample of a fake-microphone WAV), else through an AudioWorklet (which may
 // insert or drop 10 ms blocks). Mono float32 blocks go to onSamples(samples, sampleRate).
 
-const TAP = `class KinesicsTap extends AudioWorkletProcessor {
+/** The AudioWorklet that mixes the microphone to mono and posts 1024-sample blocks. */
+export const TAP = `class KinesicsTap extends AudioWorkletProcessor {
   constructor() { super(); this.buf = new Float32Array(1024); this.n = 0; }
   process(inputs) {
     const inp = inputs[0];
