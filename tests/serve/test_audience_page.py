@@ -15,6 +15,7 @@ from tests.serve.test_page import (  # noqa: F401 - fixtures used by name
     _shot,
     _stop,
     browser,
+    mic_page,
     mic_wav,
     pw,
 )
@@ -39,16 +40,9 @@ def _health(url: str) -> dict:
 @pytest.fixture(scope="module")
 def audience_page(browser, builtin_server, tmp_path_factory):  # noqa: F811
     _, url, _ = builtin_server
-    page = browser.new_page()
-    errors: list[str] = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
-    page.goto(url + f"/?audience={N}")
-    page.click("#mic")
-    page.wait_for_function("() => kinesics.frames.every((f) => f >= 30)", timeout=30000)
-    page.shots = tmp_path_factory.mktemp("shots")
-    yield page, url, errors
-    page.close()
-    assert not errors, errors
+    with mic_page(browser, url + f"/?audience={N}", "() => kinesics.frames.every((f) => f >= 30)",
+                  30000, tmp_path_factory) as (page, errors):
+        yield page, url, errors
 
 
 def test_six_characters_are_drawn_and_move_and_healthz_counts_six(audience_page):

@@ -10,6 +10,7 @@ silence at its end (``%noloop`` repeats the last block).
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
@@ -127,15 +128,26 @@ def browser(pw, mic_wav, tmp_path_factory):
 def live_page(browser, server, tmp_path_factory):
     """The live page with the fake microphone started: (page, url, feedback log)."""
     url, log = server
+    with mic_page(browser, url + "/", "() => window.kinesics.frames >= 20", 20000,
+                  tmp_path_factory) as (page, _):
+        yield page, url, log
+
+
+@contextlib.contextmanager
+def mic_page(browser, url: str, ready: str, timeout_ms: int, tmp_path_factory):
+    """A page at ``url`` with its microphone started and ``ready`` (JS) true: (page, page
+    errors so far); it must end without a page error."""
     page = browser.new_page()
     errors: list[str] = []
     page.on("pageerror", lambda e: errors.append(str(e)))
-    page.goto(url + "/")
+    page.goto(url)
     page.click("#mic")
-    page.wait_for_function("() => window.kinesics.frames >= 20", timeout=20000)
+    page.wait_for_function(ready, timeout=timeout_ms)
     page.shots = tmp_path_factory.mktemp("shots")
-    yield page, url, log
-    page.close()
+    try:
+        yield page, errors
+    finally:
+        page.close()
     assert not errors, errors
 
 
