@@ -281,12 +281,13 @@ def test_runtime_is_frozen_and_compiling_leaves_the_model_alone(interest_model, 
     assert not t.flags.writeable and not r.flags.writeable
     t2, r2 = model.graph_.edge_clip(int(tr[0]))
     np.testing.assert_array_equal(t, t2)
-    # the same arrays as making every blend at once
-    index, bt, br = model.graph_.blends()
-    for e in tr[:: max(1, len(tr) // 20)]:
+    # the same arrays as making many blends at once
+    some = tr[:: max(1, len(tr) // 20)]
+    bt, br = model.graph_.transition_blends(some)
+    for i, e in enumerate(some):
         te, re_ = rt.edge_clip(int(e))
-        np.testing.assert_array_equal(te, bt[index[e]])
-        np.testing.assert_array_equal(re_, br[index[e]])
+        np.testing.assert_array_equal(te, bt[i])
+        np.testing.assert_array_equal(re_, br[i])
     np.testing.assert_array_equal(r, r2)
     # refining the model afterwards does not reach into a compiled runtime
     v = rt.values["value"].copy()

@@ -176,30 +176,6 @@ class MotionGraph:
         t, r = self.edge_clip(e)
         return Motion(self.skeleton, t, r, self.fps)
 
-    def blends(self, chunk: int = 512) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every transition's blend clip, computed now (vectorised over transitions in chunks).
-
-        Costs ``transitions x blend_frames`` frames of memory (about 140 MB for the 60k-frame
-        ReActIdle graph).
-
-        Returns
-        -------
-        index : ndarray of int64, shape (E,)
-            Row of each edge's blend in the arrays below; -1 for continuation edges.
-        translations : ndarray, shape (n_transitions, blend_frames, J, 3)
-        rotations : ndarray, shape (n_transitions, blend_frames, J, 4)
-        """
-        tr = np.flatnonzero(self.edge_kind == TRANSITION)
-        index = np.full(self.n_edges, -1, dtype=np.int64)
-        index[tr] = np.arange(tr.shape[0])
-        J, k = self.skeleton.n_joints, self.blend_frames
-        t_all = np.empty((tr.shape[0], k, J, 3))
-        r_all = np.empty((tr.shape[0], k, J, 4))
-        for a in range(0, tr.shape[0], chunk):
-            es = tr[a:a + chunk]
-            t_all[a:a + len(es)], r_all[a:a + len(es)] = self.transition_blends(es)
-        return index, t_all, r_all
-
     def transition_blends(self, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The blend clips of the transition edges ``edges`` (n,), vectorised:
         ``(n, blend_frames, J, 3)`` translations and ``(..., 4)`` rotations."""
