@@ -90,15 +90,15 @@ def test_precomputed_blends_equal_lazy_ones(takes):
 
     graph = build_graph(takes, config=GraphConfig(blend_s=0.3))
     before = {k: v.copy() for k, v in graph.to_arrays()[1].items()}
-    index, bt, br = graph.blends(chunk=7)  # several chunks, one partial
     trans = np.flatnonzero(graph.edge_kind == TRANSITION)
-    assert len(trans) > 7 and np.all(index[graph.edge_kind != TRANSITION] == -1)
-    assert sorted(index[trans]) == list(range(len(trans)))
-    for e in trans:
-        t1, r1 = graph.edge_clip(int(e))
-        np.testing.assert_array_equal(t1, bt[index[e]])
-        np.testing.assert_array_equal(r1, br[index[e]])
-        assert t1.shape[0] == graph.blend_frames
+    assert len(trans) > 7
+    for a in range(0, len(trans), 7):  # several chunks, one partial
+        bt, br = graph.transition_blends(trans[a:a + 7])
+        for i, e in enumerate(trans[a:a + 7]):
+            t1, r1 = graph.edge_clip(int(e))
+            np.testing.assert_array_equal(t1, bt[i])
+            np.testing.assert_array_equal(r1, br[i])
+            assert t1.shape[0] == graph.blend_frames
     for k, v in graph.to_arrays()[1].items():
         np.testing.assert_array_equal(v, before[k])
     t, r = graph.edge_clip(int(np.flatnonzero(graph.edge_kind != TRANSITION)[0]))
