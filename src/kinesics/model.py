@@ -63,6 +63,17 @@ REFINE_RULES = ("motion", "paper")
 #: many times the graph's transition threshold.
 ALIKE_FACTOR = 1.0
 
+#: Motion that shakes more than usual (:meth:`ListenerModel._unusual`: the robust z-score
+#: of a joint's log RMS angular acceleration over ``DYN_WINDOW_S`` above ``UNUSUAL_Z``) is
+#: also alike to motion that shakes the same joints about as much (each within
+#: ``UNUSUAL_MATCH`` times its own z-score), whatever its pose: shaking frames differ from
+#: each other frame by frame, so the frame distance never finds them alike. At most
+#: ``MAX_UNUSUAL_SEEN`` of a label's frames (the surest) are compared.
+DYN_WINDOW_S = 0.3
+UNUSUAL_Z = 3.0
+UNUSUAL_MATCH = 0.5
+MAX_UNUSUAL_SEEN = 16
+
 
 @dataclass(frozen=True)
 class TrainSettings:
@@ -716,6 +727,18 @@ class ListenerModel:
                 S = left @ np.ascontiguousarray(feats.right[a:b].T)
                 alike = np.max(np.where(S < radius, ws, 0.0), axis=0)
                 w[a:b] = np.maximum(w[a:b], alike)
+        sig = self._unusual()
+        hot = seen[np.abs(sig[seen]).max(axis=1) > 0]
+        if len(hot):
+            # shaking recurs elsewhere in other poses: frames that shake the same joints
+            # about as much (every joint of it within UNUSUAL_MATCH) are alike too
+            hot = hot[np.argsort(-w[hot], kind="stable")][:MAX_UNUSUAL_SEEN]
+            for x in hot:
+                cols = np.flatnonzero(sig[x] != 0)
+                ref = sig[x, cols]
+                tol = UNUSUAL_MATCH * np.abs(ref)
+                ok = np.all(np.abs(sig[:, cols] - ref) <= tol, axis=1)
+                w[ok] = np.maximum(w[ok], w[x])
         t = self.table_
         k = int(self.graph_.blend_frames)
         start = np.where((t.kind == TRANSITION) & (t.duration_frames > k),
@@ -732,6 +755,39 @@ class ListenerModel:
         self._require()
         if self.refine_rule == "motion":
             self._frame_features()
+
+    def _unusual(self) -> np.ndarray:
+        """Per frame-store frame and joint, how much more it shakes than the capture's usual
+        motion, shape (T, J): the robust z-score (median and MAD over all frames) of the log
+        RMS angular acceleration over ``DYN_WINDOW_S``, where it exceeds ``UNUSUAL_Z`` (else
+        0). Computed once."""
+        sig = self.__dict__.get("_sig")
+        if sig is not None:
+            return sig
+        from kinesics.motion.motion import angular_velocity
+
+        g = self.graph_
+        o = g.take_offsets
+        fps = float(g.fps)
+        half = max(1, int(round(0.5 * DYN_WINDOW_S * fps)))
+        T, J = int(o[-1]), g.frames.rotations.shape[1]
+        shake = np.zeros((T, J))
+        for i in range(len(o) - 1):
+            a, b = int(o[i]), int(o[i + 1])
+            om = angular_velocity(g.frames.rotations[a:b], fps)
+            acc = np.zeros(om.shape[:2])
+            if len(om) > 2:
+                acc[1:-1] = np.sum((om[2:] - om[:-2]) ** 2, axis=-1) * (0.5 * fps) ** 2
+            c = np.concatenate([np.zeros((1, J)), np.cumsum(acc, axis=0)])
+            n = b - a
+            lo = np.clip(np.arange(n) - half, 0, n)
+            hi = np.clip(np.arange(n) + half + 1, 0, n)
+            shake[a:b] = 0.5 * np.log((c[hi] - c[lo]) / np.maximum(hi - lo, 1)[:, None] + 1e-6)
+        med = np.median(shake, axis=0)
+        z = (shake - med) / np.maximum(1.4826 * np.median(np.abs(shake - med), axis=0), 1e-6)
+        sig = np.where(z > UNUSUAL_Z, z, 0.0)
+        self._sig = sig
+        return sig
 
     def _frame_features(self):
         """The graph's frame-distance features of the frame store (computed once)."""
@@ -975,23 +1031,49 @@ _REFINE_ARRAYS = ("id", "label", "scope", "combination", "edge", "active", "time
 
 def reaction_window(time_s: float, reaction_s: float, window_s: float, fps: float
                     ) -> tuple[int, int, int]:
-    """The output frames a press at ``time_s`` rates: ``(centre, first, stop)``, the frame
-    ``reaction_s`` before the press and the frames ``[first, stop)`` within ``window_s / 2``
-    of it (may reach before frame 0; the caller clamps to what it recorded)."""
+    """The output frames a press at ``time_s`` rates: ``(centre, first, stop)``.
+
+    A watcher presses ``reaction_s +- window_s / 2`` seconds after the motion they object to
+    appeared, so that motion began somewhere in ``[time_s - reaction_s - window_s / 2,
+    time_s - reaction_s + window_s / 2]`` and, unless it was brief, is still on screen at the
+    press. The frames rated are ``[first, stop)``, from the earliest possible onset through
+    the pressed frame; :func:`reaction_weights` gives each the probability that it shows
+    what was pressed (that the onset was before it). ``centre`` is the frame ``reaction_s``
+    before the press (its voice context is the press's). ``first`` may reach before frame 0
+    (the caller clamps to what it recorded)."""
     centre = int(math.floor((time_s - reaction_s) * float(fps) + 1e-9))
-    half = 0.5 * window_s * float(fps)
-    first = int(math.ceil(centre - half - 1e-9))
-    stop = int(math.floor(centre + half + 1e-9)) + 1
+    first = int(math.ceil((time_s - reaction_s - 0.5 * window_s) * float(fps) - 1e-9))
+    stop = int(math.floor(time_s * float(fps) + 1e-9)) + 1
     return centre, first, stop
+
+
+def reaction_weights(first: int, stop: int, time_s: float, reaction_s: float, window_s: float,
+                     fps: float) -> np.ndarray:
+    """Per output frame ``first .. stop - 1``, the probability that the motion pressed about
+    was on screen there: the chance that it had appeared by then, for a reaction time uniform
+    in ``reaction_s +- window_s / 2`` (0 before the earliest onset, 1 from the latest on;
+    with ``window_s = 0`` a step at ``reaction_s`` before the press). Shape ``(stop -
+    first,)``."""
+    lag = float(time_s) - np.arange(int(first), int(stop), dtype=float) / float(fps)
+    late = float(reaction_s) + 0.5 * float(window_s)
+    if window_s <= 0:
+        return (lag <= late + 1e-9).astype(float)
+    return np.clip((late - lag) / float(window_s), 0.0, 1.0)
 
 
 def seen_refinement(graph, table, label: str, combination: int, scope: str,
                     edges: np.ndarray, offsets: np.ndarray, edge: int = -1,
-                    source: str = "press") -> Refinement:
+                    source: str = "press", frame_weights: np.ndarray | None = None
+                    ) -> Refinement:
     """The :class:`Refinement` of a press: the frame-store frames shown by output frames that
     played decision edges ``edges`` at ``offsets`` frames since each decision (the reaction
-    window), in the context ``combination``; ``edge`` is what the paper's rule rates."""
+    window), in the context ``combination``; ``edge`` is what the paper's rule rates.
+    ``frame_weights`` (shape like ``edges``, in [0, 1]; :func:`reaction_weights`) scales each
+    output frame's picture shares (default 1)."""
     fa, wa, fb, wb = shown_frames(graph.node_frame, table, graph.blend_frames, edges, offsets)
+    if frame_weights is not None:
+        tw = np.asarray(frame_weights, dtype=float)
+        wa, wb = wa * tw, wb * tw
     frames, weights = _frame_weights(np.concatenate([fa, fb]), np.concatenate([wa, wb]))
     return Refinement(label, int(combination), scope, frames, weights, int(edge),
                       source=source)

@@ -54,32 +54,48 @@ def _ref(label, comb, frames, edge, weights=None, scope="context"):
                       source="press")
 
 
-def test_a_press_rates_the_frames_on_screen_in_its_reaction_window():
+def _same(got, label, comb, frames, edge, weights=None, scope="context"):
+    (r,) = got
+    assert (r.label, r.combination, r.scope, r.edge) == (label, comb, scope, edge)
+    assert r.frames == tuple(frames)
+    np.testing.assert_allclose(r.weights, weights if weights is not None else
+                               [1.0] * len(r.frames), atol=1e-9)
+
+
+def test_a_press_rates_the_frames_on_screen_from_the_motion_s_onset_to_the_press():
     # output frames 0..9 play edge 3 (store frames 30..39), then edge 7 (70..79) from frame
     # 10; the combination changes at frame 12
     log = _log([3] * 10 + [7] * 10, [0] * 12 + [2] * 8)
-    # press at frame 19, 0.5 s allowance: the window is frames 12..16 around frame 14
-    assert attribute(Press("good", 19, 1.9, 0.5), log, RT) == [_ref("good", 2, range(72, 77),
-                                                                    7)]
+    # press at frame 19, reaction 0.5 +- 0.25 s: the motion pressed about appeared in frames
+    # 12..17 (0.75 .. 0.25 s before); frames 12..19 are rated, each by the chance that it
+    # had appeared by then (0.1, 0.3, ..., 0.9, then 1), in the context of frame 14
+    _same(attribute(Press("good", 19, 1.9, 0.5), log, RT), "good", 2, range(72, 80), 7,
+          [0.1, 0.3, 0.5, 0.7, 0.9, 1.0, 1.0, 1.0])
     # a window across the decision shows both clips; the context is the centre's
-    assert attribute(Press("bad", 16, 1.6, 0.5), log, RT) == [
-        _ref("bad", 0, [39, 70, 71, 72, 73], 7)]
-    assert attribute(Press("very_bad", 12, 1.2, 0.5, scope="everywhere"), log, RT) == [
-        _ref("very_bad", 0, range(35, 40), 3, scope="everywhere")]
-    # a narrow window: the frame itself
-    assert attribute(Press("good", 12, 1.2, 0.0, window_s=0.0), log, RT) == [
-        _ref("good", 2, [72], 7)]
+    _same(attribute(Press("bad", 16, 1.6, 0.5), log, RT), "bad", 0, [39, 70, 71, 72, 73, 74,
+                                                                      75, 76], 7,
+          [0.1, 0.3, 0.5, 0.7, 0.9, 1.0, 1.0, 1.0])
+    _same(attribute(Press("very_bad", 12, 1.2, 0.5, scope="everywhere"), log, RT), "very_bad",
+          0, [35, 36, 37, 38, 39, 70, 71, 72], 3, [0.1, 0.3, 0.5, 0.7, 0.9, 1.0, 1.0, 1.0],
+          scope="everywhere")
+    # no reaction spread: the frames from reaction_s before the press on, all surely
+    _same(attribute(Press("good", 12, 1.2, 0.2, window_s=0.0), log, RT), "good", 0,
+          [70, 71, 72], 7)
     # before the first frame: the first frames
-    assert attribute(Press("good", 2, 0.2, 0.5), log, RT) == [_ref("good", 0, [30], 3)]
+    _same(attribute(Press("good", 2, 0.2, 0.5), log, RT), "good", 0, [30, 31, 32], 3)
 
 
 def test_a_blend_shows_both_of_its_takes():
     # the transition (edge 9) plays a 2-frame blend of 20, 21 into 48, 49, then 50..59
     log = _log([9] * 12, [1] * 12)
-    (r,) = attribute(Press("bad", 6, 0.6, 0.5, window_s=0.2), log, RT)  # frames 0..2
+    # output frames 0..5 are 0.55 .. 0.05 s before the press; the onset was 0.4-0.6 s before,
+    # so frames 0 and 1 count 0.25 and 0.75, the rest fully
+    (r,) = attribute(Press("bad", 5, 0.55, 0.5, window_s=0.2), log, RT)
     blend = smoothstep(2)
-    assert r.frames == (20, 21, 48, 49, 50) and r.edge == 9
-    np.testing.assert_allclose(r.weights, [1 - blend[0], 1 - blend[1], blend[0], blend[1], 1])
+    assert r.frames == (20, 21, 48, 49, 50, 51, 52, 53) and r.edge == 9
+    np.testing.assert_allclose(r.weights, [0.25 * (1 - blend[0]), 0.75 * (1 - blend[1]),
+                                           0.25 * blend[0], 0.75 * blend[1], 1, 1, 1, 1],
+                               atol=1e-9)
 
 
 def test_offsets_follow_decisions_across_blocks():

@@ -10,7 +10,8 @@ likes) a frame, the watcher presses that label a human reaction time later (unif
 (the frames on screen during the reaction window, :func:`kinesics.model.seen_refinement`, in
 the voice context of the window's centre), applied at once and swapped into the running
 session, so later presses judge the refined character. The voice loops until ``n_presses``
-presses have been made or ``max_loops`` passes found nothing more to press.
+presses have been made, ``patience`` passes in a row found nothing to press, or ``max_loops`` passes
+are done.
 
 ``labels="random"`` presses random labels at random times (about one every ``every_s``): the
 noise floor of a measurement.
@@ -135,7 +136,8 @@ def watch(model, features: np.ndarray, n_presses: int, seed: int = 0, *,
           judge: Callable[[Shown], list] | None = None, labels: str = "judge",
           scope: str = "context", delay_s: tuple[float, float] = (0.3, 0.8),
           reaction_s: float = 0.5, window_s: float = 0.5, cooldown_s: float = 1.5,
-          every_s: float = 4.0, max_loops: int = 6, tol: float | None = 1e-3) -> list:
+          every_s: float = 4.0, max_loops: int = 6, patience: int = 3,
+          tol: float | None = 1e-3) -> list:
     """Let a simulated watcher press up to ``n_presses`` times on one voice (module notes).
 
     Parameters
@@ -150,13 +152,16 @@ def watch(model, features: np.ndarray, n_presses: int, seed: int = 0, *,
     labels : {"judge", "random"}
     scope : {"context", "everywhere"}
         Scope of every press.
+    patience : int
+        The watcher is content (stops) after this many passes in a row with nothing to press
+        (each pass starts the character afresh, from a node drawn from its own seed).
 
     Returns
     -------
     list of Refinement
         The presses, in order (as applied).
     """
-    from kinesics.model import reaction_window, seen_refinement
+    from kinesics.model import reaction_weights, reaction_window, seen_refinement
     from kinesics.motion import Motion
     from kinesics.runtime import ListenerSession
 
@@ -170,6 +175,7 @@ def watch(model, features: np.ndarray, n_presses: int, seed: int = 0, *,
     fps = float(model.fps_)
     block = max(1, int(round(0.1 * fps)))
     presses: list = []
+    idle = 0
     names = ("good", "bad", "very_bad")
     for loop in range(max_loops):
         runtime = model.compile()
@@ -216,14 +222,16 @@ def watch(model, features: np.ndarray, n_presses: int, seed: int = 0, *,
                 centre = min(max(centre, 0), n - 1)
                 if stop <= first:
                     continue
+                tw = reaction_weights(first, stop, t_press, reaction_s, window_s, fps)
                 r = seen_refinement(runtime.graph, runtime.table, lab, int(combos[centre]),
                                     scope, edges[first:stop], offs[first:stop],
-                                    int(edges[centre]), source="watcher")
+                                    int(edges[centre]), source="watcher", frame_weights=tw)
                 model.refine([r], tol=tol)
                 presses.append(model.feedback_[-1])
                 session.swap_values(model.value_.tables()[0])
             if len(presses) >= n_presses:
                 return presses
-        if len(presses) == n_before and labels == "judge":
-            return presses  # a whole pass with nothing to press: the watcher is content
+        idle = idle + 1 if len(presses) == n_before else 0
+        if idle >= patience and labels == "judge":
+            return presses  # passes with nothing to press: the watcher is content
     return presses

@@ -52,6 +52,10 @@ FORBIDDEN = -1e5
 #: labelled motion (edges with less of it are lowered in proportion).
 FORBID_SHARE = 0.5
 
+#: At most this many steps back from a dead end (a place that can only play forbidden
+#: motion) are forbidden too (:meth:`ValueFunction.set_forbidden`).
+MAX_FORBID_STEPS = 64
+
 
 @dataclass(frozen=True, eq=False)
 class EdgeTable:
@@ -605,14 +609,36 @@ class ValueFunction:
         if mask.shape != (table.n_edges, self.n_combinations_):
             raise KinesicsError(f"forbidden mask must have shape ({table.n_edges}, "
                                 f"{self.n_combinations_}), got {mask.shape}")
+        self.forbid_ = mask
+        eff = mask.copy()
+        dead = self._dead_places(eff)
+        # a place that can only play forbidden motion is forbidden ground too: the edges
+        # leading into it are forbidden, back to places that have another way (so the
+        # look-ahead never walks into a dead end), unless that would leave a context with
+        # nothing to play; what is left dead only lowers its motion
+        for _ in range(MAX_FORBID_STEPS):
+            into = dead[table.next_node] & ~eff
+            if not into.any():
+                break
+            trial = eff | into
+            d2 = self._dead_places(trial)
+            full = d2[self._has_out].all(axis=0)  # contexts with nothing left
+            into[:, full] = False
+            if not into.any():
+                break
+            eff |= into
+            dead = self._dead_places(eff)
+        self._dead = dead
+        self._eff = eff & ~dead[table.src]
+
+    def _dead_places(self, mask: np.ndarray) -> np.ndarray:
+        """(node, combination) pairs with out-edges, all of them in ``mask``."""
+        table = self.table_
         allowed = (~mask[self._order]).astype(np.int32)
         starts = self._ptr[:-1][self._has_out]
         count = np.zeros((table.n_nodes, mask.shape[1]), dtype=np.int64)
         count[self._has_out] = np.add.reduceat(allowed, starts, axis=0)
-        dead = self._has_out[:, None] & (count == 0)
-        self.forbid_ = mask
-        self._dead = dead
-        self._eff = mask & ~dead[table.src]
+        return self._has_out[:, None] & (count == 0)
 
     def forbid_report(self) -> dict[str, int]:
         """What the forbidden pairs leave: ``forbidden`` pairs in force, ``dead_ends``

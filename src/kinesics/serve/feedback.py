@@ -3,8 +3,10 @@
 - :func:`attribute` turns one press into a :class:`~kinesics.model.Refinement`. It is the one
   place that decides what a press rates, and it is passed to the server as a parameter, so that
   another rule can replace it without touching the server. A press rates the motion that was
-  on screen: the frame-store frames shown during the *reaction window* (``window_s`` wide,
-  centred ``reaction_s``, default 0.5 s, before the frame the viewer showed at the press), in
+  on screen: the frame-store frames shown from the earliest moment it can have appeared
+  (``reaction_s + window_s / 2`` before the frame the viewer showed at the press; defaults 0.5
+  and 0.5 s) through the press, each weighted by the chance that it had appeared by then
+  (:func:`kinesics.model.reaction_weights`: 0 at 0.75 s before the press, 1 from 0.25 s), in
   the voice context (feature combination) current at its centre, with the scope pressed. It
   also names the edge played then, which the paper's rule (``refine_rule="paper"``) rates
   instead; the model's rule decides which is used (:meth:`ListenerModel.refine
@@ -33,15 +35,15 @@ import numpy as np
 from kinesics import __version__
 from kinesics.errors import KinesicsError
 from kinesics.learn.value import SCOPES
-from kinesics.model import Refinement, reaction_window, seen_refinement
+from kinesics.model import Refinement, reaction_weights, reaction_window, seen_refinement
 
 __all__ = ["DEFAULT_REACTION_S", "DEFAULT_WINDOW_S", "AttributeRule", "FeedbackLog", "Press",
            "SessionLog", "attribute", "press_record", "read_feedback_log", "target_frame"]
 
 #: Default reaction allowance: a press refers to what was on screen this long before it.
 DEFAULT_REACTION_S = 0.5
-#: Width of the reaction window centred ``reaction_s`` before the press: with the defaults, a
-#: press rates what was on screen 0.25-0.75 s before it (people react 0.3-0.8 s after seeing).
+#: Spread of the reaction time around ``reaction_s``: with the defaults, what a press rates
+#: appeared 0.25-0.75 s before it (people react 0.3-0.8 s after seeing).
 DEFAULT_WINDOW_S = 0.5
 
 LOG_KIND = "kinesics-feedback-log"
@@ -213,14 +215,18 @@ def attribute(press: Press, session_log: SessionLog, runtime) -> list[Refinement
         first, stop = lo, lo + 1
     elif first >= hi:
         first, stop = hi - 1, hi
+    first, stop = max(first, lo), min(stop, hi)
     edges, offsets = session_log.window(first, stop)
+    tw = reaction_weights(first, stop, press.time_s, press.reaction_s, press.window_s, fps)
+    if not np.any(tw > 0):  # clamped to frames after the motion pressed about: rate them
+        tw = np.ones(len(tw))
     keep = edges >= 0
-    edges, offsets = edges[keep], offsets[keep]
+    edges, offsets, tw = edges[keep], offsets[keep], tw[keep]
     edge, comb = session_log.at(centre)
     if edge < 0 or not len(edges):
         return []
     return [seen_refinement(runtime.graph, runtime.table, press.label, comb, press.scope,
-                            edges, offsets, edge)]
+                            edges, offsets, edge, frame_weights=tw)]
 
 
 def target_frame(press: Press, fps: float) -> int:
