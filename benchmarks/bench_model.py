@@ -129,6 +129,32 @@ def bench(capture_dir: Path, label: str, out: Path, train_only: bool = False) ->
     print(f"refine 5 labels (warm start)    {(time.perf_counter() - t0) * 1000:7.1f} ms  "
           f"({sweeps} sweeps)")
 
+    # a press: the frames of 0.75 s of one take (what a reaction window rates), very bad
+    # everywhere, through the motion rule (alike frames + forbidden mask + re-solve to 1e-3)
+    from kinesics.model import Refinement
+
+    t0 = time.perf_counter()
+    model.prepare_refine()
+    print(f"prepare refinement (once)       {(time.perf_counter() - t0) * 1000:7.1f} ms")
+    T = len(model.train_index_)
+    n_seen = int(round(0.75 * model.fps_))
+    press_ms, share_ms, sweeps_used = [], [], []
+    for _ in range(5):
+        a = int(rng.integers(0, T - n_seen))
+        w = np.clip(np.arange(1, n_seen + 1) / (0.5 * model.fps_), 0.05, 1.0)
+        r = Refinement("very_bad", int(rng.integers(n_f)), "everywhere",
+                       tuple(range(a, a + n_seen)), tuple(float(x) for x in w), -1)
+        t0 = time.perf_counter()
+        model._edge_shares(r)
+        share_ms.append((time.perf_counter() - t0) * 1000)
+        model.__dict__.get("_share_cache", {}).clear()
+        t0 = time.perf_counter()
+        sweeps_used.append(model.refine([r], tol=1e-3))
+        press_ms.append((time.perf_counter() - t0) * 1000)
+    print(f"press -> new values (motion)    {np.median(press_ms):7.1f} ms median "
+          f"[{min(press_ms):.0f}, {max(press_ms):.0f}] of 5 (alike frames "
+          f"{np.median(share_ms):.0f} ms; {int(np.median(sweeps_used))} sweeps to 1e-3)")
+
     # runtime: compiled once (every blend clip made, vectorised); sessions are cheap
     from kinesics.runtime import ListenerSession
 

@@ -31,7 +31,8 @@ the model gets the watcher's first N.
 Figures per (flaw, rule, N), mean and min-max over watcher seeds: the flaw's screen time on the
 new voices (share of output frames whose picture is flawed motion) before and after, posture
 balanced accuracy, nod F1, and jerk and mean angular speed relative to the model before any
-press. Skips (exit 0) when the shared data is absent.
+press and to a model of the clean capture (the same takes without the flaw). Skips (exit 0)
+when the shared data is absent.
 """
 
 from __future__ import annotations
@@ -224,7 +225,13 @@ def main(argv=None) -> int:
     # posture thresholds from the clean training takes (a flaw must not move the yardstick)
     clean_cap = fit_features(load_capture(clean), settings)
     th = _posture_thresholds([clean_cap[n] for n in train], _answers(clean_cap))
-    results: dict = {}
+    # naturalness is also compared with a model of the clean capture (removing a flaw that
+    # is itself fast motion, a head turn or shaking, lowers jerk and speed below "before")
+    clean = _score(ListenerModel(settings).fit(clean_cap.subset(train)), clean_cap, test,
+                   _answers(clean_cap), th, np.zeros(sum(clean_cap[n].n_frames for n in train)))
+    print(f"clean capture: bacc {clean['bacc']:.3f}, nod F1 {clean['nod_f1']:.3f}, jerk "
+          f"{clean['jerk']:.3g}, speed {clean['speed']:.3g}")
+    results: dict = {"clean": clean}
     for kind in args.flaws:
         t0 = time.perf_counter()
         folder, flags = plant(clean, out / f"flaw_{kind}", kind, train, flipped,
@@ -244,7 +251,8 @@ def main(argv=None) -> int:
             judge, scope = flaw_judge(store, "very_bad"), "everywhere"
         results[kind] = {"before": before, "rules": {}}
         print(f"{'rule':7} {'N':>3} {'presses':>7} {'flaw':>22} {'bacc':>22} {'nod F1':>22} "
-              f"{'jerk/before':>22} {'speed/before':>22}")
+              f"{'jerk/before':>22} {'speed/before':>22} {'jerk/clean':>22} "
+              f"{'speed/clean':>22}")
         for rname in args.rules:
             t1 = time.perf_counter()
             rows: dict[int, list[dict]] = {n: [] for n in args.presses}
@@ -273,7 +281,9 @@ def main(argv=None) -> int:
                       f"{_stats([r['bacc'] for r in rs]):>22} "
                       f"{_stats([r['nod_f1'] for r in rs]):>22} "
                       f"{_stats([r['jerk'] / before['jerk'] for r in rs]):>22} "
-                      f"{_stats([r['speed'] / before['speed'] for r in rs]):>22}", flush=True)
+                      f"{_stats([r['speed'] / before['speed'] for r in rs]):>22} "
+                      f"{_stats([r['jerk'] / clean['jerk'] for r in rs]):>22} "
+                      f"{_stats([r['speed'] / clean['speed'] for r in rs]):>22}", flush=True)
             results[kind]["rules"][rname] = res
             print(f"        ({time.perf_counter() - t1:.0f} s)", flush=True)
     if args.json:

@@ -63,6 +63,9 @@ REFINE_RULES = ("motion", "paper")
 #: many times the graph's transition threshold.
 ALIKE_FACTOR = 1.0
 
+#: At most this many of a label's frames are searched for alike frames (evenly spaced).
+MAX_ALIKE_SEEN = 12
+
 #: Motion that shakes more than usual (:meth:`ListenerModel._unusual`: the robust z-score
 #: of a joint's log RMS angular acceleration over ``DYN_WINDOW_S`` above ``UNUSUAL_Z``) is
 #: also alike to motion that shakes the same joints about as much (each within
@@ -720,8 +723,14 @@ class ListenerModel:
         feats = self._frame_features()
         radius = ALIKE_FACTOR * float(self.graph_.stats.get("threshold", 0.0))
         if radius > 0 and len(seen):
-            left = feats.left_rows(seen)
-            ws = w[seen][:, None]
+            # alike frames of at most MAX_ALIKE_SEEN seen frames, evenly spaced (neighbouring
+            # frames of one clip are alike to much the same frames)
+            probe = seen
+            if len(seen) > MAX_ALIKE_SEEN:
+                probe = seen[np.unique(np.round(np.linspace(0, len(seen) - 1,
+                                                            MAX_ALIKE_SEEN)).astype(int))]
+            left = feats.left_rows(probe)
+            ws = w[probe][:, None]
             for a in range(0, T, 65536):  # blocks: memory bounded at any corpus size
                 b = min(a + 65536, T)
                 S = left @ np.ascontiguousarray(feats.right[a:b].T)
