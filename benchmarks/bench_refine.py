@@ -227,11 +227,11 @@ def main(argv=None) -> int:
     th = _posture_thresholds([clean_cap[n] for n in train], _answers(clean_cap))
     # naturalness is also compared with a model of the clean capture (removing a flaw that
     # is itself fast motion, a head turn or shaking, lowers jerk and speed below "before")
-    clean = _score(ListenerModel(settings).fit(clean_cap.subset(train)), clean_cap, test,
-                   _answers(clean_cap), th, np.zeros(sum(clean_cap[n].n_frames for n in train)))
-    print(f"clean capture: bacc {clean['bacc']:.3f}, nod F1 {clean['nod_f1']:.3f}, jerk "
-          f"{clean['jerk']:.3g}, speed {clean['speed']:.3g}")
-    results: dict = {"clean": clean}
+    ref = _score(ListenerModel(settings).fit(clean_cap.subset(train)), clean_cap, test,
+                 _answers(clean_cap), th, np.zeros(sum(clean_cap[n].n_frames for n in train)))
+    print(f"clean capture: bacc {ref['bacc']:.3f}, nod F1 {ref['nod_f1']:.3f}, jerk "
+          f"{ref['jerk']:.3g}, speed {ref['speed']:.3g}")
+    results: dict = {"clean": ref}
     for kind in args.flaws:
         t0 = time.perf_counter()
         folder, flags = plant(clean, out / f"flaw_{kind}", kind, train, flipped,
@@ -282,8 +282,8 @@ def main(argv=None) -> int:
                       f"{_stats([r['nod_f1'] for r in rs]):>22} "
                       f"{_stats([r['jerk'] / before['jerk'] for r in rs]):>22} "
                       f"{_stats([r['speed'] / before['speed'] for r in rs]):>22} "
-                      f"{_stats([r['jerk'] / clean['jerk'] for r in rs]):>22} "
-                      f"{_stats([r['speed'] / clean['speed'] for r in rs]):>22}", flush=True)
+                      f"{_stats([r['jerk'] / ref['jerk'] for r in rs]):>22} "
+                      f"{_stats([r['speed'] / ref['speed'] for r in rs]):>22}", flush=True)
             results[kind]["rules"][rname] = res
             print(f"        ({time.perf_counter() - t1:.0f} s)", flush=True)
     if args.json:

@@ -63,6 +63,10 @@ REFINE_RULES = ("motion", "paper")
 #: many times the graph's transition threshold.
 ALIKE_FACTOR = 1.0
 
+#: A good or bad label also moves every edge of the posture it was given on (cosine of the
+#: edges' motion-code histograms with the labelled motion's) this far towards the label.
+POSTURE_RATE = 0.5
+
 #: At most this many of a label's frames are searched for alike frames (evenly spaced).
 MAX_ALIKE_SEEN = 12
 
@@ -823,6 +827,14 @@ class ListenerModel:
             V0[r.edge, cols] = target
             return {"edges": 1, "forbidden_edges": 0, "frames": len(r.frames)}
         share = self._edge_shares(r)
+        H = getattr(self.value_, "edge_codes_", None)
+        if r.label != "very_bad" and H is not None and POSTURE_RATE > 0:
+            # good and bad say whether the motion suits the voice: they reach, in part,
+            # every edge of that posture (cosine of the edges' motion-code histograms)
+            h = share @ H
+            n = float(np.linalg.norm(h))
+            if n > 0:
+                share = np.maximum(share, POSTURE_RATE * np.clip(H @ (h / n), 0.0, 1.0))
         hit = np.flatnonzero(share > 0)
         sub = np.ix_(hit, cols)
         V0[sub] += share[hit][:, None] * (target - V0[sub])
