@@ -720,6 +720,20 @@ class ListenerModel:
         key = (r.frames, r.weights)
         if key in cache:
             return cache[key]
+        w = self._alike_weights(r)
+        t = self.table_
+        k = int(self.graph_.blend_frames)
+        start = np.where((t.kind == TRANSITION) & (t.duration_frames > k),
+                         t.motion_start - k, t.motion_start)
+        shares = clip_shares(w, start, t.motion_stop)
+        if len(cache) > 4096:
+            cache.clear()
+        cache[key] = shares
+        return shares
+
+    def _alike_weights(self, r: Refinement) -> np.ndarray:
+        """Per frame-store frame, how surely it is the labelled motion or alike motion,
+        shape (T,)."""
         T = len(self.train_index_)
         w = np.zeros(T)
         np.maximum.at(w, np.asarray(r.frames, dtype=np.int64), np.asarray(r.weights))
@@ -752,15 +766,7 @@ class ListenerModel:
                 tol = UNUSUAL_MATCH * np.abs(ref)
                 ok = np.all(np.abs(sig[:, cols] - ref) <= tol, axis=1)
                 w[ok] = np.maximum(w[ok], w[x])
-        t = self.table_
-        k = int(self.graph_.blend_frames)
-        start = np.where((t.kind == TRANSITION) & (t.duration_frames > k),
-                         t.motion_start - k, t.motion_start)
-        shares = clip_shares(w, start, t.motion_stop)
-        if len(cache) > 4096:
-            cache.clear()
-        cache[key] = shares
-        return shares
+        return w
 
     def prepare_refine(self) -> None:
         """Compute now what the first motion label needs (the frame store's frame-distance

@@ -14,6 +14,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -21,7 +22,7 @@ import numpy as np
 from kinesics.audio import ProsodyConfig
 from kinesics.errors import KinesicsError
 from kinesics.graph.graph import CONTINUATION, TRANSITION, MotionGraph
-from kinesics.learn.value import EdgeTable
+from kinesics.learn.value import FORBIDDEN, EdgeTable
 from kinesics.runtime.choice import ChoiceRule, RandomRule, RatioRule
 
 __all__ = ["POLICIES", "Policy", "RuntimeModel"]
@@ -229,6 +230,28 @@ class RuntimeModel:
             gestures=self.gestures, trigger=self.trigger, meta=self.meta)
 
     # ------------------------------------------------------------------ queries
+    @cached_property
+    def start_nodes(self) -> np.ndarray:
+        """The nodes a session may start at (sorted): every node, unless refinement forbade
+        motion (``V*`` at :data:`~kinesics.learn.value.FORBIDDEN`); then the nodes that, in
+        every voice context, have an allowed out-edge and are entered by an allowed edge (or
+        by none), so that no session starts inside forbidden motion (a dead end of it plays
+        on). Every node if no node qualifies."""
+        V = self.values.get("value", next(iter(self.values.values())))
+        t = self.table
+        N = t.n_nodes
+        allowed = V > 0.5 * FORBIDDEN
+        if allowed.all() or not t.n_edges:
+            return _frozen(np.arange(N, dtype=np.int64))
+        out_ok = np.zeros((N, V.shape[1]), dtype=bool)
+        np.logical_or.at(out_ok, t.src, allowed)
+        in_ok = np.zeros((N, V.shape[1]), dtype=bool)
+        np.logical_or.at(in_ok, t.next_node, allowed)
+        entered = np.bincount(t.next_node, minlength=N) > 0
+        ok = out_ok.all(axis=1) & (in_ok.all(axis=1) | ~entered)
+        nodes = np.flatnonzero(ok)
+        return _frozen(nodes if len(nodes) else np.arange(N, dtype=np.int64))
+
     @property
     def fps(self) -> float:
         """Frame rate of the output."""

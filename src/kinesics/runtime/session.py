@@ -197,7 +197,8 @@ class ListenerSession:
     channel : int or None
         Channel of multi-channel blocks; None mixes down.
     start_node : int or None
-        Node to start at; by default one drawn from the seed.
+        Node to start at; by default one drawn from the seed among
+        :attr:`RuntimeModel.start_nodes` (never inside forbidden motion).
     keep_decisions : int
         Keep a log of the last this many decisions (:attr:`decisions`; 0: none; at most
         :data:`MAX_DECISION_LOG`).
@@ -230,8 +231,11 @@ class ListenerSession:
         self._extractor: StreamingExtractor | None = None
         self._sample_rate, self._channel = sr, channel
         self._rng = np.random.default_rng(seed)
-        node = int(self._rng.integers(rt.table.n_nodes)) if start_node is None else \
-            int(start_node)
+        if start_node is None:  # drawn from the seed, never inside forbidden motion
+            nodes = rt.start_nodes
+            node = int(nodes[self._rng.integers(len(nodes))])
+        else:
+            node = int(start_node)
         self._player = Player(rt.graph, node, seed=seed, clip=rt.edge_clip)
         self._node = node
         self._combination = 0
