@@ -125,7 +125,6 @@ class TrainSettings:
     sigma: float | None = None
     weigh_transitions: bool = False
     transition_cost: float = 0.1
-    refine_rate: float | None = None
     refine_rule: str = "motion"
     transition: str = "edge"
     expectation: str = "exact"
@@ -162,7 +161,7 @@ class TrainSettings:
                 "transition": "one_step", "expectation": "paper", "gamma": 0.2,
                 "half_life_s": None, "weigh_transitions": True, "gestures": False,
                 "n_levels": 2, "code_target": "kmeans", "feature_bank": "paper",
-                "refine_rate": None, "dynamics_s": None, "refine_rule": "paper"}
+                "dynamics_s": None, "refine_rule": "paper"}
         base.update(overrides)
         return cls(**base)
 
@@ -182,6 +181,10 @@ class TrainSettings:
         KinesicsError
             Unknown settings (a newer kinesics wrote them) or values of the wrong kind.
         """
+        if isinstance(d, dict) and "refine_rate" in d:
+            # files of kinesics before the motion rule recorded the old code-histogram
+            # spreading rate, never used by their models (always None)
+            d = {k: v for k, v in d.items() if k != "refine_rate"}
         return settings_from_dict(cls, d, "training settings")
 
     # ------------------------------------------------------------------ parts
@@ -214,8 +217,7 @@ class TrainSettings:
                              expectation=self.expectation, choice_power=self.choice_power,
                              choice=self.choice_rule(), half_life_s=self.half_life_s,
                              weigh_transitions=self.weigh_transitions,
-                             transition_cost=self.transition_cost,
-                             refine_rate=self.refine_rate)
+                             transition_cost=self.transition_cost)
 
 
 @dataclass(frozen=True)
@@ -841,6 +843,7 @@ class ListenerModel:
             n = float(np.linalg.norm(h))
             if n > 0:
                 share = np.maximum(share, POSTURE_RATE * np.clip(H @ (h / n), 0.0, 1.0))
+        share = np.clip(share, 0.0, 1.0)  # a running sum's rounding must not overshoot
         hit = np.flatnonzero(share > 0)
         sub = np.ix_(hit, cols)
         V0[sub] += share[hit][:, None] * (target - V0[sub])
@@ -992,8 +995,7 @@ class ListenerModel:
                                            **{k: getattr(vf, k) for k in
                                               ("gamma", "transition", "expectation",
                                                "choice_power", "choice", "half_life_s",
-                                               "weigh_transitions", "transition_cost",
-                                               "refine_rate")})
+                                               "weigh_transitions", "transition_cost")})
             if vf.n_combinations_ != quant.n_combinations_:
                 raise ModelFileError(f"{path}: damaged model: the value table has "
                                      f"{vf.n_combinations_} feature combinations, the "

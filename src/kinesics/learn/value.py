@@ -488,9 +488,6 @@ class ValueFunction:
         median transition distance, so that the character jumps through a blend when that
         serves what the voice calls for, not for a marginally better clip of the same posture,
         and prefers close jumps (blends are less natural than recorded motion).
-    refine_rate : float or None
-        How refinement feedback changes ``V0`` (:meth:`apply`): None, the paper's override of
-        one entry; a rate in (0, 1], a move towards the label spread over similar motion.
     half_life_s : float or None
         Beyond the paper: discount the future by time played rather than by decision: an edge
         of ``d`` frames discounts what follows it by ``2 ** (-d / (fps * half_life_s))``
@@ -515,10 +512,8 @@ class ValueFunction:
                  transition: str = "edge", expectation: str = "exact",
                  choice_power: float = 1.0, choice=None, tol: float = 1e-6,
                  max_sweeps: int = 1000, prior: float = 0.5, half_life_s: float | None = None,
-                 weigh_transitions: bool = True, transition_cost: float = 0.0,
-                 refine_rate: float | None = None):
+                 weigh_transitions: bool = True, transition_cost: float = 0.0):
         self.gamma = gamma
-        self.refine_rate = refine_rate
         self.transition_cost = transition_cost
         self.weigh_transitions = weigh_transitions
         self.half_life_s = half_life_s
@@ -842,8 +837,9 @@ class ValueFunction:
     # ------------------------------------------------------------------ refinement
     def set_edge_codes(self, edge_codes: np.ndarray) -> None:
         """Describe each edge's motion by the share of its frames in each motion code, shape
-        ``(E, K)`` (rows sum to 1): refinement then spreads a label to edges of similar motion
-        (see :meth:`refine`)."""
+        ``(E, K)`` (stored with unit rows as :attr:`edge_codes_`): the motion rule of
+        :meth:`kinesics.model.ListenerModel.refine` lets good and bad reach, in part, every
+        edge of the labelled motion's posture by the cosine of these."""
         h = np.asarray(edge_codes, dtype=float)
         if h.ndim != 2 or h.shape[0] != self.V0_.shape[0] or not np.all(np.isfinite(h)):
             raise KinesicsError(f"edge codes must be finite with shape ({self.V0_.shape[0]}, K),"
@@ -853,26 +849,12 @@ class ValueFunction:
 
     def apply(self, V0: np.ndarray, edges: np.ndarray, combos: np.ndarray,
               labels: np.ndarray) -> np.ndarray:
-        """``V0`` with feedback items applied in order (a new array).
-
-        With ``refine_rate is None`` (the paper) an item sets ``V0[edge, combo] = label``.
-        Otherwise (beyond the paper) it moves ``V0[:, combo]`` towards the label, for every
-        edge in proportion to how alike its motion is to the pressed edge's (cosine of their
-        motion-code histograms, :meth:`set_edge_codes`; the pressed edge itself fully):
-        ``V0[e, f] += refine_rate * sim(e, edge) * (label - V0[e, f])``. A press then says
-        "this kind of motion suits (or does not suit) this voice", not "this one clip".
-        """
+        """``V0`` with feedback items applied in order (a new array): the paper's rule, each
+        item sets ``V0[edge, combo] = label`` (later items win)."""
         V0 = np.array(V0, dtype=float)
-        rate = self.refine_rate
-        H = getattr(self, "edge_codes_", None)
         for e, f, lab in zip(np.asarray(edges), np.asarray(combos), np.asarray(labels),
                              strict=True):
-            if rate is None or H is None:
-                V0[e, f] = lab
-                continue
-            sim = H @ H[e]
-            sim[e] = 1.0
-            V0[:, f] += float(rate) * sim * (float(lab) - V0[:, f])
+            V0[e, f] = lab
         return V0
 
     def refine(self, edges: np.ndarray, combos: np.ndarray, labels: np.ndarray,
