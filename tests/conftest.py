@@ -71,3 +71,22 @@ def interest_model(interest_capture, tmp_path_factory):
     path = tmp_path_factory.mktemp("model") / "interest.kin"
     model.save(path)
     return model, path
+
+
+def pytest_configure(config) -> None:
+    """Every test (and every command a test starts) gets a cache folder of its own session, so
+    that nothing a user's cache remembers (:mod:`kinesics.cache`) decides a test."""
+    import tempfile
+
+    if "KINESICS_TEST_CACHE" not in os.environ:
+        config._kinesics_cache = tempfile.mkdtemp(prefix="kinesics-test-cache.")
+        os.environ["KINESICS_TEST_CACHE"] = config._kinesics_cache
+        os.environ["XDG_CACHE_HOME"] = config._kinesics_cache
+
+
+def pytest_unconfigure(config) -> None:
+    import shutil
+
+    folder = getattr(config, "_kinesics_cache", None)
+    if folder:
+        shutil.rmtree(folder, ignore_errors=True)

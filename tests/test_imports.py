@@ -47,3 +47,23 @@ def test_lazy_exports_still_give_every_public_name():
         for name in mod.__all__:
             assert getattr(mod, name) is not None, (pkg, name)
         assert set(mod.__all__) <= set(dir(mod))
+
+
+def test_generate_imports_only_what_it_plays_with(interest_model, tmp_path):
+    """``generate`` at 16 kHz needs Praat, numpy and soundfile: no scipy (no resampling),
+    no ``numpy.ma`` (``np.median`` and ``np.unique`` pull it in: 16 ms of every run)."""
+    from kinesics.synth.speech import synthesize_script, write_wav
+
+    _, path = interest_model
+    s = synthesize_script([("varied", 3.0)], seed=2)
+    write_wav(tmp_path / "s.wav", s.samples, s.sample_rate)
+    code = ("import contextlib, io, sys, json\nfrom kinesics.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            f"    assert main(['generate', {str(path)!r}, {str(tmp_path / 's.wav')!r}, "
+            f"'--out', {str(tmp_path / 'o.bvh')!r}]) == 0\n"
+            "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('scipy', 'sklearn', 'matplotlib', 'starlette') or m == 'numpy.ma')))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert s.sample_rate == 16000
+    assert json.loads(r.stdout.strip().splitlines()[-1]) == []

@@ -1118,7 +1118,7 @@ def generate(model: ListenerModel | RuntimeModel, audio, policy="value", seed: i
 def generate_file(model: ListenerModel | RuntimeModel, audio_path: str | os.PathLike,
                   out_path: str | os.PathLike, policy="value", seed: int = 0,
                   channel: int | None = None, features_out: str | os.PathLike | None = None,
-                  block_s: float = 5.0) -> dict[str, Any]:
+                  block_s: float = 10.0) -> dict[str, Any]:
     """Stream an audio file through a :class:`~kinesics.runtime.ListenerSession` into a BVH
     file (and optionally a features CSV).
 

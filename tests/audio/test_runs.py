@@ -6,6 +6,8 @@ Praat pitch and intensity call per segment); both are computed here on real spee
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from scipy.signal import resample_poly
@@ -144,3 +146,35 @@ def test_the_default_layouts_use_the_shared_path():
         plan = _plan_for(sr, ProsodyConfig())
         assert plan.run_intensity and plan.shared_pitch_ok()
         assert all(plan.pitch_run(n) is not None for n in range(2, prosody._RUN_SEGMENTS + 1))
+
+
+def test_the_layout_check_is_remembered_under_a_key_of_what_it_depends_on(monkeypatch,
+                                                                          tmp_path):
+    """A later process reads the check's answer from the cache instead of running Praat; an
+    answer stored under another key (another source, Praat, numpy or layout) is not used."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    cfg = ProsodyConfig(intensity_floor_db=31.0)
+    first = prosody._Plan(16000.0, cfg)
+    assert first.shared_pitch_ok()  # checked with Praat, remembered
+    stored = json.loads((tmp_path / "kinesics" / prosody._CHECKS_FILE).read_text())
+    assert list(stored.values()) == [True]
+
+    def no_praat(*args):
+        raise AssertionError("the check ran again")
+
+    monkeypatch.setattr(prosody, "_shared_pitch", no_praat)
+    assert prosody._Plan(16000.0, cfg).shared_pitch_ok()  # recalled
+    # another layout is another key
+    with pytest.raises(AssertionError, match="ran again"):
+        prosody._Plan(16000.0, ProsodyConfig(intensity_floor_db=32.0)).shared_pitch_ok()
+    # the same layout under a changed analysis: the check runs again
+    monkeypatch.setattr(prosody, "_source_digest", lambda: "another-source")
+    with pytest.raises(AssertionError, match="ran again"):
+        prosody._Plan(16000.0, cfg).shared_pitch_ok()
+
+
+def test_an_unwritable_cache_costs_the_check_not_an_error(monkeypatch, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker))
+    assert prosody._Plan(16000.0, ProsodyConfig(intensity_floor_db=33.0)).shared_pitch_ok()

@@ -160,6 +160,7 @@ import numpy as np
 from kinesics.audio.features import FeatureTrack, n_frames_for, samples_at_frames
 from kinesics.audio.integrate import INTEGRATED, FeatureIntegrator, integrated_names
 from kinesics.audio.io import Audio
+from kinesics.cache import recall, remember
 from kinesics.errors import AudioError
 
 FEATURE_NAMES: tuple[str, ...] = ("pitch_mean", "pitch_var", "intensity_mean", "intensity_var",
@@ -223,6 +224,17 @@ _RUN_SEGMENTS = 40  # segments analysed together (10 s at the default hop): boun
 #: as in each segment (module notes); the first that does so for a run length is used.
 _RUN_START_TIMES = (0.001, 0.0, 1024.0, *(0.001 * k for k in range(2, 64)), 512.0, 2048.0)
 _LOG2E = 1.442695040888963407359924681001892137  # Praat's NUMlog2e
+#: Cache file of the layout checks' answers (:meth:`_Plan.shared_pitch_ok`), per layout.
+_CHECKS_FILE = "praat-layouts.json"
+
+
+@functools.lru_cache(maxsize=1)
+def _source_digest() -> str:
+    """A digest of this module's source: a changed analysis never reuses an old check."""
+    import hashlib
+    from pathlib import Path
+
+    return hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)
@@ -579,8 +591,16 @@ class _Plan:
 
     def shared_pitch_ok(self) -> bool:
         """Whether the shared analysis reproduces the one-segment analysis here: checked once
-        per layout on a test signal (a chirp with noise and pauses), bit for bit."""
+        per layout on a test signal (a chirp with noise and pauses), bit for bit. The answer
+        is kept in the user's cache folder (:mod:`kinesics.cache`) under a key of Praat's and
+        numpy's versions, this module's source and the layout, so later processes skip the
+        check (about 30 ms) until any of them changes."""
         if self._shared_checked is None:
+            key = self._check_key()
+            known = recall(_CHECKS_FILE, key)
+            if isinstance(known, bool):
+                self._shared_checked = known
+                return known
             self._shared_checked = False  # while checking, and if the check fails
             n = 6
             if self.pitch_run(n) is not None:
@@ -597,7 +617,16 @@ class _Plan:
                                                        + self.length], silence[i])
                                       for i in range(n)])
                 self._shared_checked = shared is not None and np.array_equal(shared, one)
+            remember(_CHECKS_FILE, key, self._shared_checked)
         return self._shared_checked
+
+    def _check_key(self) -> str:
+        """What the layout check's answer depends on: Praat's build, numpy, this module's
+        source (the shared path's code) and the layout (rate and settings)."""
+        import parselmouth
+
+        return "|".join([parselmouth.__version__, parselmouth.PRAAT_VERSION, np.__version__,
+                         _source_digest(), repr(self.rate), repr(self.config)])
 
     def _template(self, look: int) -> bool:
         length = self.context + self.hop + look

@@ -285,9 +285,12 @@ def reachable(n_nodes: int, src: np.ndarray, dst: np.ndarray, start: int = 0) ->
             break
         idx = np.repeat(lo - np.concatenate(([0], np.cumsum(counts)[:-1])), counts) \
             + np.arange(int(counts.sum()))
-        nxt = np.unique(succ[idx])
-        frontier = nxt[~seen[nxt]]
-        seen[frontier] = True
+        nxt = succ[idx]
+        nxt = nxt[~seen[nxt]]
+        seen[nxt] = True  # repeats marked once; not np.unique, which imports numpy.ma (16 ms)
+        frontier = np.sort(nxt)
+        if frontier.size > 1:
+            frontier = frontier[np.concatenate(([True], frontier[1:] != frontier[:-1]))]
     return seen
 
 

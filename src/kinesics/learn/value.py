@@ -660,7 +660,7 @@ class ValueFunction:
             self._discount = np.full(table.n_edges, float(self.gamma))
         # the cost grows with the transition's frame distance (1 x transition_cost at the
         # median distance): a jump between close frames costs little, a far one more
-        med = float(np.median(D[tr])) if tr.any() else 1.0
+        med = _median(D[tr]) if tr.any() else 1.0
         self._cost = np.where(tr, float(self.transition_cost) * D / max(med, 1e-300),
                               0.0)[:, None]
         if self.transition == "persist":
@@ -870,3 +870,12 @@ class ValueFunction:
         self.V_, sweeps = self.solve(V0, warm=self.V_, tol=tol)
         self.sweeps_ = sweeps
         return sweeps
+
+
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a 1-D float array, the same bits, without importing ``numpy.ma``
+    (``np.median`` does, 16 ms of every process that loads a model)."""
+    n = len(x)
+    lo, hi = (n - 1) // 2, n // 2
+    part = np.partition(x, [lo, hi])
+    return float((part[lo] + part[hi]) / 2)

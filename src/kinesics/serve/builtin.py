@@ -28,6 +28,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from kinesics.cache import cache_root
 from kinesics.errors import KinesicsError
 
 __all__ = ["LISTENERS", "builtin_listeners", "cache_root"]
@@ -42,12 +43,6 @@ LISTENERS: dict[str, tuple[str, str]] = {
 
 #: How each listener is made (part of the cache key): takes, seconds per take, model size.
 SETTINGS = {"takes": 3, "seconds": 30.0, "n_codes": 40, "n_shifts": 20, "seed": 0, "fps": 30.0}
-
-
-def cache_root() -> Path:
-    """``$XDG_CACHE_HOME/kinesics``, else ``~/.cache/kinesics``."""
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "kinesics"
 
 
 def _rule(name: str):
