@@ -35,7 +35,6 @@ import json
 import lzma
 import math
 import os
-import secrets
 import stat
 import struct
 import types
@@ -218,7 +217,7 @@ def _temp_name(target: Path) -> Path:
     enc = os.fsencode(base)
     if len(enc) > budget:
         base = os.fsdecode(enc[:max(1, budget)]).rstrip("\udcff") or "out"
-    return target.parent / f".{base}.{secrets.token_hex(6)}.tmp"
+    return target.parent / f".{base}.{os.urandom(6).hex()}.tmp"  # not secrets: it loads OpenSSL
 
 
 def _write_error(path: Path, exc: OSError) -> KinesicsError:
