@@ -74,9 +74,13 @@ class FeatureIntegrator:
         sil = np.asarray(silence, dtype=float)
         self.last = np.where(self.log, np.log10(np.maximum(sil, _LOG_FLOOR)), sil)
         self.last = np.tile(self.last, (len(self.frames), 1))  # held value per window
+        self._N = np.asarray(self.frames, dtype=np.int64)[:, None]  # (W, 1)
         n = len(INTEGRATED)
-        self.hist_s = np.zeros((1, n))  # cumulative sums of the last rows, leading total
-        self.hist_c = np.zeros((1, n))  # cumulative counts
+        # cumulative sums and counts of the rows so far, the last ``keep`` of them after a
+        # leading total: row r of the buffers is the total through row base + r - 1
+        self._S = np.zeros((1 + self.keep + 64, n))
+        self._C = np.zeros_like(self._S)
+        self._h = 1  # rows used (the first: the 0 before any row)
 
     @property
     def n_columns(self) -> int:
@@ -91,31 +95,32 @@ class FeatureIntegrator:
             return np.zeros((0, self.n_columns))
         v = x[:, self.cols]
         v = np.where(self.log, np.log10(np.maximum(v, _LOG_FLOOR)), v)
-        present = x[:, self.vs] >= self.min_voiced
-        m = np.repeat(present[:, None], n, axis=1).astype(float)
+        m = np.empty((T, n))
+        m[:] = (x[:, self.vs] >= self.min_voiced)[:, None]
         m[:, -1] = 1.0  # voiced share: every frame counts
-        s = np.cumsum(np.concatenate([self.hist_s[-1:], m * v]), axis=0)[1:]
-        c = np.cumsum(np.concatenate([self.hist_c[-1:], m]), axis=0)[1:]
-        # totals through every row: the kept history (its last entry the total before this
-        # push; the very first entry, while kept, the 0 before the first row), then these rows
-        S = np.concatenate([self.hist_s, s])
-        C = np.concatenate([self.hist_c, c])
-        h = len(self.hist_s)
-        out = np.empty((T, self.n_columns))
-        for wi, N in enumerate(self.frames):  # a few windows
-            end = h + np.arange(T)  # index in S of each row's total
-            start = end - N
-            lo = np.maximum(start, 0)
-            d_s = S[end] - S[lo]
-            d_c = C[end] - C[lo]
-            mean = np.divide(d_s, d_c, out=np.zeros_like(d_s), where=d_c > 0)
-            ok = d_c > 0
-            # hold the last value through windows without voice (forward fill per column)
-            idx = np.where(ok, np.arange(T)[:, None], -1)
-            np.maximum.accumulate(idx, axis=0, out=idx)
-            held = np.where(idx >= 0, mean[np.maximum(idx, 0), np.arange(n)], self.last[wi])
-            out[:, wi * n:(wi + 1) * n] = held
-            self.last[wi] = held[-1]
-        keep = min(len(S), self.keep + 1)
-        self.hist_s, self.hist_c = S[-keep:].copy(), C[-keep:].copy()
-        return out
+        h = self._h
+        if h + T > len(self._S):  # keep the last ``keep`` totals, then room for the rows
+            keep = min(h, self.keep + 1)
+            size = max(len(self._S), keep + T + 64)
+            S, C = np.zeros((size, n)), np.zeros((size, n))
+            S[:keep], C[:keep] = self._S[h - keep:h], self._C[h - keep:h]
+            self._S, self._C, h = S, C, keep
+        S, C = self._S, self._C
+        # running totals continued from the last one (one sequential sum, as over all rows)
+        np.cumsum(np.concatenate([S[h - 1:h], m * v]), axis=0, out=S[h - 1:h + T])
+        np.cumsum(np.concatenate([C[h - 1:h], m]), axis=0, out=C[h - 1:h + T])
+        end = h + np.arange(T)  # (T,) index of each row's total
+        lo = np.maximum(end[None, :] - self._N, 0)  # (W, T) the total before its window
+        d_s = S[end][None] - S[lo]  # (W, T, n)
+        d_c = C[end][None] - C[lo]
+        ok = d_c > 0
+        mean = np.divide(d_s, d_c, out=np.zeros_like(d_s), where=ok)
+        # hold the last value through windows without voice (forward fill per column)
+        idx = np.where(ok, np.arange(T)[None, :, None], -1)
+        np.maximum.accumulate(idx, axis=1, out=idx)
+        W = len(self.frames)
+        held = np.where(idx >= 0, mean[np.arange(W)[:, None, None], np.maximum(idx, 0),
+                                       np.arange(n)], self.last[:, None, :])
+        self.last = held[:, -1].copy()
+        self._h = h + T
+        return held.transpose(1, 0, 2).reshape(T, W * n)
