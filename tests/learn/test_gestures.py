@@ -85,6 +85,10 @@ def test_tree_predict_equals_the_fitted_tree(rng):
             "value": counts[:, 1] / counts.sum(axis=1), "depth": np.array(clf.get_depth())}
     xt = rng.normal(size=(300, 3))
     np.testing.assert_allclose(tree_predict(tree, xt), clf.predict_proba(xt)[:, 1])
+    # a live block of a few rows walks the tree row by row: the same leaves
+    few = np.concatenate([tree_predict(tree, xt[i:i + 3]) for i in range(0, 300, 3)])
+    np.testing.assert_array_equal(few, tree_predict(tree, xt))
+    np.testing.assert_allclose(few, clf.predict_proba(xt)[:, 1])
 
 
 def test_trigger_learns_a_planted_cue_and_round_trips(rng):

@@ -325,6 +325,10 @@ class GestureLibrary:
         return cls(arrays["joints"], arrays["clips"], arrays["lengths"], arrays.get("kinds"))
 
 
+#: Rows up to which :func:`tree_predict` walks the tree row by row.
+_FEW_ROWS = 16
+
+
 def tree_predict(tree: dict[str, np.ndarray], x: np.ndarray) -> np.ndarray:
     """Probability of the positive class of a fitted decision tree stored as arrays.
 
@@ -340,9 +344,17 @@ def tree_predict(tree: dict[str, np.ndarray], x: np.ndarray) -> np.ndarray:
     ndarray, shape (T,)
     """
     x = np.asarray(x, dtype=float)
-    node = np.zeros(len(x), dtype=np.int64)
     left, right = tree["left"], tree["right"]
     feat, thr = tree["feature"], tree["threshold"]
+    if len(x) <= _FEW_ROWS:  # a live block: a walk per row costs less than numpy's passes
+        found = []
+        for row in x.tolist():
+            k = 0
+            while left[k] >= 0:
+                k = int(left[k] if row[feat[k]] <= thr[k] else right[k])
+            found.append(k)
+        return np.asarray(tree["value"])[np.asarray(found, dtype=np.int64)]
+    node = np.zeros(len(x), dtype=np.int64)
     for _ in range(int(tree.get("depth", 64)) + 1):  # every sample descends one level a pass
         inner = left[node] >= 0
         if not inner.any():
