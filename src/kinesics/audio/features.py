@@ -87,6 +87,20 @@ class FeatureTrack:
         object.__setattr__(self, "fps", fps)
         object.__setattr__(self, "start_s", float(self.start_s))
 
+    @classmethod
+    def _made(cls, values: np.ndarray, names: tuple[str, ...], fps: float, start_s: float
+              ) -> FeatureTrack:
+        """A track of values this package has just computed (float64 ``(T, D)``, finite,
+        owned by no one else) and checked names: the checks of a user's track skipped (a
+        live block's features are made ten times a second per session)."""
+        values.setflags(write=False)
+        track = object.__new__(cls)
+        object.__setattr__(track, "values", values)
+        object.__setattr__(track, "names", names)
+        object.__setattr__(track, "fps", float(fps))
+        object.__setattr__(track, "start_s", float(start_s))
+        return track
+
     @property
     def n_frames(self) -> int:
         """Number of frames ``T``."""

@@ -225,7 +225,8 @@ class StreamingExtractor:
             values = np.concatenate([values, self._integrator.push(values)], axis=1)
         self._next_frame = t
         self._seg.trim(int(kf[-1]))
-        return FeatureTrack(values, feature_names(self.config), self.fps, first / self.fps)
+        return FeatureTrack._made(values, feature_names(self.config), self.fps,
+                                  first / self.fps)
 
 
 def open_audio_stream(path, channel: int | None = None):
