@@ -114,6 +114,30 @@ def test_every_range_is_in_the_help(capsys):
     assert "above 0 and at most 86400" in " ".join(text.split())
 
 
+def _choices(parser) -> dict:
+    import argparse
+
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return sub.choices
+
+
+def test_a_named_command_builds_its_own_module_and_parses_as_the_full_parser():
+    """``COMMANDS`` names the module that adds each command (a command line builds only that
+    module's parsers): every command is there, with the module that really adds it, and the
+    one-module parser gives the same arguments as the full one."""
+    from kinesics.cli import COMMANDS, build_parser
+
+    full = _choices(build_parser())
+    assert set(COMMANDS) == set(full)
+    for command in COMMANDS:
+        alone = _choices(build_parser(command))
+        assert command in alone
+        assert all(COMMANDS[c] == COMMANDS[command] for c in alone)
+    argv = ["generate", "m.kin", "s.wav", "--out", "o.bvh", "--seed", "3"]
+    assert vars(build_parser("generate").parse_args(argv)) == \
+        vars(build_parser().parse_args(argv))
+
+
 # ---------------------------------------------------------------------------- output paths
 
 

@@ -32,6 +32,13 @@ from kinesics.errors import KinesicsError
 # Modules under kinesics.cli that add commands, in help order.
 COMMAND_MODULES = ("bvh", "graph", "audio", "capture", "learn", "model", "evaluate", "demo",
                    "serve")
+#: The module that adds each command: a command line that names one builds only that module's
+#: parsers (every parser of every command takes ~20 ms to build). The tests check it against
+#: what the modules register.
+COMMANDS = {"bvh": "bvh", "graph": "graph", "features": "audio", "countdown": "capture",
+            "sync": "capture", "quantize": "learn", "train": "model", "generate": "model",
+            "info": "model", "refine": "model", "evaluate": "evaluate", "demo": "demo",
+            "serve": "serve"}
 
 #: Seeds: what numpy's generators accept.
 SEED_MAX = 2**32 - 1
@@ -147,8 +154,10 @@ def check_output_folder(path: str | os.PathLike) -> None:
                             "255 bytes")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser with every command registered."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser with every command registered, or, given a ``command`` of
+    :data:`COMMANDS`, with those of its module only (what parsing that command needs)."""
+    modules = (COMMANDS[command],) if command in COMMANDS else COMMAND_MODULES
     parser = Parser(
         prog="kinesics",
         description="Responsive listening body language: motion graphs driven by a voice.",
@@ -156,7 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"kinesics {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
+    for name in modules:
         try:
             mod = importlib.import_module(f"kinesics.cli.{name}")
         except ModuleNotFoundError as exc:
@@ -199,9 +208,11 @@ def _signals_as_interrupts():
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``kinesics`` command; returns the exit code."""
-    parser = build_parser()
+    args_in = sys.argv[1:] if argv is None else list(argv)
+    named = next((a for a in args_in if not a.startswith("-")), None)  # --debug takes no value
+    parser = build_parser(named)
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(args_in)
     except SystemExit as exc:  # a bad argument (one line already printed), --help, --version
         return exc.code if isinstance(exc.code, int) else 2
     if not getattr(args, "func", None):
