@@ -426,6 +426,8 @@ async def _presses(server: Server, n_presses: int, background: int, audio: np.nd
 
 
 def presses(server: Server, label: str, n: int, background: int, audio: np.ndarray) -> None:
+    if n <= 0:  # --presses 0: no press runs
+        return
     server.idle()
     r = asyncio.run(_presses(server, n, background, audio))
 
