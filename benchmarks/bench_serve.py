@@ -4,6 +4,7 @@ Usage::
 
     .venv/bin/python benchmarks/bench_serve.py [--sessions 1 10 50 200] [--seconds 15]
                                                [--presses 20] [--full]
+                                               [--workers 0 1 2] [--frame-messages each block]
 
 The server is a real ``kinesics serve`` process on loopback; the clients are asyncio WebSocket
 clients (python-websockets) in this process, so client and server run on different cores.
@@ -15,7 +16,8 @@ clients (python-websockets) in this process, so client and server run on differe
    ``/healthz``), the latency a client sees (block sent -> its last frame received, which
    adds the client process's own delays), the server's CPU use (share of one core, from
    /proc), whether every frame arrived, and the sessions one core would hold in real time
-   (sessions / CPU share).
+   (sessions / CPU share). ``--frame-messages block`` has the clients ask for one message per
+   audio block instead of one per frame (docs/protocol.md).
 2. **Press to new values** at paper scale (3 x 60 s built-in capture) and, with ``--full``,
    on a model of all 20 ReActIdle clips (as ``bench_model.py --full`` builds it): one session
    streams in real time while 50 others stream too; a press every 0.5 s; printed: press ->
@@ -153,8 +155,10 @@ class Client:
     """One streaming session: sends blocks on a fixed schedule, times each block's last
     frame, keeps the events it is asked to wait for."""
 
-    def __init__(self, url: str, audio: np.ndarray, phase_s: float, seed: int):
+    def __init__(self, url: str, audio: np.ndarray, phase_s: float, seed: int,
+                 frame_messages: str = "each"):
         self.url, self.audio, self.phase, self.seed = url, audio, phase_s, seed
+        self.frame_messages = frame_messages
         self.block = int(BLOCK_S * SR)
         self.sent: dict[int, float] = {}  # last frame index of a block -> send time
         self.latency: list[float] = []
@@ -169,8 +173,11 @@ class Client:
 
         async with connect(self.url, max_size=None, compression=None) as ws:
             await ws.send(json.dumps({"type": "start", "protocol": 1, "sample_rate": SR,
-                                      "seed": self.seed, "raw_features": False}))
-            fps = float(json.loads(await ws.recv())["fps"])
+                                      "seed": self.seed, "raw_features": False,
+                                      "frame_messages": self.frame_messages}))
+            head = json.loads(await ws.recv())
+            fps = float(head["fps"])
+            self.size = int(head["frame"]["bytes"])
             self.ws = ws
             reader = asyncio.create_task(self._read(ws))
             loop = asyncio.get_running_loop()
@@ -196,9 +203,10 @@ class Client:
     async def _read(self, ws) -> None:
         try:
             async for m in ws:
-                if isinstance(m, bytes):
-                    i = int.from_bytes(m[4:8], "little")
-                    self.frames += 1
+                if isinstance(m, bytes):  # one frame, or a block's frames back to back
+                    o = len(m) - self.size
+                    i = int.from_bytes(m[o + 4:o + 8], "little")
+                    self.frames += len(m) // self.size
                     t = self.sent.pop(i, None)
                     if t is not None:
                         self.latency.append(time.perf_counter() - t)
@@ -208,10 +216,12 @@ class Client:
             pass
 
 
-async def _level(server: Server, n: int, seconds: float, audio: np.ndarray) -> dict:
+async def _level(server: Server, n: int, seconds: float, audio: np.ndarray,
+                 frame_messages: str = "each") -> dict:
     loop = asyncio.get_running_loop()
     t0 = loop.time() + 1.0 + 0.01 * n
-    clients = [Client(server.ws, audio, BLOCK_S * i / n, seed=i) for i in range(n)]
+    clients = [Client(server.ws, audio, BLOCK_S * i / n, seed=i,
+                      frame_messages=frame_messages) for i in range(n)]
     cpu0, wall0 = server.cpu_s(), time.perf_counter()
     tasks = [asyncio.create_task(c.run(t0, seconds)) for c in clients]
     await asyncio.sleep(t0 - loop.time() + seconds - 0.2)
@@ -229,15 +239,17 @@ async def _level(server: Server, n: int, seconds: float, audio: np.ndarray) -> d
             "expected": sum(c.expected for c in clients)}
 
 
-def latency(server: Server, counts: list[int], seconds: float, audio: np.ndarray) -> None:
+def latency(server: Server, counts: list[int], seconds: float, audio: np.ndarray,
+            frame_messages: str = "each") -> None:
     print(f"\n== per-block latency, 100 ms blocks in real time, {seconds:g} s per run "
           f"(first 3 s not counted); sessions in "
-          f"{f'{server.workers} worker processes' if server.workers else 'the server process'}")
+          f"{f'{server.workers} worker processes' if server.workers else 'the server process'}"
+          f"; frame_messages {frame_messages!r}")
     print("sessions | server p50   p99    max (ms) | client p50   p99 (ms) | server CPU | "
           "all frames on time | real time | sessions per core")
     for n in counts:
         server.idle()
-        r = asyncio.run(_level(server, n, seconds, audio))
+        r = asyncio.run(_level(server, n, seconds, audio, frame_messages))
         s = r["server"]
         cap = n / r["cpu"] if r["cpu"] > 0 else float("inf")
         nan = float("nan")
@@ -514,6 +526,8 @@ def main(argv=None) -> int:
                     help="minutes of audio for the memory soak (0: none)")
     ap.add_argument("--workers", type=int, nargs="+", default=[0, 1, 2],
                     help="session worker processes (each setting is timed)")
+    ap.add_argument("--frame-messages", nargs="+", default=["each"], choices=("each", "block"),
+                    help="the clients' frame_messages option (each setting is timed)")
     ap.add_argument("--refine", nargs="+", default=["process", "thread"],
                     choices=("process", "thread"), help="where refinement runs (each is timed)")
     ap.add_argument("--full", action="store_true", help="also the 20-clip ReActIdle model")
@@ -536,12 +550,14 @@ def main(argv=None) -> int:
     for workers in args.workers[1:]:
         server = Server(model, tmp, args.refine[0], workers)
         try:
-            latency(server, args.sessions, args.seconds, audio)
+            for per in args.frame_messages:
+                latency(server, args.sessions, args.seconds, audio, per)
         finally:
             server.stop()
     server = Server(model, tmp, args.refine[0], args.workers[0])
     try:
-        latency(server, args.sessions, args.seconds, audio)
+        for per in args.frame_messages:
+            latency(server, args.sessions, args.seconds, audio, per)
         presses(server, "paper scale (3 x 60 s)", args.presses, args.background, audio)
         if args.soak_minutes > 0:
             soak(server, args.soak_minutes, audio)

@@ -78,12 +78,71 @@ def test_frame_options_and_layout(serve_app, ws_client, speech):
         h = ws.start(raw_features=False, joint_translations=True)
         J = live.runtime.skeleton.n_joints
         assert h["frame"] == {"bytes": FRAME_HEADER_BYTES + 28 * J, "joints": J,
-                              "raw_features": 0, "joint_translations": True}
+                              "raw_features": 0, "joint_translations": True,
+                              "messages": "each"}
         _feed(ws, speech, 1.0)
         ws.until_frames(30)
         rec = decode_frames(ws.frames)
         assert "features" not in rec.dtype.names
         assert np.all(rec["flags"] & 8) and np.allclose(rec["translations"][:, 0], rec["root"])
+
+
+def test_block_frame_messages_hold_each_audio_messages_frames_after_its_decisions(
+        serve_app, ws_client, speech):
+    """``frame_messages: "block"``: the same frame records as one message per frame, one
+    message per audio message that completed any (none for one that completed none), each
+    decision event before the message holding its frame."""
+    sizes = [1600, 100, 1600, 2400, 37, 1600, 800, 4000] * 4
+    got = {}
+    with serve_app() as (client, live):
+        fps = live.runtime.fps
+        for per in ("each", "block"):
+            with ws_client(client) as ws:
+                h = ws.start(seed=5, frame_messages=per)
+                assert h["frame"]["messages"] == per
+                order, a, want = [], 0, []
+                for n in sizes:
+                    before = n_frames_for(a, 16000, fps)
+                    ws.audio(speech[a:a + n])
+                    a += n
+                    new = n_frames_for(a, 16000, fps) - before
+                    want.append(new)
+                    # receive what this audio message completed before sending the next
+                    while sum(len(m) for m in ws.frames) < n_frames_for(a, 16000, fps) \
+                            * h["frame"]["bytes"]:
+                        m = ws.take(ws.recv())
+                        order.append(("event", m) if m is not None else
+                                     ("frames", decode_frames(ws.frames[-1])))
+                got[per] = (b"".join(ws.frames), order, [w for w in want if w])
+    each, block = got["each"], got["block"]
+    assert each[0] == block[0] and len(each[0]) > 0  # byte for byte the same frames
+    sent = [len(r) for kind, r in block[1] if kind == "frames"]
+    assert sent == block[2]  # one message per audio message that completed frames
+    assert len([1 for kind, _ in each[1] if kind == "frames"]) == sum(block[2])
+    seen: set[int] = set()
+    for kind, item in block[1]:
+        if kind == "event" and item["type"] == "decision":
+            assert item["frame"] not in seen  # announced before its frame arrives
+        elif kind == "frames":
+            seen.update(int(i) for i in item["index"])
+            flagged = {int(i) for i in item["index"][(item["flags"] & 1) == 1]}
+            announced = {e["frame"] for k, e in block[1] if k == "event"
+                         and e["type"] == "decision"}
+            assert flagged <= announced
+
+
+@pytest.mark.parametrize("fields", [{"frame_messages": "blocks"},
+                                    {"frame_messages": True},
+                                    {"frame_messages": "block", "mode": "watch"},
+                                    {"frame_messages": "block", "mode": "audience"}])
+def test_frame_messages_option_is_checked(fields):
+    from kinesics.serve.protocol import ProtocolError, parse_text
+
+    msg = {"type": "start", "protocol": 1, "sample_rate": 16000, **fields}
+    if fields.get("mode") == "watch":
+        del msg["sample_rate"]
+    with pytest.raises(ProtocolError, match="frame_messages"):
+        parse_text(json.dumps(msg))
 
 
 def _choice_p(rt, V, node, edge, comb):

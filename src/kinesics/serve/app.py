@@ -166,7 +166,8 @@ class Connection:
         self.outbox = Outbox(self.live.queue_frames,
                              lambda: self.fail(ProtocolError(
                                  "too_slow", "the client stopped reading its frames")),
-                             self.live.stats, start.raw_features, start.joint_translations)
+                             self.live.stats, start.raw_features, start.joint_translations,
+                             per_block=start.frame_messages == "block")
         self.outbox.event(ls.header(start))
         ls.subscribers.append(self.outbox)
 

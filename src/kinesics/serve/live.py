@@ -62,6 +62,7 @@ from kinesics.serve.protocol import (
     PROTOCOL_VERSION,
     ProtocolError,
     Start,
+    encode_block,
     encode_frames,
 )
 
@@ -147,10 +148,14 @@ class Outbox(Subscriber):
         Where the sender records block latencies.
     raw_features, joint_translations : bool
         Frame layout options of this client.
+    per_block : bool
+        One binary message per delivered block (``frame_messages: "block"``), its decision
+        events first; else one message per frame, each decision event before its frame.
     """
 
     def __init__(self, maxsize: int, on_full: Callable[[], None], stats: Stats | None = None,
-                 raw_features: bool = True, joint_translations: bool = False):
+                 raw_features: bool = True, joint_translations: bool = False,
+                 per_block: bool = False):
         self.queue: asyncio.Queue = asyncio.Queue(maxsize)
         self.on_full = on_full
         self.stats = stats
@@ -158,6 +163,7 @@ class Outbox(Subscriber):
         self.closed = False
         self.raw_features = raw_features
         self.joint_translations = joint_translations
+        self.per_block = per_block
         self.close_code, self.close_reason = 1000, ""
 
     def put(self, payload: str | bytes | None, t_recv: float | None = None) -> bool:
@@ -176,6 +182,13 @@ class Outbox(Subscriber):
         self.put(json.dumps(event, separators=(",", ":")))
 
     def deliver(self, block, events, t_recv):
+        if self.per_block:
+            for ev in events:
+                self.event(ev)
+            if len(block):
+                self.put(encode_block(block, self.raw_features, self.joint_translations),
+                         t_recv)
+            return
         frames = encode_frames(block, self.raw_features, self.joint_translations)
         by_frame = {e["frame"]: e for e in events}
         last = len(frames) - 1
@@ -523,7 +536,8 @@ class LiveModel:
                 "combinations": np.asarray(q.combinations_).astype(int).tolist(),
             },
             "frame": {"bytes": size, "joints": J, "raw_features": D,
-                      "joint_translations": start.joint_translations},
+                      "joint_translations": start.joint_translations,
+                      "messages": start.frame_messages},
             "feedback": {"labels": list(LABELS), "reaction_s": self.reaction_s,
                          "history_s": self.history_s, "save": self.save_to is not None},
             "values_version": self.version,

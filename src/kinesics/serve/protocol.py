@@ -127,6 +127,7 @@ class Start:
     raw_features: bool = True
     joint_translations: bool = False
     characters: int = 1
+    frame_messages: str = "each"  # "each": one binary message per frame; "block": per audio
 
     @property
     def bytes_per_frame(self) -> int:
@@ -135,7 +136,10 @@ class Start:
 
 
 _START_FIELDS = {"type", "protocol", "mode", "sample_rate", "channels", "format", "channel",
-                 "policy", "seed", "raw_features", "joint_translations", "characters"}
+                 "policy", "seed", "raw_features", "joint_translations", "characters",
+                 "frame_messages"}
+#: ``frame_messages``: one binary message per frame, or one per audio message (its frames)
+FRAME_MESSAGES = ("each", "block")
 _CONTROL_FIELDS = {"press": {"type", "label", "frame", "id", "scope", "character"},
                    "undo": {"type", "id", "character"},
                    "save": {"type", "id"}, "stop": {"type"}}
@@ -252,6 +256,12 @@ def _parse_start(d: dict, policies: tuple[str, ...]) -> Start:
     seed = _int(d, "seed", 0, 2**63 - 1, 0)
     raw = _bool(d, "raw_features", True)
     trans = _bool(d, "joint_translations", False)
+    per = d.get("frame_messages", "each")
+    if per not in FRAME_MESSAGES:
+        raise _bad(f"'frame_messages' must be one of {', '.join(FRAME_MESSAGES)}, got {per!r}")
+    if per != "each" and mode != "live":
+        raise _bad("'frame_messages' is only used in live mode (an audience's messages hold "
+                   "every frame of a block already)")
     if mode == "watch":
         for k in ("sample_rate", "channels", "format", "channel", "seed", "policy",
                   "characters"):
@@ -274,7 +284,7 @@ def _parse_start(d: dict, policies: tuple[str, ...]) -> Start:
     characters = _int(d, "characters", 1, MAX_CHARACTERS, 1)
     return Start(mode=mode, sample_rate=float(rate), channels=channels, format=fmt,
                  channel=channel, policy=policy, seed=seed, raw_features=raw,
-                 joint_translations=trans, characters=characters)
+                 joint_translations=trans, characters=characters, frame_messages=per)
 
 
 def decode_audio(data: bytes, start: Start) -> np.ndarray:
@@ -404,7 +414,8 @@ def encode_block(block, raw_features: bool = True, translations: bool = False,
 
 def decode_frames(messages: list[bytes] | bytes) -> np.ndarray:
     """Binary frame messages -> one record array (fields of :func:`frame_dtype`); every
-    message must have the same layout. For Python clients and tests."""
+    message holds whole frames of one layout (one each, or a block's with
+    ``frame_messages: "block"``). For Python clients and tests."""
     msgs = [messages] if isinstance(messages, bytes | bytearray | memoryview) else messages
     if not msgs:
         return np.zeros(0, dtype=frame_dtype(0))
@@ -415,11 +426,11 @@ def decode_frames(messages: list[bytes] | bytes) -> np.ndarray:
     J = int.from_bytes(head[2:4], "little")
     D = int.from_bytes(head[32:34], "little")
     dt = frame_dtype(J, D, bool(flags & FLAG_TRANSLATIONS))
-    data = b"".join(bytes(m) for m in msgs)
-    if len(data) != dt.itemsize * len(msgs):
-        raise KinesicsError(f"frame messages of unequal layout: {len(data)} bytes for "
-                            f"{len(msgs)} frames of {dt.itemsize} bytes")
-    return np.frombuffer(data, dtype=dt)
+    bad = [len(m) for m in msgs if not len(m) or len(m) % dt.itemsize]
+    if bad:
+        raise KinesicsError(f"frame messages of unequal layout: a message of {bad[0]} bytes "
+                            f"where frames are {dt.itemsize} bytes")
+    return np.frombuffer(b"".join(bytes(m) for m in msgs), dtype=dt)
 
 
 def split_frames(message: bytes) -> list[bytes]:
