@@ -450,13 +450,16 @@ def _bind(host: str, port: int) -> socket.socket:
 
 async def serve(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
                 stop: asyncio.Event | None = None,
-                progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+                progress: Callable[[str], None] | None = None,
+                freeze_heap: bool = False) -> dict[str, Any]:
     """Run the server until SIGINT/SIGTERM (or ``stop``), or, without HTTP, until the played
     file ends; then close every session (1001), apply and log what was pressed, save the
     model to ``save_to``, and return a summary.
 
     ``ready`` is called once everything listens, with ``{"url": ..., "port": ...,
-    "vmc": ..., "play": ...}``.
+    "vmc": ..., "play": ...}``. ``freeze_heap`` (the command line's process, which serves
+    nothing else): once started, what start-up made is left out of every later garbage
+    collection (:func:`kinesics.serve.workers.freeze_heap`).
     """
     from kinesics.model import ListenerModel
 
@@ -556,6 +559,10 @@ async def serve(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
         elif cfg.play:
             play_task = asyncio.create_task(play_file(live, ls, cfg.play, cfg.speed,
                                                       cfg.loop_play))
+        if freeze_heap:
+            from kinesics.serve.workers import freeze_heap as freeze
+
+            freeze()
         if ready is not None:
             ready(info)
         waits = {asyncio.create_task(stop.wait())}
@@ -621,7 +628,7 @@ def run(cfg: ServeConfig, ready: Callable[[dict], None] | None = None,
         progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """:func:`serve` on a new event loop (what the command line calls)."""
     try:
-        return asyncio.run(serve(cfg, ready, progress=progress))
+        return asyncio.run(serve(cfg, ready, progress=progress, freeze_heap=True))
     except KeyboardInterrupt:  # pragma: no cover - a second Ctrl-C
         print("kinesics: interrupted", file=sys.stderr)
         raise

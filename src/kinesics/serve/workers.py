@@ -234,6 +234,20 @@ def _send(out, header: dict, payloads: list[bytes] = ()) -> None:
     out.write(_pack(header, payloads))
 
 
+def freeze_heap() -> None:
+    """Collect, then move every object left into the collector's permanent generation.
+
+    The start-up of a server or a session worker makes tens of thousands of objects that live
+    as long as it does (the models, the web framework, Praat's bindings); without this, every
+    full collection walks them all again (about 10-20 ms, a stall of every session's block
+    that lands in the p99).
+    """
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
 def main() -> None:  # pragma: no cover - runs in the child (tested through WorkerPool)
     """A session worker: load the model, then serve open/push/swap/close requests."""
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -249,6 +263,7 @@ def main() -> None:  # pragma: no cover - runs in the child (tested through Work
         _send(out, {"ok": False, "error": str(exc)})
         out.flush()
         return
+    freeze_heap()  # the model lives as long as the worker: later collections skip it
     _send(out, {"ok": True})
     out.flush()
     sessions: dict[str, ListenerSession] = {}
