@@ -48,3 +48,26 @@ def test_sessions_in_workers_equal_offline_and_take_new_values(serve_app, ws_cli
     for e in later:
         p = _choice_p(rt, new, e["node"], e["edge"], e["combination"])
         assert abs(e["probability"] - p) < 1e-9
+
+
+def test_a_worker_session_without_raw_features_sends_none_and_the_same_poses(
+        serve_app, ws_client, speech_wav):
+    """A client that takes no raw features (here in block messages) gets the offline poses;
+    its worker leaves the features out of what it sends back."""
+    x, sr = sf.read(speech_wav, dtype="int16")
+    x = x[:6 * sr]
+    with serve_app(workers=1) as (client, live):
+        rt = live.runtime
+        with ws_client(client) as ws:
+            h = ws.start(seed=4, raw_features=False, frame_messages="block")
+            assert h["frame"]["raw_features"] == 0
+            for k in range(0, len(x), 1600):
+                ws.audio(x[k:k + 1600])
+            ws.send(type="stop")
+            ws.until_closed()
+        rec = decode_frames(ws.frames)
+    rot, _, edge = _offline(rt, speech_wav, 4)
+    T = n_frames_for(len(x), sr, rt.fps)
+    assert len(rec) == T and "features" not in rec.dtype.names
+    assert np.array_equal(rec["rotations"], rot[:T].astype(np.float32))
+    assert np.array_equal(rec["edge"], edge[:T])

@@ -156,7 +156,7 @@ class WorkerPool:
         w = min(self.workers, key=lambda w: (len(w.sessions), w.index))
         w.send({"op": "open", "sid": sid, "policy": start.policy, "seed": start.seed,
                 "sample_rate": start.sample_rate, "channel": start.channel,
-                "keep": keep_decisions}, reply=False)
+                "keep": keep_decisions, "features": start.raw_features}, reply=False)
         w.sessions.add(sid)
         return RemoteSession(w, sid, start.policy, keep_decisions)
 
@@ -267,6 +267,7 @@ def main() -> None:  # pragma: no cover - runs in the child (tested through Work
     _send(out, {"ok": True})
     out.flush()
     sessions: dict[str, ListenerSession] = {}
+    no_features: set[str] = set()  # sessions whose client takes no raw features
     tables: dict[str, np.ndarray] = {}
     while True:
         try:
@@ -284,8 +285,11 @@ def main() -> None:  # pragma: no cover - runs in the child (tested through Work
                                                 sample_rate=float(head["sample_rate"]),
                                                 channel=head["channel"],
                                                 keep_decisions=int(head["keep"]))
+                if not head.get("features", True):
+                    no_features.add(sid)
             elif op == "close":
                 sessions.pop(sid, None)
+                no_features.discard(sid)
             elif op == "table":
                 tables[head["key"]] = np.frombuffer(body, dtype="<f8").reshape(head["shape"])
                 while len(tables) > 4:
@@ -308,9 +312,10 @@ def main() -> None:  # pragma: no cover - runs in the child (tested through Work
                        np.ascontiguousarray(b.kind, "i1").tobytes(),
                        np.ascontiguousarray(b.combination, "<i8").tobytes(),
                        np.ascontiguousarray(b.decision, "?").tobytes()]
-                D = -1 if b.features is None else int(b.features.shape[1])
-                if b.features is not None:
-                    pay.append(np.ascontiguousarray(b.features, "<f8").tobytes())
+                feats = None if sid in no_features else b.features
+                D = -1 if feats is None else int(feats.shape[1])
+                if feats is not None:
+                    pay.append(np.ascontiguousarray(feats, "<f8").tobytes())
                 if b.gesture is not None:
                     pay.append(np.ascontiguousarray(b.gesture, "<i8").tobytes())
                 _send(out, {"start": b.start, "fps": b.fps, "n": len(b),
