@@ -125,15 +125,17 @@ def run_scale(n_frames: int, search: str, workers: int, seed: int,
     augment_s = time.perf_counter() - t0
     frame_bytes = sum(m.rotations.nbytes + m.translations.nbytes for m in takes)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     with open_engine(workers=workers or None) as engine:
         g = build_graph(takes, names=names, config=GraphConfig(search=search), engine=engine,
                         progress=_stage_printer(t0))
     build_s = time.perf_counter() - t0
+    cpu_s = time.process_time() - cpu0  # this process's threads (not a cluster's workers)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     s = g.stats
     return {"frames": s["frames"], "takes": s["takes"], "search": s["search"],
             "engine": s["engine"], "augment_s": augment_s, "build_s": build_s,
+            "build_cpu_s": cpu_s,
             "peak_rss_mb": rss, "rss_before_build_mb": rss0,
             "bytes_per_frame": rss * 2**20 / s["frames"],
             "frame_data_bytes_per_frame": frame_bytes / s["frames"],
@@ -188,7 +190,8 @@ def scale(sizes: list[int], searches: list[str], workers: int, seed: int,
                           "--seed", str(seed), "--clips-per-take", str(clips_per_take))
             rows.append(r)
             print(f"{r['frames']:>8} frames {search:>10} on {r['engine']}: build "
-                  f"{r['build_s']:7.1f} s (augment {r['augment_s']:.0f} s), peak RSS "
+                  f"{r['build_s']:7.1f} s ({r['build_cpu_s']:.0f} CPU s in the process; "
+                  f"augment {r['augment_s']:.0f} s), peak RSS "
                   f"{r['peak_rss_mb']:6.0f} MB ({r['bytes_per_frame']:.0f} B/frame; frame "
                   f"data {r['frame_data_bytes_per_frame']:.0f} B/frame), {r['nodes']} nodes, "
                   f"{r['transition_edges']} transitions, {100 * r['share_kept']:.1f}% of the "
