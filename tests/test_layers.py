@@ -12,7 +12,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "kinesics"
 LAYERS = ["", "motion", "audio", "capture", "graph", "learn", "runtime", "modelcheck", "model",
           "synth", "evaluation", "serve", "cli", "__main__"]
 #: Root modules everything may use.
-SHARED = {"errors", "fileio", "_lazy", "", "__init__", "__version__"}
+SHARED = {"errors", "fileio", "cache", "_lazy", "", "__init__", "__version__"}
 
 
 def _layer(module: str) -> str:
