@@ -17,7 +17,8 @@ four move shapes in turn (so every row holds each); every onset at a random sub-
 Printed per sway level: takes, refusals, misalignment at both cues (median / max |ms|), and
 the coverage of the reported uncertainty: the share of cues whose misalignment lies within two
 of the reported ``alignment_sigma_s``, and of takes whose offset lies within two
-``offset_sigma_s``. Then, over the takes with at most 0.3 deg of sway (the README's bar), the
+``offset_sigma_s``; how often a drift was fitted (``--drift auto``) and its worst error. Then,
+over the takes with at most 0.3 deg of sway (the README's bar), the
 same by frame rate, move shape, SNR and sub-frame phase of the onsets, and the worst cues with
 what made them (``--worst``: onset errors of both moves against their truth, their reported
 sigma, the fitted drift). Then the flawed end moves (late 0.15-0.8 s, missing, another joint, a
@@ -100,10 +101,10 @@ def holds(seeds: int, speech_s: float, first: int = 0) -> list[dict]:
     print(f"good takes ({seeds} per row, {speech_s:.0f} s of speech, idle resumes at the move)")
     print(f"{'sway deg':>8} {'takes':>5} {'refused':>7} {'|mis| med ms':>12} "
           f"{'|mis| max ms':>12} {'cues <= 15 ms':>13} {'cues in 2 sig':>13} "
-          f"{'offset in 2 sig':>15}")
+          f"{'offset in 2 sig':>15} {'drift fitted':>12} {'max |drift err| ppm':>19}")
     out = []
     for row, sway in enumerate(SWAYS):
-        mis, cov, ocov, refused = [], [], [], 0
+        mis, cov, ocov, refused, derr = [], [], [], 0, []
         for s in range(first, first + seeds):
             spec = random_spec(1000 * int(sway * 100) + s, turn=s + row, sway_deg=sway,
                                speech_s=speech_s)
@@ -127,11 +128,14 @@ def holds(seeds: int, speech_s: float, first: int = 0) -> list[dict]:
             mis += list(np.abs(e))
             cov += list(np.abs(e) <= 2 * np.asarray(rep.alignment_sigma_s))
             ocov.append(rec["offset_ok"])
+            if rep.drift_fitted:
+                derr.append(abs(rep.drift_ppm - spec.drift_ppm))
         mis_ms = 1000 * np.asarray(mis) if mis else np.array([np.nan])
         print(f"{sway:8.2f} {seeds:5d} {refused:7d} {np.median(mis_ms):12.1f} "
               f"{np.max(mis_ms):12.1f} {100 * np.mean(mis_ms <= 15):12.0f}% "
               f"{100 * np.mean(cov) if cov else np.nan:12.0f}% "
-              f"{100 * np.mean(ocov) if ocov else np.nan:14.0f}%")
+              f"{100 * np.mean(ocov) if ocov else np.nan:14.0f}% {len(derr):12d} "
+              f"{max(derr) if derr else float('nan'):19.0f}")
     return out
 
 

@@ -862,6 +862,9 @@ MAX_DRIFT_PPM = 300.0
 #: Clock drift that is ordinary between two devices (ppm); a fitted drift beyond it is kept
 #: but warned about.
 USUAL_DRIFT_PPM = 200.0
+#: ``drift="auto"`` fits the drift when its two-event estimate lies beyond this many of its
+#: standard deviations from 0.
+DRIFT_Z = 2.0
 
 
 @dataclass(frozen=True)
@@ -971,7 +974,7 @@ def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: st
             f"align by the offset alone with '--drift none' (then the ends are off by up to "
             f"{500 * abs(disagreement):.0f} ms); or mark the right moves by hand with "
             f"'--start-move S --end-move S'")
-    identifiable = bool(abs(d_hat) > 2.0 * d_sig)
+    identifiable = bool(abs(d_hat) > DRIFT_Z * d_sig)
     fitted = bool(drift == "fit" or (drift == "auto" and identifiable))
     if fitted and abs(d_hat) <= max_drift_ppm:
         offset, d, o_sig = float(coef[0]), float(d_hat), float(np.sqrt(cov[0, 0]))
