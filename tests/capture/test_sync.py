@@ -88,6 +88,25 @@ def test_resample_clock_integer_shift_is_an_exact_copy(rng):
     np.testing.assert_array_equal(y[50:], x[:150])
 
 
+@pytest.mark.parametrize("offset_s, drift_ppm, start_s", [(0.01234, 0.0, 0.0), (-0.0307, 0.0, 0.01),
+                                                      (0.0123, 120.0, 0.0), (-0.02, -150.0, 0.05)])
+def test_resample_clock_is_the_lanczos_interpolation(rng, offset_s, drift_ppm, start_s):
+    # output n is sum_k x[floor(p) + k] sinc(d) sinc(d / taps), normalised, d = p - floor(p) - k,
+    # p = (offset + drift (start + n / sr)) sr; outside the input: zeros (both ends covered)
+    sr, taps = 1000.0, 8
+    x = rng.standard_normal(400)
+    n_out = 450
+    y = resample_clock(x, sr, offset_s, drift_ppm, n_out, start_s=start_s, taps=taps)
+    p = (offset_s + (1 + drift_ppm * 1e-6) * (start_s + np.arange(n_out) / sr)) * sr
+    k = np.arange(-taps + 1, taps + 1)
+    idx = np.floor(p).astype(int)[:, None] + k
+    d = p[:, None] - idx
+    w = np.sinc(d) * np.sinc(d / taps)
+    w /= w.sum(axis=1, keepdims=True)
+    vals = np.where((idx >= 0) & (idx < x.size), x[np.clip(idx, 0, x.size - 1)], 0.0)
+    np.testing.assert_allclose(y, np.sum(w * vals, axis=1), atol=1e-10)
+
+
 def test_resample_clock_undoes_drift_on_a_tone():
     sr, f = 16000.0, 440.0
     offset, drift = 0.25, 1 + 500e-6

@@ -127,19 +127,45 @@ def resample_clock(samples: np.ndarray, sample_rate: float, offset_s: float, dri
             out[src0 - i0:src1 - i0] = x[src0:src1]
         return out
     k = np.arange(-taps + 1, taps + 1)
+    if drift == 1.0:
+        # one fractional delay for every sample: a single kernel, applied by convolution
+        base0 = int(np.floor(pos0))
+        w = _lanczos_weights(np.array([pos0 - base0]), k, taps)[0]
+        lo, hi = base0 - taps + 1, base0 + taps + n_out  # input span read, [lo, hi)
+        seg = np.zeros(hi - lo)
+        s0, s1 = max(lo, 0), min(hi, x.size)
+        if s1 > s0:
+            seg[s0 - lo:s1 - lo] = x[s0:s1]
+        return np.correlate(seg, w, mode="valid")[:n_out]
     block = 1 << 15
     for b0 in range(0, n_out, block):
         n = np.arange(b0, min(b0 + block, n_out))
         p = pos0 + drift * n
         base = np.floor(p).astype(np.int64)
+        w = _lanczos_weights(p - base, k, taps)
         idx = base[:, None] + k  # (B, 2 taps)
-        d = p[:, None] - idx
-        w = np.sinc(d) * np.sinc(d / taps)
-        w /= w.sum(axis=1, keepdims=True)
         valid = (idx >= 0) & (idx < x.size)
         vals = np.where(valid, x[np.clip(idx, 0, x.size - 1)], 0.0)
         out[b0:b0 + n.size] = np.einsum("ij,ij->i", w, vals)
     return out
+
+
+def _lanczos_weights(frac: np.ndarray, k: np.ndarray, taps: int) -> np.ndarray:
+    """Normalised Lanczos weights ``(B, K)`` of the input samples ``floor(p) + k`` for an
+    output at ``p = floor(p) + frac``: ``sinc(d) sinc(d / taps)``, ``d = frac - k``.
+
+    The sines come from angle sums (``sin(pi (f - k)) = (-1)^k sin(pi f)``, and the window's
+    from ``sin(a - b)``), so only four per output are evaluated, not two per tap.
+    """
+    f = frac[:, None]
+    d = f - k[None, :]
+    a = np.pi * frac / taps
+    bk = np.pi * k / taps
+    num = ((np.where(k % 2 == 0, 1.0, -1.0)[None, :] * np.sin(np.pi * frac)[:, None])
+           * (np.sin(a)[:, None] * np.cos(bk)[None, :] - np.cos(a)[:, None] * np.sin(bk)[None, :]))
+    zero = np.abs(d) < 1e-12
+    w = np.where(zero, 1.0, taps * num / (np.pi * np.pi * np.where(zero, 1.0, d * d)))
+    return w / w.sum(axis=1, keepdims=True)
 
 
 def clock_ratio(drift_ppm: float) -> float:
