@@ -569,11 +569,20 @@ def _fit_onsets(segments: list[tuple[np.ndarray, np.ndarray, float, float]],
                                                              q[K + 2])], axis=1)
                 for k, (t, _, tg, _) in enumerate(segments)]
 
+    # the baseline and trend columns do not depend on q: project them out once, so that each
+    # residual evaluation solves for the profile's amplitude alone (the same least squares)
+    bases = [np.linalg.qr(np.stack([np.ones_like(t), t - tg], axis=1))[0]
+             for t, _, tg, _ in segments]
+    th_perp = [th - Q @ (Q.T @ th) for Q, (_, th, _, _) in zip(bases, segments, strict=True)]
+
     def residual(q: np.ndarray) -> np.ndarray:
         out = []
-        for X, (_, th, _, _) in zip(designs(q), segments, strict=True):
-            coef, *_ = np.linalg.lstsq(X, th, rcond=None)
-            out.append(X @ coef - th)
+        for k, (t, _, _, _) in enumerate(segments):
+            Q, y = bases[k], th_perp[k]
+            s = _profile((t - q[k]) / q[K], q[K + 1], q[K + 2])
+            s = s - Q @ (Q.T @ s)
+            ss = float(s @ s)
+            out.append((float(s @ y) / ss) * s - y if ss > 1e-24 else -y)
         return np.concatenate(out)
 
     T0 = max(2.0 / fps, float(np.mean([tp - tg for _, _, tg, tp in segments])))
