@@ -88,6 +88,21 @@ def test_a_drift_beyond_the_limit_is_held_at_the_limit():
     assert np.abs(c.residuals_s) == pytest.approx([0.005, 0.005], abs=1e-6)
 
 
+def test_auto_leaves_an_implausible_drift_unfitted():
+    """Events asking for more drift than a clock has (400 ppm, 300 allowed) but within their
+    timing: in auto mode that is timing error, so the drift is not fitted (the old rule held it
+    at 300 ppm and moved the ends by 15 ms); the offset is the events' mean, and the
+    uncertainty at each event covers the half of the disagreement left there."""
+    c = fit_clock([0.0, 100.04], [0.0, 100.0], [0.01, 0.01], max_drift_ppm=300.0)
+    assert not c.drift_fitted and c.drift_ppm == 0.0
+    assert c.offset_s == pytest.approx(0.02)
+    assert any("more than any clock drifts" in n for n in c.notes)
+    assert np.all(np.abs(c.residuals_s) <= 2 * np.asarray(c.alignment_sigma_s))
+    # within the limit it is still fitted
+    c = fit_clock([0.0, 100.02], [0.0, 100.0], [0.005, 0.005], max_drift_ppm=300.0)
+    assert c.drift_fitted and c.drift_ppm == pytest.approx(200.0)
+
+
 # ---------------------------------------------------------------------------- bad end moves
 
 

@@ -31,9 +31,9 @@ Fit
 ---
 Two events fix an offset; whether they can also tell a clock drift depends on their timing
 uncertainty over their distance (:func:`fit_clock`): drift is fitted only when its estimate is
-beyond two standard deviations, and events that disagree by more than the largest plausible
-drift and their uncertainty allow (an actor reacting 150 ms later at one cue) are refused
-rather than fitted as a drift; a fitted drift never exceeds the largest plausible one. The
+beyond two standard deviations and within the largest plausible drift, and events that
+disagree by more than the largest plausible drift and their uncertainty allow (an actor
+reacting 150 ms later at one cue) are refused rather than fitted as a drift. The
 report states the offset's and drift's uncertainty (with the share of a drift left unfitted)
 and the alignment error left at each event, with its uncertainty.
 
@@ -914,8 +914,9 @@ class ClockFit:
         One standard deviation of each, from the events' timing uncertainties.
     drift_fitted : bool
         False when the drift was not identifiable (its estimate within two standard
-        deviations of 0) or ``drift="none"``: then ``drift_ppm`` is 0 and the offset is the
-        weighted mean of the events' offsets.
+        deviations of 0), with ``drift="auto"`` beyond ``max_drift_ppm`` (timing error, not
+        drift), or ``drift="none"``: then ``drift_ppm`` is 0 and the offset is the weighted
+        mean of the events' offsets.
     drift_estimate_ppm : float
         The two-point (least-squares) drift, fitted or not.
     disagreement_s : float
@@ -955,8 +956,9 @@ def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: st
     sigmas_s : array-like, shape (K,)
         Timing uncertainty of each pair (audio and motion together, s).
     drift : {"auto", "fit", "none"}
-        ``"auto"``: fit drift when it is identifiable (estimate beyond two standard
-        deviations); ``"fit"``: always; ``"none"``: never (offset only).
+        ``"auto"``: fit drift when it is identifiable (estimate beyond ``DRIFT_Z`` standard
+        deviations) and plausible (within ``max_drift_ppm``); ``"fit"``: always (held at
+        ``max_drift_ppm`` at most); ``"none"``: never (offset only).
     max_drift_ppm : float
         With ``"auto"`` and ``"fit"``, events whose disagreement needs a larger drift (beyond
         three standard deviations) are refused.
@@ -1010,7 +1012,11 @@ def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: st
             f"{500 * abs(disagreement):.0f} ms); or mark the right moves by hand with "
             f"'--start-move S --end-move S'")
     identifiable = bool(abs(d_hat) > DRIFT_Z * d_sig)
-    fitted = bool(drift == "fit" or (drift == "auto" and identifiable))
+    # auto: an estimate beyond the largest drift a clock has is no measurement of the drift
+    # (the events' timing errors made the excess, and most likely more): left unfitted, its
+    # share goes into the uncertainty, rather than held at the limit
+    plausible = bool(abs(d_hat) <= max_drift_ppm)
+    fitted = bool(drift == "fit" or (drift == "auto" and identifiable and plausible))
     if fitted and abs(d_hat) <= max_drift_ppm:
         offset, d, o_sig = float(coef[0]), float(d_hat), float(np.sqrt(cov[0, 0]))
         align_var = cov[0, 0] + 2 * cov[0, 1] * m + cov[1, 1] * m * m
@@ -1043,9 +1049,12 @@ def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: st
                 f"{', '.join(f'{1000 * x:+.1f}' for x in offs_d - offset)} ms at the events; "
                 "check with '--drift none'")
         elif drift == "auto":
+            why = ("not distinguishable from 0" if not identifiable else
+                   f"more than any clock drifts ({max_drift_ppm:g} ppm), so the events' timing "
+                   "errors made it")
             notes.append(
                 f"clock drift not fitted: the two events give {d_hat:+.0f} +- {d_sig:.0f} ppm, "
-                f"not distinguishable from 0 (the offset is their weighted mean; at the events "
+                f"{why} (the offset is their weighted mean; at the events "
                 f"the alignment is off by {', '.join(f'{1000 * x:+.1f}' for x in offs - offset)}"
                 " ms)")
         elif abs(disagreement) > 3.0 * pair_sigma:
