@@ -23,7 +23,8 @@ same by frame rate, move shape, SNR and sub-frame phase of the onsets, and the w
 what made them (``--worst``: onset errors of both moves against their truth, their reported
 sigma, the fitted drift). Then the flawed end moves (late 0.15-0.8 s, missing, another joint, a
 hold of 0.6 s): refused (and whether the message names the right events and amount), or
-aligned (with the misalignment). Figures over ``--seeds`` seeds per row.
+aligned (with the misalignment). Figures over ``--seeds`` seeds per row. Last, the CPU time of
+``align_take`` per take (median and max; by frame rate).
 """
 
 from __future__ import annotations
@@ -70,13 +71,19 @@ def random_spec(seed: int, turn: int | None = None, **kw) -> SimSpec:
     return SimSpec(**args)
 
 
+#: CPU seconds of each align_take call, with the take's frame rate
+CPU: list[tuple[float, float]] = []
+
+
 def run(spec: SimSpec) -> tuple[object, object]:
-    """(take, report or the CaptureError)."""
+    """(take, report or the CaptureError); the CPU time of align_take goes to :data:`CPU`."""
     tk = simulate(spec)
+    t0 = time.process_time()
     try:
         _, _, rep = align_take(tk.motion, tk.audio, tk.sample_rate, reaction_s=spec.reaction_s)
     except CaptureError as e:
-        return tk, e
+        rep = e
+    CPU.append((spec.fps, time.process_time() - t0))
     return tk, rep
 
 
@@ -221,7 +228,12 @@ def main() -> int:
     t0 = time.perf_counter()
     cases(holds(a.seeds, a.speech_s, a.first_seed), a.worst)
     flaws(max(2, a.seeds // 2), a.speech_s, a.first_seed)
-    print(f"\n{time.perf_counter() - t0:.0f} s")
+    cpu = np.array([c for _, c in CPU])
+    by_fps = ", ".join(f"{f:g} fps {np.median([c for g, c in CPU if g == f]):.2f}" for f in FPS)
+    print(f"\nalign_take CPU per take ({cpu.size} takes of {a.speech_s + 6:.0f} s between the "
+          f"cues): median {np.median(cpu):.2f} s, max {cpu.max():.2f} s; median by frame rate: "
+          f"{by_fps}")
+    print(f"{time.perf_counter() - t0:.0f} s")
     return 0
 
 
