@@ -1,8 +1,8 @@
 """Benchmark of ``kinesics sync`` on simulated raw takes whose truth is known.
 
 Run: ``.venv/bin/python benchmarks/bench_sync.py [--seeds 3] [--speech-s 40] [--first-seed 0]
-[--quick] [--worst 6]`` (the README's table: ``--seeds 8 --speech-s 60``, 66 s between the cues,
-about 15 minutes on a loaded 2-core machine; the default about 2; ``--first-seed`` draws other
+[--quick] [--worst 6]`` (the README's table: ``--seeds 6 --speech-s 60``, 66 s between the cues,
+about 1 minute on a loaded 2-core machine; the default about 30 s; ``--first-seed`` draws other
 takes, for the spread between runs)
 
 Each take (tests/capture/sync_sim.py): real ReActIdle idle motion (procedural sway when the
