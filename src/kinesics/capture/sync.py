@@ -31,9 +31,9 @@ Fit
 ---
 Two events fix an offset; whether they can also tell a clock drift depends on their timing
 uncertainty over their distance (:func:`fit_clock`): drift is fitted only when its estimate is
-beyond two standard deviations, and events that disagree by more than the largest plausible
-drift and their uncertainty allow (an actor reacting 150 ms later at one cue) are refused
-rather than fitted as a drift; a fitted drift never exceeds the largest plausible one. The
+beyond two standard deviations and within the largest plausible drift, and events that
+disagree by more than the largest plausible drift and their uncertainty allow (an actor
+reacting 150 ms later at one cue) are refused rather than fitted as a drift. The
 report states the offset's and drift's uncertainty (with the share of a drift left unfitted)
 and the alignment error left at each event, with its uncertainty.
 
@@ -127,19 +127,45 @@ def resample_clock(samples: np.ndarray, sample_rate: float, offset_s: float, dri
             out[src0 - i0:src1 - i0] = x[src0:src1]
         return out
     k = np.arange(-taps + 1, taps + 1)
+    if drift == 1.0:
+        # one fractional delay for every sample: a single kernel, applied by convolution
+        base0 = int(np.floor(pos0))
+        w = _lanczos_weights(np.array([pos0 - base0]), k, taps)[0]
+        lo, hi = base0 - taps + 1, base0 + taps + n_out  # input span read, [lo, hi)
+        seg = np.zeros(hi - lo)
+        s0, s1 = max(lo, 0), min(hi, x.size)
+        if s1 > s0:
+            seg[s0 - lo:s1 - lo] = x[s0:s1]
+        return np.correlate(seg, w, mode="valid")[:n_out]
     block = 1 << 15
     for b0 in range(0, n_out, block):
         n = np.arange(b0, min(b0 + block, n_out))
         p = pos0 + drift * n
         base = np.floor(p).astype(np.int64)
+        w = _lanczos_weights(p - base, k, taps)
         idx = base[:, None] + k  # (B, 2 taps)
-        d = p[:, None] - idx
-        w = np.sinc(d) * np.sinc(d / taps)
-        w /= w.sum(axis=1, keepdims=True)
         valid = (idx >= 0) & (idx < x.size)
         vals = np.where(valid, x[np.clip(idx, 0, x.size - 1)], 0.0)
         out[b0:b0 + n.size] = np.einsum("ij,ij->i", w, vals)
     return out
+
+
+def _lanczos_weights(frac: np.ndarray, k: np.ndarray, taps: int) -> np.ndarray:
+    """Normalised Lanczos weights ``(B, K)`` of the input samples ``floor(p) + k`` for an
+    output at ``p = floor(p) + frac``: ``sinc(d) sinc(d / taps)``, ``d = frac - k``.
+
+    The sines come from angle sums (``sin(pi (f - k)) = (-1)^k sin(pi f)``, and the window's
+    from ``sin(a - b)``), so only four per output are evaluated, not two per tap.
+    """
+    f = frac[:, None]
+    d = f - k[None, :]
+    a = np.pi * frac / taps
+    bk = np.pi * k / taps
+    num = ((np.where(k % 2 == 0, 1.0, -1.0)[None, :] * np.sin(np.pi * frac)[:, None])
+           * (np.sin(a)[:, None] * np.cos(bk)[None, :] - np.cos(a)[:, None] * np.sin(bk)[None, :]))
+    zero = np.abs(d) < 1e-12
+    w = np.where(zero, 1.0, taps * num / (np.pi * np.pi * np.where(zero, 1.0, d * d)))
+    return w / w.sum(axis=1, keepdims=True)
 
 
 def clock_ratio(drift_ppm: float) -> float:
@@ -543,11 +569,20 @@ def _fit_onsets(segments: list[tuple[np.ndarray, np.ndarray, float, float]],
                                                              q[K + 2])], axis=1)
                 for k, (t, _, tg, _) in enumerate(segments)]
 
+    # the baseline and trend columns do not depend on q: project them out once, so that each
+    # residual evaluation solves for the profile's amplitude alone (the same least squares)
+    bases = [np.linalg.qr(np.stack([np.ones_like(t), t - tg], axis=1))[0]
+             for t, _, tg, _ in segments]
+    th_perp = [th - Q @ (Q.T @ th) for Q, (_, th, _, _) in zip(bases, segments, strict=True)]
+
     def residual(q: np.ndarray) -> np.ndarray:
         out = []
-        for X, (_, th, _, _) in zip(designs(q), segments, strict=True):
-            coef, *_ = np.linalg.lstsq(X, th, rcond=None)
-            out.append(X @ coef - th)
+        for k, (t, _, _, _) in enumerate(segments):
+            Q, y = bases[k], th_perp[k]
+            s = _profile((t - q[k]) / q[K], q[K + 1], q[K + 2])
+            s = s - Q @ (Q.T @ s)
+            ss = float(s @ s)
+            out.append((float(s @ y) / ss) * s - y if ss > 1e-24 else -y)
         return np.concatenate(out)
 
     T0 = max(2.0 / fps, float(np.mean([tp - tg for _, _, tg, tp in segments])))
@@ -862,6 +897,9 @@ MAX_DRIFT_PPM = 300.0
 #: Clock drift that is ordinary between two devices (ppm); a fitted drift beyond it is kept
 #: but warned about.
 USUAL_DRIFT_PPM = 200.0
+#: ``drift="auto"`` fits the drift when its two-event estimate lies beyond this many of its
+#: standard deviations from 0.
+DRIFT_Z = 2.0
 
 
 @dataclass(frozen=True)
@@ -876,8 +914,9 @@ class ClockFit:
         One standard deviation of each, from the events' timing uncertainties.
     drift_fitted : bool
         False when the drift was not identifiable (its estimate within two standard
-        deviations of 0) or ``drift="none"``: then ``drift_ppm`` is 0 and the offset is the
-        weighted mean of the events' offsets.
+        deviations of 0), with ``drift="auto"`` beyond ``max_drift_ppm`` (timing error, not
+        drift), or ``drift="none"``: then ``drift_ppm`` is 0 and the offset is the weighted
+        mean of the events' offsets.
     drift_estimate_ppm : float
         The two-point (least-squares) drift, fitted or not.
     disagreement_s : float
@@ -917,8 +956,9 @@ def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: st
     sigmas_s : array-like, shape (K,)
         Timing uncertainty of each pair (audio and motion together, s).
     drift : {"auto", "fit", "none"}
-        ``"auto"``: fit drift when it is identifiable (estimate beyond two standard
-        deviations); ``"fit"``: always; ``"none"``: never (offset only).
+        ``"auto"``: fit drift when it is identifiable (estimate beyond ``DRIFT_Z`` standard
+        deviations) and plausible (within ``max_drift_ppm``); ``"fit"``: always (held at
+        ``max_drift_ppm`` at most); ``"none"``: never (offset only).
     max_drift_ppm : float
         With ``"auto"`` and ``"fit"``, events whose disagreement needs a larger drift (beyond
         three standard deviations) are refused.
@@ -971,8 +1011,12 @@ def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: st
             f"align by the offset alone with '--drift none' (then the ends are off by up to "
             f"{500 * abs(disagreement):.0f} ms); or mark the right moves by hand with "
             f"'--start-move S --end-move S'")
-    identifiable = bool(abs(d_hat) > 2.0 * d_sig)
-    fitted = bool(drift == "fit" or (drift == "auto" and identifiable))
+    identifiable = bool(abs(d_hat) > DRIFT_Z * d_sig)
+    # auto: an estimate beyond the largest drift a clock has is no measurement of the drift
+    # (the events' timing errors made the excess, and most likely more): left unfitted, its
+    # share goes into the uncertainty, rather than held at the limit
+    plausible = bool(abs(d_hat) <= max_drift_ppm)
+    fitted = bool(drift == "fit" or (drift == "auto" and identifiable and plausible))
     if fitted and abs(d_hat) <= max_drift_ppm:
         offset, d, o_sig = float(coef[0]), float(d_hat), float(np.sqrt(cov[0, 0]))
         align_var = cov[0, 0] + 2 * cov[0, 1] * m + cov[1, 1] * m * m
@@ -1005,9 +1049,12 @@ def fit_clock(audio_events: Any, motion_events: Any, sigmas_s: Any, *, drift: st
                 f"{', '.join(f'{1000 * x:+.1f}' for x in offs_d - offset)} ms at the events; "
                 "check with '--drift none'")
         elif drift == "auto":
+            why = ("not distinguishable from 0" if not identifiable else
+                   f"more than any clock drifts ({max_drift_ppm:g} ppm), so the events' timing "
+                   "errors made it")
             notes.append(
                 f"clock drift not fitted: the two events give {d_hat:+.0f} +- {d_sig:.0f} ppm, "
-                f"not distinguishable from 0 (the offset is their weighted mean; at the events "
+                f"{why} (the offset is their weighted mean; at the events "
                 f"the alignment is off by {', '.join(f'{1000 * x:+.1f}' for x in offs - offset)}"
                 " ms)")
         elif abs(disagreement) > 3.0 * pair_sigma:
