@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from kinesics import __version__
-from kinesics.audio import FeatureTrack, ProsodyConfig
+from kinesics.audio import FeatureTrack, ProsodyConfig, brief_feature_names
 from kinesics.errors import KinesicsError, ModelFileError, NotFittedError
 from kinesics.fileio import (
     clean_json,
@@ -400,8 +400,13 @@ class ListenerModel:
                     if n >= max(3, s.min_gestures_per_min * minutes)]
             found = [{k: g[k] for k in keep} for g in found]
             self.gestures_, motions = GestureLibrary.from_motions(motions, found, seed=s.seed)
+            # timed by the brief cues (events, slopes, brief loudness), not by what tells one
+            # recording from another (brief_feature_names); all columns when there are none
+            names_now = list(takes[0].features.names)
+            brief = [names_now.index(n) for n in brief_feature_names(capture.prosody)
+                     if n in names_now]
             self.trigger_ = GestureTriggers.fit([t.features.values for t in takes], found, fps,
-                                                seed=s.seed)
+                                                seed=s.seed, columns=brief or None)
             timings["gestures_s"] = time.perf_counter() - t0
             self.gestures_found_ = {n: int(sum(len(v) for v in g.values()))
                                     for n, g in zip(names, found, strict=True)}
@@ -927,7 +932,7 @@ class ListenerModel:
                 fb, active = _refinements_from_arrays(_prefixed(arrays, "refine."))
             if "value.forbid" in arrays:
                 vf.set_forbidden(np.asarray(arrays["value.forbid"], dtype=bool))
-            prosody = ProsodyConfig(**meta["prosody"])
+            prosody = ProsodyConfig(**_prosody_of_file(meta["prosody"]))
             gestures = trigger = None
             if any(k.startswith("gest.") for k in arrays):
                 gestures = GestureLibrary.from_arrays(_prefixed(arrays, "gest."))
@@ -961,6 +966,15 @@ class ListenerModel:
         model.train_index_ = arrays["value.train_index"]
         model.path_ = Path(path)
         return model
+
+
+def _prosody_of_file(table: dict[str, Any]) -> dict[str, Any]:
+    """A model file's ``prosody`` table as :class:`ProsodyConfig` fields. Files written before
+    the brief loudness columns (``loud_windows_s``) have none: they load with ``()``, so
+    their feature columns stay the ones they were trained on."""
+    out = dict(table)
+    out.setdefault("loud_windows_s", ())
+    return out
 
 
 def load_runtime(path: str | os.PathLike) -> RuntimeModel:

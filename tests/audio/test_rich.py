@@ -13,6 +13,7 @@ from kinesics.audio import (
     FEATURE_NAMES,
     Audio,
     ProsodyConfig,
+    brief_feature_names,
     describe_latency,
     extract_features,
     feature_names,
@@ -53,12 +54,12 @@ def test_names_of_the_rich_bank():
     assert feature_names(ProsodyConfig(bank="paper")) == FEATURE_NAMES
     assert feature_names() == feature_names(ProsodyConfig()) == feature_names(RICH)
     names = feature_names(RICH)
-    assert names[:5] == FEATURE_NAMES and len(set(names)) == len(names) == 52
+    assert names[:5] == FEATURE_NAMES and len(set(names)) == len(names) == 54
     assert names[5:15] == tuple(f"{n}_{t}" for t in ("2s", "4s") for n in FEATURE_NAMES)
     assert names[15:18] == ("intensity_voiced_mean", "intensity_voiced_var", "pitch_range")
     for n in ("intensity_voiced_mean_4s", "pitch_range_2s", "pitch_speech_mean_1s",
               "pitch_speech_var_4s", "intensity_speech_mean_4s", "pitch_slope_500ms",
-              "pitch_slope_1s"):
+              "pitch_slope_1s", "loudness_250ms", "loudness_500ms"):
         assert n in names
     n_int = 5 * len(RICH.integrate_s)
     assert names[-n_int - len(EVENT_NAMES):-n_int] == EVENT_NAMES
@@ -70,18 +71,27 @@ def test_names_of_the_rich_bank():
     for n in names:
         assert n.startswith(("pitch", "intensity", "log_pitch", "log_intensity")) or n in (
             "voiced_share", "pause_s", "voiced_run_s", "pause_now_s") \
-            or n.startswith("voiced_share_")
+            or n.startswith(("voiced_share_", "loudness_"))
     # the existing columns stay first, also with a long window
     long = feature_names(replace(RICH, long_window_s=3.0))
     assert long[:10] == feature_names(ProsodyConfig(long_window_s=3.0, bank="paper"))
     assert long[10:] == names[5:]
     few = ProsodyConfig(bank="rich", windows_s=(), speech_windows_s=[2.5],
-                        slope_windows_s=(0.25,), integrate_s=())
+                        slope_windows_s=(0.25,), loud_windows_s=[0.3], integrate_s=())
     assert feature_names(few) == (*FEATURE_NAMES, "intensity_voiced_mean",
                                   "intensity_voiced_var", "pitch_range",
                                   "pitch_speech_mean_2500ms", "pitch_speech_var_2500ms",
                                   "intensity_speech_mean_2500ms", "pitch_slope_250ms",
-                                  *EVENT_NAMES)
+                                  "loudness_300ms", *EVENT_NAMES)
+    # the bank before the brief loudness columns (model files written before them)
+    assert feature_names(replace(RICH, loud_windows_s=())) == tuple(
+        n for n in names if not n.startswith("loudness_"))
+    # the gesture triggers' columns: the brief ones, each a column of the bank
+    brief = brief_feature_names(RICH)
+    assert set(brief) <= set(names) and set(EVENT_NAMES) <= set(brief)
+    assert {"loudness_250ms", "pitch_slope_500ms"} <= set(brief)
+    assert not any(n.endswith(("_2s", "_4s", "_8s")) for n in brief)
+    assert brief_feature_names(ProsodyConfig(bank="paper")) == ()
     assert window_tag(2.0) == "2s" and window_tag(0.5) == "500ms" and window_tag(1.25) == "1250ms"
 
 
@@ -116,7 +126,7 @@ def test_describe_latency_is_the_same_for_both_banks():
     for key in ("hop_s", "lookahead_s", "latency_min_s", "latency_max_s", "frame_step_s",
                 "window_frames"):
         assert paper[key] == rich[key]
-    assert paper["n_features"] == 5 and rich["n_features"] == 52
+    assert paper["n_features"] == 5 and rich["n_features"] == 54
     assert paper["bank"] == "paper" and rich["bank"] == "rich"
     # a stream keeps the look-back (30 s)
     assert rich["memory_s"] == pytest.approx(30.0)
@@ -243,6 +253,30 @@ def test_intensity_drop_of_a_loud_then_soft_voice():
     b2, v2, _ = _by_boundary(x[::-1].copy())
     assert _col(v2, names, "intensity_drop")[b2 == 2.25][0] == pytest.approx(
         -20 * math.log10(4), abs=0.6)
+
+
+def test_brief_loudness_against_the_speakers_level():
+    # amplitude 0.05 for 4 s, then 0.2 (+12.04 dB) for 0.5 s, then 0.05 again
+    x = np.concatenate([sine(220.0, 4.0, SR, 0.05), sine(220.0, 0.5, SR, 0.2),
+                        sine(220.0, 2.0, SR, 0.05)])
+    b, v, names = _by_boundary(x)
+    up = 20 * math.log10(4)
+    short, half = _col(v, names, "loudness_250ms"), _col(v, names, "loudness_500ms")
+    # a steady voice is at its own level
+    np.testing.assert_allclose(short[(b >= 1.0) & (b <= 3.75)], 0.0, atol=0.3)
+    # at 4.25 s: the last 0.25 s is loud; the level (voiced frames of the last 30 s) is the
+    # mean over 4 s soft and 0.25 s loud
+    level = 0.25 / 4.25 * up
+    assert short[b == 4.25][0] == pytest.approx(up - level, abs=0.6)
+    assert half[b == 4.25][0] == pytest.approx(0.5 * up - level, abs=0.6)
+    level = 0.5 / 4.5 * up
+    assert half[b == 4.5][0] == pytest.approx(up - level, abs=0.6)
+    # then soft again: below the level, which now holds the loud stretch
+    assert short[b == 5.0][0] == pytest.approx(-0.5 / 5.0 * up, abs=0.6)
+    # the same column means the same at another recording level (a relative measure)
+    _, v2, _ = _by_boundary(0.25 * x)
+    np.testing.assert_allclose(_col(v2, names, "loudness_250ms")[b >= 1.0], short[b >= 1.0],
+                               atol=0.3)
 
 
 def test_speech_windows_look_back_past_pauses():

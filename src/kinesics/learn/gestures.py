@@ -424,14 +424,20 @@ class NodTrigger:
         self.min_leaf_s = min_leaf_s
         self.seed = seed
 
-    def fit(self, features: Sequence[np.ndarray], onsets: Sequence[np.ndarray], fps: float
-            ) -> NodTrigger:
+    def fit(self, features: Sequence[np.ndarray], onsets: Sequence[np.ndarray], fps: float,
+            columns: Sequence[int] | None = None) -> NodTrigger:
         """Learn from takes: ``features[k]`` ``(T_k, D)`` and the nod onset frames found in
-        take ``k``'s motion."""
+        take ``k``'s motion. ``columns``: the feature columns the tree may split on (default
+        all); the fitted tree still indexes full rows of ``D`` columns."""
         from sklearn.tree import DecisionTreeClassifier
 
         if not features:
             raise KinesicsError("no takes to learn nod timing from")
+        d = np.asarray(features[0]).shape[1] if np.ndim(features[0]) == 2 else 0
+        cols = (np.arange(d, dtype=np.int64) if columns is None or not len(columns)
+                else np.asarray(columns, dtype=np.int64).reshape(-1))
+        if cols.size and (cols.min() < 0 or cols.max() >= d):
+            raise KinesicsError(f"trigger columns must lie in 0..{d - 1}, got {cols.tolist()}")
         tol = max(0, int(round(self.tolerance_s * fps)))
         ys = []
         for x, on in zip(features, onsets, strict=True):
@@ -456,13 +462,13 @@ class NodTrigger:
             return self
         clf = DecisionTreeClassifier(max_depth=self.max_depth, class_weight="balanced",
                                      min_samples_leaf=max(1, int(round(self.min_leaf_s * fps))),
-                                     random_state=self.seed).fit(X, Y)
+                                     random_state=self.seed).fit(X[:, cols], Y)
         t = clf.tree_
         counts = t.value[:, 0, :]  # weighted class counts (or fractions) per node
         prob = counts[:, 1] / np.maximum(counts.sum(axis=1), 1e-300)
         self.tree_ = {"left": t.children_left.astype(np.int64),
                       "right": t.children_right.astype(np.int64),
-                      "feature": np.maximum(t.feature, 0).astype(np.int64),
+                      "feature": cols[np.maximum(t.feature, 0)].astype(np.int64),
                       "threshold": t.threshold.astype(float), "value": prob.astype(float),
                       "depth": np.array(int(clf.get_depth()))}
         # the firing threshold with the best pooled F1 over the training takes
@@ -568,15 +574,17 @@ class GestureTriggers:
 
     @classmethod
     def fit(cls, features: Sequence[np.ndarray], gestures: Sequence[dict[str, np.ndarray]],
-            fps: float, seed: int = 0) -> GestureTriggers:
+            fps: float, seed: int = 0, columns: Sequence[int] | None = None
+            ) -> GestureTriggers:
         """A trigger for every kind present in ``gestures`` (per take: kind -> ``(K, 3)``
-        frames as :func:`find_gestures` gives them), each learned from that kind's onsets;
-        with no gesture at all, one nod trigger that never fires."""
+        frames as :func:`find_gestures` gives them), each learned from that kind's onsets
+        over the feature ``columns`` (default all; :func:`kinesics.audio.brief_feature_names`
+        is what a model gives); with no gesture at all, one nod trigger that never fires."""
         kinds = [k for k in GESTURE_KINDS if any(len(g.get(k, ())) for g in gestures)]
         kinds = kinds or ["nod"]  # none found: a nod trigger that never fires says so
         return cls({k: NodTrigger(seed=seed).fit(
             features, [np.asarray(g.get(k, np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)[:, 0]
-                       for g in gestures], fps) for k in kinds})
+                       for g in gestures], fps, columns=columns) for k in kinds})
 
     @property
     def kinds(self) -> tuple[str, ...]:
