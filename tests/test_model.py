@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from kinesics.audio import Audio, n_frames_for
+from kinesics.audio import Audio, feature_names, n_frames_for
 from kinesics.cli import main
 from kinesics.errors import KinesicsError, ModelFileError, NotFittedError
 from kinesics.fileio import load_archive, save_archive
@@ -451,3 +451,19 @@ def test_a_version_1_model_file_still_loads_with_its_edge_labels(interest_model,
     assert [(r.edge, r.combination, r.label) for r in m.feedback_] == [(3, 0, "very_bad")]
     m.undo(1)
     np.testing.assert_array_equal(m.value_.V0_, arrays["value.V0_base"])
+
+
+def test_model_files_from_before_the_brief_loudness_keep_their_columns():
+    from dataclasses import asdict
+
+    from kinesics.audio import ProsodyConfig
+    from kinesics.model import _prosody_of_file
+
+    now = asdict(ProsodyConfig())
+    before = {k: v for k, v in now.items() if k != "loud_windows_s"}  # a file written then
+    old = ProsodyConfig(**_prosody_of_file(before))
+    assert old.loud_windows_s == ()
+    assert feature_names(old) == tuple(n for n in feature_names(ProsodyConfig())
+                                       if not n.startswith("loudness_"))
+    # a file that records the field keeps it
+    assert ProsodyConfig(**_prosody_of_file(now)) == ProsodyConfig()
