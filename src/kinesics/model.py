@@ -415,9 +415,10 @@ class ListenerModel:
             trig = self.trigger_.triggers
             say(f"gestures: {total} found ("
                 + ", ".join(f"{n} {k}" for n, k in self.gestures_found_.items()) + "); "
-                + (", ".join(f"{k} {c}" + (f" (trigger F1 on the training takes "
-                                           f"{trig[k].train_f1_:.2f})" if k in trig and
-                                          trig[k].fires_ else " (no trigger)")
+                + (", ".join(f"{k} {c}" + (f" (trigger depth {int(trig[k].tree_['depth'])}: "
+                                           f"F1 {trig[k].held_out_f1_:.2f} on takes left out, "
+                                           f"{trig[k].train_f1_:.2f} on the training takes)"
+                                           if k in trig and trig[k].fires_ else " (no trigger)")
                              for k, c in self.gesture_kinds_found_.items() if c)
                    or "no trigger"))
 
@@ -573,7 +574,13 @@ class ListenerModel:
             per_kind[k] = {"found": int(n), "clips": int(clips.get(k, 0)),
                            "trigger_fires": bool(t is not None and t.fires_),
                            "trigger_train_f1": (None if t is None or not np.isfinite(t.train_f1_)
-                                                else float(t.train_f1_))}
+                                                else float(t.train_f1_)),
+                           "trigger_held_out_f1": (
+                               None if t is None or not np.isfinite(t.held_out_f1_)
+                               else float(t.held_out_f1_)),
+                           "trigger_depth": (None if t is None or not t.fires_
+                                             or "depth" not in t.tree_  # older files
+                                             else int(t.tree_["depth"]))}
         f1 = [v["trigger_train_f1"] for v in per_kind.values()
               if v["trigger_fires"] and v["trigger_train_f1"] is not None]
         return {"found_per_take": dict(found) if found is not None else None,

@@ -13,6 +13,7 @@ from kinesics.learn.gestures import (
     NodTrigger,
     find_gestures,
     find_nods,
+    held_out_f1,
     nod_onsets_f1,
     tree_predict,
 )
@@ -199,3 +200,52 @@ def test_gesture_triggers_one_per_kind_and_legacy_arrays(rng):
     assert legacy.kinds == ("nod",)
     with pytest.raises(KinesicsError, match="kind"):
         GestureTriggers.from_arrays({"wave.threshold": np.array(0.5)})
+
+
+def _cued_take(seed: int, noise: int = 3):
+    """A take whose gestures start 0.3 s into every step of column 0 (one split times them
+    all), with ``noise`` columns of noise a deeper tree may fit."""
+    r = np.random.default_rng(seed)
+    T = 1500
+    cue = np.zeros(T)
+    onsets = []
+    for a in range(60, T - 90, int(r.integers(90, 150))):
+        cue[a:a + 20] = 1.0
+        onsets.append(a + 9)
+    x = np.column_stack([cue + 0.05 * r.normal(size=T), r.normal(size=(T, noise))])
+    return x, np.array(onsets, dtype=np.int64)
+
+
+def test_held_out_f1_by_hand():
+    """Fitted on one take and fired on its twin, a trigger on a clean cue times every
+    gesture: F1 1; a gesture in one take only leaves nothing to hold out: NaN."""
+    x, on = _cued_take(0, noise=0)
+    assert held_out_f1([x, x.copy()], [on, on.copy()], FPS) == pytest.approx(1.0)
+    assert np.isnan(held_out_f1([x, x], [on, np.zeros(0, dtype=np.int64)], FPS))
+    assert np.isnan(held_out_f1([x], [on], FPS))
+    with pytest.raises(KinesicsError, match="onset lists"):
+        held_out_f1([x, x], [on], FPS)
+
+
+def test_each_kind_takes_the_depth_that_times_it_best_on_takes_left_out():
+    """The chosen depth is the one with the best held-out F1 (measured here depth by depth),
+    the trigger says that F1 and keeps it through its arrays; with nothing to hold out, the
+    deepest is used; bad depths are refused."""
+    takes = [_cued_take(s) for s in range(4)]
+    xs, ons = [x for x, _ in takes], [o for _, o in takes]
+    gestures = [{"shake": np.stack([o, o + 3, o + 9], 1)} for o in ons]
+    scores = {d: held_out_f1(xs, ons, FPS, max_depth=d) for d in (1, 2, 6)}
+    best = max(scores.values())
+    trig = GestureTriggers.fit(xs, gestures, FPS, depths=(6, 1, 2)).triggers["shake"]
+    chosen = trig.max_depth
+    assert chosen in (1, 2, 6) and scores[chosen] == pytest.approx(best)
+    assert all(scores[d] < best for d in scores if d < chosen)  # the shallowest of the best
+    assert trig.held_out_f1_ == pytest.approx(best)
+    again = NodTrigger.from_arrays(trig.to_arrays())
+    assert again.held_out_f1_ == pytest.approx(best)
+    old = {k: v for k, v in trig.to_arrays().items() if k != "held_out_f1"}
+    assert np.isnan(NodTrigger.from_arrays(old).held_out_f1_)  # a file from before
+    one = GestureTriggers.fit(xs[:1], gestures[:1], FPS, depths=(1, 6)).triggers["shake"]
+    assert np.isnan(one.held_out_f1_) and one.max_depth == 6
+    with pytest.raises(KinesicsError, match="depths"):
+        GestureTriggers.fit(xs, gestures, FPS, depths=(0, 2))

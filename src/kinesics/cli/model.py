@@ -225,7 +225,11 @@ def format_summary(s: dict) -> str:
                 else "trigger fires" if g["trigger_fires"] else "no trigger (never nods)")
         lines.append(f"gestures     {found}{g['clips']} clips, {trig}")
         for kind, k in (g.get("kinds") or {}).items():
-            kt = (f"trigger F1 {k['trigger_train_f1']:.2f} on the training takes"
+            held = (f"F1 {k['trigger_held_out_f1']:.2f} on takes left out, "
+                    if k.get("trigger_held_out_f1") is not None else "")
+            depth = (f"depth {k['trigger_depth']}: " if k.get("trigger_depth") is not None
+                     else "")
+            kt = (f"trigger {depth}{held}F1 {k['trigger_train_f1']:.2f} on the training takes"
                   if k["trigger_fires"] and k.get("trigger_train_f1") is not None
                   else "trigger fires" if k["trigger_fires"]
                   else "too rare to be the listener's own (left to the graph)"
