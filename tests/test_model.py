@@ -261,6 +261,10 @@ def test_cli_train_info_generate_refine(interest_capture, tmp_path, capsys):
     kinds = summary["gestures"]["kinds"]
     for k, v in kinds.items():
         assert f"  {k:<10} {v['found']} found" in text
+        if v["trigger_fires"] and v["trigger_held_out_f1"] is not None:  # how it was chosen
+            assert (f"trigger depth {v['trigger_depth']}: F1 {v['trigger_held_out_f1']:.2f} "
+                    "on takes left out") in text
+    assert any(v["trigger_held_out_f1"] is not None for v in kinds.values())
     wav = next(interest_capture.glob("*.wav"))
     out = tmp_path / "gen.bvh"
     feats = tmp_path / "f.csv"

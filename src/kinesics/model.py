@@ -399,14 +399,21 @@ class ListenerModel:
             keep = [k for k, n in kinds_found.items()
                     if n >= max(3, s.min_gestures_per_min * minutes)]
             found = [{k: g[k] for k in keep} for g in found]
-            self.gestures_, motions = GestureLibrary.from_motions(motions, found, seed=s.seed)
-            # timed by the brief cues (events, slopes, brief loudness), not by what tells one
-            # recording from another (brief_feature_names); all columns when there are none
+            # timed by the brief cues (events, slopes, brief loudness: brief_feature_names)
+            # or by every column, and by a tree as deep as the cue needs: whichever times
+            # the kind best on takes left out (over every column a tree may learn which
+            # recordings were nodded at rather than when; a cue such as "the pause after a
+            # fall in quick speech" may need a slower column)
             names_now = list(takes[0].features.names)
             brief = [names_now.index(n) for n in brief_feature_names(capture.prosody)
                      if n in names_now]
-            self.trigger_ = GestureTriggers.fit([t.features.values for t in takes], found, fps,
-                                                seed=s.seed, columns=brief or None)
+            self.trigger_ = GestureTriggers.fit(
+                [t.features.values for t in takes], found, fps, seed=s.seed,
+                columns={"brief": brief, "all": None} if brief else None)
+            # a kind the voice does not time (on takes left out, no better than random
+            # times) is idle motion too: left to the graph, not played as a gesture
+            found = [{k: g[k] for k in self.trigger_.firing() if k in g} for g in found]
+            self.gestures_, motions = GestureLibrary.from_motions(motions, found, seed=s.seed)
             timings["gestures_s"] = time.perf_counter() - t0
             self.gestures_found_ = {n: int(sum(len(v) for v in g.values()))
                                     for n, g in zip(names, found, strict=True)}
@@ -415,10 +422,15 @@ class ListenerModel:
             trig = self.trigger_.triggers
             say(f"gestures: {total} found ("
                 + ", ".join(f"{n} {k}" for n, k in self.gestures_found_.items()) + "); "
-                + (", ".join(f"{k} {c}" + (f" (trigger depth {int(trig[k].tree_['depth'])}: "
+                + (", ".join(f"{k} {c}" + (f" (trigger depth {int(trig[k].tree_['depth'])} "
+                                           f"over the {trig[k].columns_name_} columns: "
                                            f"F1 {trig[k].held_out_f1_:.2f} on takes left out, "
                                            f"{trig[k].train_f1_:.2f} on the training takes)"
-                                           if k in trig and trig[k].fires_ else " (no trigger)")
+                                           if k in trig and trig[k].fires_ else
+                                           f" (timed no better than at random on takes left "
+                                           f"out, F1 {self.trigger_.untimed_[k]:.2f}: left to "
+                                           "the graph)" if k in self.trigger_.untimed_
+                                           else " (no trigger)")
                              for k, c in self.gesture_kinds_found_.items() if c)
                    or "no trigger"))
 

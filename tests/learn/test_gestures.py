@@ -11,6 +11,7 @@ from kinesics.learn.gestures import (
     GestureLibrary,
     GestureTriggers,
     NodTrigger,
+    chance_f1,
     find_gestures,
     find_nods,
     held_out_f1,
@@ -220,9 +221,11 @@ def test_held_out_f1_by_hand():
     """Fitted on one take and fired on its twin, a trigger on a clean cue times every
     gesture: F1 1; a gesture in one take only leaves nothing to hold out: NaN."""
     x, on = _cued_take(0, noise=0)
-    assert held_out_f1([x, x.copy()], [on, on.copy()], FPS) == pytest.approx(1.0)
-    assert np.isnan(held_out_f1([x, x], [on, np.zeros(0, dtype=np.int64)], FPS))
-    assert np.isnan(held_out_f1([x], [on], FPS))
+    f1, chance = held_out_f1([x, x.copy()], [on, on.copy()], FPS)
+    rate = len(on) / (len(x) / FPS)  # fired as often as the gestures come
+    assert f1 == pytest.approx(1.0) and chance == pytest.approx(chance_f1(rate))
+    assert np.isnan(held_out_f1([x, x], [on, np.zeros(0, dtype=np.int64)], FPS)).all()
+    assert np.isnan(held_out_f1([x], [on], FPS)).all()
     with pytest.raises(KinesicsError, match="onset lists"):
         held_out_f1([x, x], [on], FPS)
 
@@ -234,7 +237,7 @@ def test_each_kind_takes_the_depth_that_times_it_best_on_takes_left_out():
     takes = [_cued_take(s) for s in range(4)]
     xs, ons = [x for x, _ in takes], [o for _, o in takes]
     gestures = [{"shake": np.stack([o, o + 3, o + 9], 1)} for o in ons]
-    scores = {d: held_out_f1(xs, ons, FPS, max_depth=d) for d in (1, 2, 6)}
+    scores = {d: held_out_f1(xs, ons, FPS, max_depth=d)[0] for d in (1, 2, 6)}
     best = max(scores.values())
     trig = GestureTriggers.fit(xs, gestures, FPS, depths=(6, 1, 2)).triggers["shake"]
     chosen = trig.max_depth
@@ -249,3 +252,52 @@ def test_each_kind_takes_the_depth_that_times_it_best_on_takes_left_out():
     assert np.isnan(one.held_out_f1_) and one.max_depth == 6
     with pytest.raises(KinesicsError, match="depths"):
         GestureTriggers.fit(xs, gestures, FPS, depths=(0, 2))
+
+
+def test_each_kind_takes_the_column_set_that_times_it_on_takes_left_out():
+    """Given candidate column sets, a kind whose cue lies outside one set takes the other
+    (the candidate order breaks ties only); its trees split on that set alone."""
+    takes = [_cued_take(s) for s in range(4)]
+    xs = [x for x, _ in takes]
+    gestures = [{"lift": np.stack([o, o + 3, o + 9], 1)} for _, o in takes]
+    trig = GestureTriggers.fit(xs, gestures, FPS, columns={"noise": [1, 2, 3], "cue": [0, 1]},
+                               depths=(2, 3)).triggers["lift"]
+    assert trig.columns_name_ == "cue" and trig.held_out_f1_ > 0.8
+    used = trig.tree_["feature"][trig.tree_["left"] >= 0]
+    assert set(used.tolist()) <= {0, 1} and 0 in used
+    with pytest.raises(KinesicsError, match="column sets"):
+        GestureTriggers.fit(xs, gestures, FPS, columns={})
+
+
+def test_chance_f1_by_hand():
+    assert chance_f1(0.0) == 0.0
+    assert chance_f1(1.0) == pytest.approx(1 - np.exp(-1.0))  # +-0.5 s around one a second
+    assert chance_f1(0.1, margin_s=1.0) == pytest.approx(1 - np.exp(-0.2))
+    p, r = 1 - np.exp(-0.1), 1 - np.exp(-1.0)  # firing more often buys recall, not precision
+    assert chance_f1(0.1, 1.0) == pytest.approx(2 * p * r / (p + r))
+    with pytest.raises(KinesicsError, match="rate"):
+        chance_f1(float("nan"))
+
+
+def test_a_kind_the_voice_does_not_time_gets_no_trigger():
+    """Tilts at random times (nothing in the features says when) are timed no better than
+    at random on takes left out: no trigger, recorded in untimed_; the cued kind keeps its
+    trigger. With nothing timed at all, one nod trigger that never fires."""
+    takes = [_cued_take(s) for s in range(4)]
+    xs = [x for x, _ in takes]
+    rng = np.random.default_rng(5)
+    gestures = []
+    for x, o in takes:
+        tilt = np.sort(rng.choice(np.arange(30, len(x) - 30), size=len(o), replace=False))
+        gestures.append({"nod": np.stack([o, o + 3, o + 9], 1),
+                         "tilt": np.stack([tilt, tilt + 3, tilt + 9], 1)})
+    trig = GestureTriggers.fit(xs, gestures, FPS, depths=(2, 3))
+    assert trig.kinds == ("nod",) and trig.fires_
+    assert set(trig.untimed_) == {"tilt"}
+    tilts = [g["tilt"][:, 0] for g in gestures]
+    f1, chance = held_out_f1(xs, tilts, FPS, max_depth=2)
+    n = sum(len(t) for t in tilts)  # what decided it, at the depth it would have taken
+    assert f1 <= chance + 2 * np.sqrt(chance * (1 - chance) / n)
+    assert trig.triggers["nod"].held_out_f1_ > 0.8  # far beyond chance: kept
+    only = GestureTriggers.fit(xs, [{"tilt": g["tilt"]} for g in gestures], FPS, depths=(2,))
+    assert only.kinds == ("nod",) and not only.fires_ and "tilt" in only.untimed_

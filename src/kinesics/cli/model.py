@@ -232,7 +232,8 @@ def format_summary(s: dict) -> str:
             kt = (f"trigger {depth}{held}F1 {k['trigger_train_f1']:.2f} on the training takes"
                   if k["trigger_fires"] and k.get("trigger_train_f1") is not None
                   else "trigger fires" if k["trigger_fires"]
-                  else "too rare to be the listener's own (left to the graph)"
+                  else "too rare or not timed by the voice: not the listener's own (left "
+                       "to the graph)"
                   if k["found"] and not k["clips"] else "no trigger (never played)")
             lines.append(f"  {kind:<10} {k['found']} found, {k['clips']} clips, {kt}")
     lines.append(f"value        {s['sweeps']} sweeps, sigma {s['sigma']:.4g}; feedback "

@@ -15,11 +15,11 @@ choice made once a clip cannot time one. So nods get a path of their own, beyond
    when its probability passes a threshold chosen on the training takes for the best nod F1
    (within +-0.5 s), and not within a refractory time of the last nod. Backchannel studies
    find such cues in a pause after a pitch fall, the end of a voiced run or a loudness drop;
-   the tree chooses among whatever columns the features have. :class:`GestureTriggers` fits
-   one per gesture kind, its depth chosen by how well it times that kind on takes it was not
-   fitted on (a cue as simple as "loud now" is learned best by a shallow tree, a pause after
-   a fall by a deeper one; measured on scripted listeners: held-out F1 of a head shake at
-   loud speech 0.32 at the old fixed depth 5, 0.46 at its chosen depth 2).
+   the tree chooses among whatever columns it is given. :class:`GestureTriggers` fits one
+   per gesture kind, its columns (the brief cues alone or every column) and its depth chosen
+   by how well it times that kind on takes it was not fitted on: a cue as simple as "loud
+   now" is learned best by a shallow tree, a pause after a fall in quick speech by a deeper
+   one that may need a slower column.
 
 Everything is stored as plain arrays (no pickle): the tree as its node arrays, evaluated by
 :func:`tree_predict`.
@@ -37,9 +37,9 @@ from kinesics.motion import quat
 from kinesics.motion.body import find_body_map, head_angles, head_pitch, tophat
 from kinesics.motion.motion import Motion
 
-__all__ = ["GESTURE_KINDS", "GestureLibrary", "GestureTriggers", "NodTrigger", "find_gestures",
-           "TRIGGER_DEPTHS", "find_nods", "gesture_signals", "held_out_f1", "nod_onsets_f1",
-           "tree_predict"]
+__all__ = ["GESTURE_KINDS", "TRIGGER_DEPTHS", "GestureLibrary", "GestureTriggers", "NodTrigger",
+           "chance_f1", "find_gestures", "find_nods", "gesture_signals", "held_out_f1",
+           "nod_onsets_f1", "tree_predict"]
 
 _DEG = np.pi / 180.0
 
@@ -462,7 +462,7 @@ class NodTrigger:
         self.refractory_frames_ = int(max(round(0.8 * fps),
                                           np.percentile(gaps, 5) if len(gaps) else 0))
         self.fps_ = float(fps)
-        self.held_out_f1_ = float("nan")
+        self.held_out_f1_, self.columns_name_ = float("nan"), "given"
         if Y.sum() == 0 or Y.sum() == len(Y):
             self.tree_ = {"left": np.array([-1]), "right": np.array([-1]),
                           "feature": np.array([0]), "threshold": np.array([0.0]),
@@ -568,14 +568,15 @@ class NodTrigger:
 
 
 def held_out_f1(features: Sequence[np.ndarray], onsets: Sequence[np.ndarray], fps: float,
-                columns: Sequence[int] | None = None, **settings) -> float:
+                columns: Sequence[int] | None = None, **settings) -> tuple[float, float]:
     """Gesture F1 (+-0.5 s) of :class:`NodTrigger` (``settings``: its parameters) fitted on
-    all takes but one and fired on that one, matches pooled over the takes; NaN with fewer
-    than two takes, or fewer than two that have a gesture (nothing to hold out)."""
+    all takes but one and fired on that one, matches pooled over the takes, and the
+    :func:`chance_f1` of random times at the rate it fired at; NaNs with fewer than two
+    takes, or fewer than two that have a gesture (nothing to hold out)."""
     if len(features) != len(onsets):
         raise KinesicsError(f"{len(features)} feature takes but {len(onsets)} onset lists")
     if len(features) < 2 or sum(1 for o in onsets if len(o)) < 2:
-        return float("nan")
+        return float("nan"), float("nan")
     tp = nd = ng = 0.0
     for i in range(len(features)):
         rest = [j for j in range(len(features)) if j != i]
@@ -586,7 +587,22 @@ def held_out_f1(features: Sequence[np.ndarray], onsets: Sequence[np.ndarray], fp
         tp += nod_onsets_f1(d, g) * (len(d) + len(g)) / 2  # F1 * (n_d + n_g) / 2 = matches
         nd += len(d)
         ng += len(g)
-    return 2 * tp / (nd + ng) if nd + ng else float("nan")
+    seconds = sum(len(x) for x in features) / float(fps)
+    return (2 * tp / (nd + ng) if nd + ng else float("nan"),
+            chance_f1(ng / seconds, nd / seconds))
+
+
+def chance_f1(rate_per_s: float, fired_per_s: float | None = None,
+              margin_s: float = 0.5) -> float:
+    """Expected :func:`nod_onsets_f1` of onsets fired at random times, ``fired_per_s``
+    (default the gestures' own rate), against gestures at random times, ``rate_per_s``
+    (Poisson): precision is the share of fired times within ``margin_s`` of a gesture,
+    ``1 - exp(-2 margin rate)``, recall the same with the rates swapped."""
+    rates = [rate_per_s, rate_per_s if fired_per_s is None else fired_per_s]
+    if not all(np.isfinite(r) and r >= 0 for r in rates):
+        raise KinesicsError(f"gesture rates must be finite non-negative numbers, got {rates}")
+    p, r = (1.0 - np.exp(-2.0 * margin_s * x) for x in rates)
+    return float(2 * p * r / (p + r)) if p + r > 0 else 0.0
 
 
 #: Tree depths :meth:`GestureTriggers.fit` chooses each kind's from.
@@ -609,36 +625,66 @@ class GestureTriggers:
             raise KinesicsError(f"unknown gesture kind(s) {unknown}; known: "
                                 f"{', '.join(GESTURE_KINDS)}")
         self.triggers = {k: triggers[k] for k in GESTURE_KINDS if k in triggers}
+        self.untimed_: dict[str, float] = {}
 
     @classmethod
     def fit(cls, features: Sequence[np.ndarray], gestures: Sequence[dict[str, np.ndarray]],
-            fps: float, seed: int = 0, columns: Sequence[int] | None = None,
+            fps: float, seed: int = 0,
+            columns: Sequence[int] | dict[str, Sequence[int] | None] | None = None,
             depths: Sequence[int] = TRIGGER_DEPTHS) -> GestureTriggers:
         """A trigger for every kind present in ``gestures`` (per take: kind -> ``(K, 3)``
-        frames as :func:`find_gestures` gives them), each learned from that kind's onsets
-        over the feature ``columns`` (default all; :func:`kinesics.audio.brief_feature_names`
-        is what a model gives); with no gesture at all, one nod trigger that never fires.
+        frames as :func:`find_gestures` gives them), each learned from that kind's onsets;
+        with no gesture at all, one nod trigger that never fires.
 
-        Each kind's tree depth is the one of ``depths`` with the best :func:`held_out_f1`
-        (the shallowest on a tie; the deepest when nothing can be held out, fewer than two
-        takes with that gesture); the trigger's ``held_out_f1_`` says how well it did."""
+        ``columns``: the feature columns a tree may split on: one set (None: all), or
+        candidate sets by name (a model gives ``{"brief": ..., "all": None}``:
+        :func:`kinesics.audio.brief_feature_names`). Each kind takes the column set and the
+        tree depth (of ``depths``) with the best :func:`held_out_f1`: the first set and the
+        shallowest depth on a tie, the first set and the deepest when nothing can be held
+        out (fewer than two takes with that gesture). The trigger's ``held_out_f1_`` says
+        how well it did, ``columns_name_`` which set it took.
+
+        A kind its trigger does not time clearly better than random times would on takes left
+        out (:func:`chance_f1` at the rate it fired there, plus two standard errors of a
+        share over that many gestures: the best of several candidates beats chance by luck
+        alone about half the time) is not the listener's answer to the voice but its idle
+        motion: it gets no trigger, and :attr:`untimed_` gives its held-out F1."""
         depths = sorted({int(d) for d in depths})
         if not depths or depths[0] < 1:
             raise KinesicsError(f"trigger depths must be positive integers, got {depths}")
+        sets = dict(columns) if isinstance(columns, dict) else {"given": columns}
+        if not sets:
+            raise KinesicsError("no candidate trigger column sets given")
+        cands = [(name, d) for name in sets for d in depths]
         kinds = [k for k in GESTURE_KINDS if any(len(g.get(k, ())) for g in gestures)]
         kinds = kinds or ["nod"]  # none found: a nod trigger that never fires says so
-        out = {}
+        out, untimed = {}, {}
         for k in kinds:
             on = [np.asarray(g.get(k, np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)[:, 0]
                   for g in gestures]
-            scores = {d: held_out_f1(features, on, fps, columns, max_depth=d, seed=seed)
-                      for d in depths} if len(depths) > 1 else {}
-            fin = {d: f for d, f in scores.items() if np.isfinite(f)}
-            depth = (max(fin, key=lambda d: (fin[d] - 1e-9 * d)) if fin else depths[-1])
-            out[k] = NodTrigger(max_depth=depth, seed=seed).fit(features, on, fps,
-                                                                columns=columns)
-            out[k].held_out_f1_ = float(scores.get(depth, np.nan))
-        return cls(out)
+            # the held-out F1 of each candidate, and of random times at the rate it fired at
+            held = [held_out_f1(features, on, fps, sets[name], max_depth=d, seed=seed)
+                    for name, d in cands]
+            scores = [f for f, _ in held]
+            ok = [i for i, f in enumerate(scores) if np.isfinite(f)]
+            # the first of the best (candidates run from the first set, shallowest first)
+            pick = (max(ok, key=lambda i: (scores[i], -i)) if ok else len(depths) - 1)
+            name, depth = cands[pick]
+            trig = NodTrigger(max_depth=depth, seed=seed).fit(features, on, fps,
+                                                              columns=sets[name])
+            trig.held_out_f1_, trig.columns_name_ = float(scores[pick]), name
+            chance, n = held[pick][1], max(1, sum(len(o) for o in on))
+            if (np.isfinite(trig.held_out_f1_)
+                    and trig.held_out_f1_ <= chance + 2 * np.sqrt(chance * (1 - chance) / n)):
+                untimed[k] = trig.held_out_f1_
+                continue
+            out[k] = trig
+        if not out:  # nothing the voice times: a nod trigger that never fires says so
+            out["nod"] = NodTrigger(seed=seed).fit(
+                features, [np.zeros(0, dtype=np.int64) for _ in features], fps)
+        self = cls(out)
+        self.untimed_ = untimed
+        return self
 
     @property
     def kinds(self) -> tuple[str, ...]:
