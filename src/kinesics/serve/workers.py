@@ -156,7 +156,7 @@ class WorkerPool:
         w = min(self.workers, key=lambda w: (len(w.sessions), w.index))
         w.send({"op": "open", "sid": sid, "policy": start.policy, "seed": start.seed,
                 "sample_rate": start.sample_rate, "channel": start.channel,
-                "keep": keep_decisions}, reply=False)
+                "keep": keep_decisions, "features": start.raw_features}, reply=False)
         w.sessions.add(sid)
         return RemoteSession(w, sid, start.policy, keep_decisions)
 
@@ -234,6 +234,20 @@ def _send(out, header: dict, payloads: list[bytes] = ()) -> None:
     out.write(_pack(header, payloads))
 
 
+def freeze_heap() -> None:
+    """Collect, then move every object left into the collector's permanent generation.
+
+    The start-up of a server or a session worker makes tens of thousands of objects that live
+    as long as it does (the models, the web framework, Praat's bindings); without this, every
+    full collection walks them all again (about 10-20 ms, a stall of every session's block
+    that lands in the p99).
+    """
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
 def main() -> None:  # pragma: no cover - runs in the child (tested through WorkerPool)
     """A session worker: load the model, then serve open/push/swap/close requests."""
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -249,9 +263,11 @@ def main() -> None:  # pragma: no cover - runs in the child (tested through Work
         _send(out, {"ok": False, "error": str(exc)})
         out.flush()
         return
+    freeze_heap()  # the model lives as long as the worker: later collections skip it
     _send(out, {"ok": True})
     out.flush()
     sessions: dict[str, ListenerSession] = {}
+    no_features: set[str] = set()  # sessions whose client takes no raw features
     tables: dict[str, np.ndarray] = {}
     while True:
         try:
@@ -269,8 +285,11 @@ def main() -> None:  # pragma: no cover - runs in the child (tested through Work
                                                 sample_rate=float(head["sample_rate"]),
                                                 channel=head["channel"],
                                                 keep_decisions=int(head["keep"]))
+                if not head.get("features", True):
+                    no_features.add(sid)
             elif op == "close":
                 sessions.pop(sid, None)
+                no_features.discard(sid)
             elif op == "table":
                 tables[head["key"]] = np.frombuffer(body, dtype="<f8").reshape(head["shape"])
                 while len(tables) > 4:
@@ -293,9 +312,10 @@ def main() -> None:  # pragma: no cover - runs in the child (tested through Work
                        np.ascontiguousarray(b.kind, "i1").tobytes(),
                        np.ascontiguousarray(b.combination, "<i8").tobytes(),
                        np.ascontiguousarray(b.decision, "?").tobytes()]
-                D = -1 if b.features is None else int(b.features.shape[1])
-                if b.features is not None:
-                    pay.append(np.ascontiguousarray(b.features, "<f8").tobytes())
+                feats = None if sid in no_features else b.features
+                D = -1 if feats is None else int(feats.shape[1])
+                if feats is not None:
+                    pay.append(np.ascontiguousarray(feats, "<f8").tobytes())
                 if b.gesture is not None:
                     pay.append(np.ascontiguousarray(b.gesture, "<i8").tobytes())
                 _send(out, {"start": b.start, "fps": b.fps, "n": len(b),
