@@ -412,11 +412,12 @@ class ListenerModel:
                 columns={"brief": brief, "all": None} if brief else None)
             # a kind the voice does not time (on takes left out, no better than random
             # times) is idle motion too: left to the graph, not played as a gesture
+            # (the count per take is of what was found, timed or not)
+            self.gestures_found_ = {n: int(sum(len(v) for v in g.values()))
+                                    for n, g in zip(names, found, strict=True)}
             found = [{k: g[k] for k in self.trigger_.firing() if k in g} for g in found]
             self.gestures_, motions = GestureLibrary.from_motions(motions, found, seed=s.seed)
             timings["gestures_s"] = time.perf_counter() - t0
-            self.gestures_found_ = {n: int(sum(len(v) for v in g.values()))
-                                    for n, g in zip(names, found, strict=True)}
             self.gesture_kinds_found_ = kinds_found
             total = sum(self.gestures_found_.values())
             trig = self.trigger_.triggers
@@ -427,8 +428,8 @@ class ListenerModel:
                                            f"F1 {trig[k].held_out_f1_:.2f} on takes left out, "
                                            f"{trig[k].train_f1_:.2f} on the training takes)"
                                            if k in trig and trig[k].fires_ else
-                                           f" (timed no better than at random on takes left "
-                                           f"out, F1 {self.trigger_.untimed_[k]:.2f}: left to "
+                                           f" (timed not clearly better than at random on takes "
+                                           f"left out, F1 {self.trigger_.untimed_[k]:.2f}: left to "
                                            "the graph)" if k in self.trigger_.untimed_
                                            else " (no trigger)")
                              for k, c in self.gesture_kinds_found_.items() if c)
@@ -608,8 +609,10 @@ class ListenerModel:
         out = []
         g = self._gesture_summary()
         if g is not None and (g["clips"] == 0 or not g["trigger_fires"]):
-            why = ("no nods found (nor any other head gesture)" if g["clips"] == 0 else
-                   "no voice cue times the head gestures found")
+            found_any = any(v["found"] for v in g["kinds"].values()) or any(
+                (g["found_per_take"] or {}).values())
+            why = ("no voice cue times the head gestures found" if found_any else
+                   "no nods found (nor any other head gesture)")
             out.append(f"{why}: the character will not nod")
         q = self.quantizer_
         chance = np.asarray(getattr(q, "chance_p95_", []), dtype=float)
