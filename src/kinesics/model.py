@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from kinesics import __version__
-from kinesics.audio import FeatureTrack, ProsodyConfig
+from kinesics.audio import FeatureTrack, ProsodyConfig, brief_feature_names
 from kinesics.errors import KinesicsError, ModelFileError, NotFittedError
 from kinesics.fileio import (
     clean_json,
@@ -419,20 +419,39 @@ class ListenerModel:
             keep = [k for k, n in kinds_found.items()
                     if n >= max(3, s.min_gestures_per_min * minutes)]
             found = [{k: g[k] for k in keep} for g in found]
-            self.gestures_, motions = GestureLibrary.from_motions(motions, found, seed=s.seed)
-            self.trigger_ = GestureTriggers.fit([t.features.values for t in takes], found, fps,
-                                                seed=s.seed)
-            timings["gestures_s"] = time.perf_counter() - t0
+            # timed by the brief cues (events, slopes, brief loudness: brief_feature_names)
+            # or by every column, and by a tree as deep as the cue needs: whichever times
+            # the kind best on takes left out (over every column a tree may learn which
+            # recordings were nodded at rather than when; a cue such as "the pause after a
+            # fall in quick speech" may need a slower column)
+            names_now = list(takes[0].features.names)
+            brief = [names_now.index(n) for n in brief_feature_names(capture.prosody)
+                     if n in names_now]
+            self.trigger_ = GestureTriggers.fit(
+                [t.features.values for t in takes], found, fps, seed=s.seed,
+                columns={"brief": brief, "all": None} if brief else None)
+            # a kind the voice does not time (on takes left out, no better than random
+            # times) is idle motion too: left to the graph, not played as a gesture
+            # (the count per take is of what was found, timed or not)
             self.gestures_found_ = {n: int(sum(len(v) for v in g.values()))
                                     for n, g in zip(names, found, strict=True)}
+            found = [{k: g[k] for k in self.trigger_.firing() if k in g} for g in found]
+            self.gestures_, motions = GestureLibrary.from_motions(motions, found, seed=s.seed)
+            timings["gestures_s"] = time.perf_counter() - t0
             self.gesture_kinds_found_ = kinds_found
             total = sum(self.gestures_found_.values())
             trig = self.trigger_.triggers
             say(f"gestures: {total} found ("
                 + ", ".join(f"{n} {k}" for n, k in self.gestures_found_.items()) + "); "
-                + (", ".join(f"{k} {c}" + (f" (trigger F1 on the training takes "
-                                           f"{trig[k].train_f1_:.2f})" if k in trig and
-                                          trig[k].fires_ else " (no trigger)")
+                + (", ".join(f"{k} {c}" + (f" (trigger depth {int(trig[k].tree_['depth'])} "
+                                           f"over the {trig[k].columns_name_} columns: "
+                                           f"F1 {trig[k].held_out_f1_:.2f} on takes left out, "
+                                           f"{trig[k].train_f1_:.2f} on the training takes)"
+                                           if k in trig and trig[k].fires_ else
+                                           f" (timed not clearly better than at random on takes "
+                                           f"left out, F1 {self.trigger_.untimed_[k]:.2f}: left to "
+                                           "the graph)" if k in self.trigger_.untimed_
+                                           else " (no trigger)")
                              for k, c in self.gesture_kinds_found_.items() if c)
                    or "no trigger"))
 
@@ -588,7 +607,13 @@ class ListenerModel:
             per_kind[k] = {"found": int(n), "clips": int(clips.get(k, 0)),
                            "trigger_fires": bool(t is not None and t.fires_),
                            "trigger_train_f1": (None if t is None or not np.isfinite(t.train_f1_)
-                                                else float(t.train_f1_))}
+                                                else float(t.train_f1_)),
+                           "trigger_held_out_f1": (
+                               None if t is None or not np.isfinite(t.held_out_f1_)
+                               else float(t.held_out_f1_)),
+                           "trigger_depth": (None if t is None or not t.fires_
+                                             or "depth" not in t.tree_  # older files
+                                             else int(t.tree_["depth"]))}
         f1 = [v["trigger_train_f1"] for v in per_kind.values()
               if v["trigger_fires"] and v["trigger_train_f1"] is not None]
         return {"found_per_take": dict(found) if found is not None else None,
@@ -604,8 +629,10 @@ class ListenerModel:
         out = []
         g = self._gesture_summary()
         if g is not None and (g["clips"] == 0 or not g["trigger_fires"]):
-            why = ("no nods found (nor any other head gesture)" if g["clips"] == 0 else
-                   "no voice cue times the head gestures found")
+            found_any = any(v["found"] for v in g["kinds"].values()) or any(
+                (g["found_per_take"] or {}).values())
+            why = ("no voice cue times the head gestures found" if found_any else
+                   "no nods found (nor any other head gesture)")
             out.append(f"{why}: the character will not nod")
         q = self.quantizer_
         chance = np.asarray(getattr(q, "chance_p95_", []), dtype=float)
@@ -1012,7 +1039,7 @@ class ListenerModel:
                 fb, active = _refinements_from_arrays(_prefixed(arrays, "refine."))
             if "value.forbid" in arrays:
                 vf.set_forbidden(np.asarray(arrays["value.forbid"], dtype=bool))
-            prosody = ProsodyConfig(**meta["prosody"])
+            prosody = ProsodyConfig(**_prosody_of_file(meta["prosody"]))
             gestures = trigger = None
             if any(k.startswith("gest.") for k in arrays):
                 gestures = GestureLibrary.from_arrays(_prefixed(arrays, "gest."))
@@ -1046,6 +1073,15 @@ class ListenerModel:
         model.train_index_ = arrays["value.train_index"]
         model.path_ = Path(path)
         return model
+
+
+def _prosody_of_file(table: dict[str, Any]) -> dict[str, Any]:
+    """A model file's ``prosody`` table as :class:`ProsodyConfig` fields. Files written before
+    the brief loudness columns (``loud_windows_s``) have none: they load with ``()``, so
+    their feature columns stay the ones they were trained on."""
+    out = dict(table)
+    out.setdefault("loud_windows_s", ())
+    return out
 
 
 def load_runtime(path: str | os.PathLike) -> RuntimeModel:

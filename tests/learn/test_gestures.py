@@ -11,8 +11,10 @@ from kinesics.learn.gestures import (
     GestureLibrary,
     GestureTriggers,
     NodTrigger,
+    chance_f1,
     find_gestures,
     find_nods,
+    held_out_f1,
     nod_onsets_f1,
     tree_predict,
 )
@@ -203,3 +205,103 @@ def test_gesture_triggers_one_per_kind_and_legacy_arrays(rng):
     assert legacy.kinds == ("nod",)
     with pytest.raises(KinesicsError, match="kind"):
         GestureTriggers.from_arrays({"wave.threshold": np.array(0.5)})
+
+
+def _cued_take(seed: int, noise: int = 3):
+    """A take whose gestures start 0.3 s into every step of column 0 (one split times them
+    all), with ``noise`` columns of noise a deeper tree may fit."""
+    r = np.random.default_rng(seed)
+    T = 1500
+    cue = np.zeros(T)
+    onsets = []
+    for a in range(60, T - 90, int(r.integers(90, 150))):
+        cue[a:a + 20] = 1.0
+        onsets.append(a + 9)
+    x = np.column_stack([cue + 0.05 * r.normal(size=T), r.normal(size=(T, noise))])
+    return x, np.array(onsets, dtype=np.int64)
+
+
+def test_held_out_f1_by_hand():
+    """Fitted on one take and fired on its twin, a trigger on a clean cue times every
+    gesture: F1 1; a gesture in one take only leaves nothing to hold out: NaN."""
+    x, on = _cued_take(0, noise=0)
+    f1, chance = held_out_f1([x, x.copy()], [on, on.copy()], FPS)
+    rate = len(on) / (len(x) / FPS)  # fired as often as the gestures come
+    assert f1 == pytest.approx(1.0) and chance == pytest.approx(chance_f1(rate))
+    assert np.isnan(held_out_f1([x, x], [on, np.zeros(0, dtype=np.int64)], FPS)).all()
+    assert np.isnan(held_out_f1([x], [on], FPS)).all()
+    with pytest.raises(KinesicsError, match="onset lists"):
+        held_out_f1([x, x], [on], FPS)
+
+
+def test_each_kind_takes_the_depth_that_times_it_best_on_takes_left_out():
+    """The chosen depth is the one with the best held-out F1 (measured here depth by depth),
+    the trigger says that F1 and keeps it through its arrays; with nothing to hold out, the
+    deepest is used; bad depths are refused."""
+    takes = [_cued_take(s) for s in range(4)]
+    xs, ons = [x for x, _ in takes], [o for _, o in takes]
+    gestures = [{"shake": np.stack([o, o + 3, o + 9], 1)} for o in ons]
+    scores = {d: held_out_f1(xs, ons, FPS, max_depth=d)[0] for d in (1, 2, 6)}
+    best = max(scores.values())
+    trig = GestureTriggers.fit(xs, gestures, FPS, depths=(6, 1, 2)).triggers["shake"]
+    chosen = trig.max_depth
+    assert chosen in (1, 2, 6) and scores[chosen] == pytest.approx(best)
+    assert all(scores[d] < best for d in scores if d < chosen)  # the shallowest of the best
+    assert trig.held_out_f1_ == pytest.approx(best)
+    again = NodTrigger.from_arrays(trig.to_arrays())
+    assert again.held_out_f1_ == pytest.approx(best)
+    old = {k: v for k, v in trig.to_arrays().items() if k != "held_out_f1"}
+    assert np.isnan(NodTrigger.from_arrays(old).held_out_f1_)  # a file from before
+    one = GestureTriggers.fit(xs[:1], gestures[:1], FPS, depths=(1, 6)).triggers["shake"]
+    assert np.isnan(one.held_out_f1_) and one.max_depth == 6
+    with pytest.raises(KinesicsError, match="depths"):
+        GestureTriggers.fit(xs, gestures, FPS, depths=(0, 2))
+
+
+def test_each_kind_takes_the_column_set_that_times_it_on_takes_left_out():
+    """Given candidate column sets, a kind whose cue lies outside one set takes the other
+    (the candidate order breaks ties only); its trees split on that set alone."""
+    takes = [_cued_take(s) for s in range(4)]
+    xs = [x for x, _ in takes]
+    gestures = [{"lift": np.stack([o, o + 3, o + 9], 1)} for _, o in takes]
+    trig = GestureTriggers.fit(xs, gestures, FPS, columns={"noise": [1, 2, 3], "cue": [0, 1]},
+                               depths=(2, 3)).triggers["lift"]
+    assert trig.columns_name_ == "cue" and trig.held_out_f1_ > 0.8
+    used = trig.tree_["feature"][trig.tree_["left"] >= 0]
+    assert set(used.tolist()) <= {0, 1} and 0 in used
+    with pytest.raises(KinesicsError, match="column sets"):
+        GestureTriggers.fit(xs, gestures, FPS, columns={})
+
+
+def test_chance_f1_by_hand():
+    assert chance_f1(0.0) == 0.0
+    assert chance_f1(1.0) == pytest.approx(1 - np.exp(-1.0))  # +-0.5 s around one a second
+    assert chance_f1(0.1, margin_s=1.0) == pytest.approx(1 - np.exp(-0.2))
+    p, r = 1 - np.exp(-0.1), 1 - np.exp(-1.0)  # firing more often buys recall, not precision
+    assert chance_f1(0.1, 1.0) == pytest.approx(2 * p * r / (p + r))
+    with pytest.raises(KinesicsError, match="rate"):
+        chance_f1(float("nan"))
+
+
+def test_a_kind_the_voice_does_not_time_gets_no_trigger():
+    """Tilts at random times (nothing in the features says when) are timed no better than
+    at random on takes left out: no trigger, recorded in untimed_; the cued kind keeps its
+    trigger. With nothing timed at all, one nod trigger that never fires."""
+    takes = [_cued_take(s) for s in range(4)]
+    xs = [x for x, _ in takes]
+    rng = np.random.default_rng(5)
+    gestures = []
+    for x, o in takes:
+        tilt = np.sort(rng.choice(np.arange(30, len(x) - 30), size=len(o), replace=False))
+        gestures.append({"nod": np.stack([o, o + 3, o + 9], 1),
+                         "tilt": np.stack([tilt, tilt + 3, tilt + 9], 1)})
+    trig = GestureTriggers.fit(xs, gestures, FPS, depths=(2, 3))
+    assert trig.kinds == ("nod",) and trig.fires_
+    assert set(trig.untimed_) == {"tilt"}
+    tilts = [g["tilt"][:, 0] for g in gestures]
+    f1, chance = held_out_f1(xs, tilts, FPS, max_depth=2)
+    n = sum(len(t) for t in tilts)  # what decided it, at the depth it would have taken
+    assert f1 <= chance + 2 * np.sqrt(chance * (1 - chance) / n)
+    assert trig.triggers["nod"].held_out_f1_ > 0.8  # far beyond chance: kept
+    only = GestureTriggers.fit(xs, [{"tilt": g["tilt"]} for g in gestures], FPS, depths=(2,))
+    assert only.kinds == ("nod",) and not only.fires_ and "tilt" in only.untimed_
