@@ -213,6 +213,53 @@ def test_level_given_codes_pools_over_frames_with_the_same_code():
                                match_values(LEVELS, COMBOS, start, stop))
 
 
+class _AlwaysBest:
+    """The argmax rule's p_best without its ``always_best`` mark: the general path."""
+
+    def p_best(self, best, cont):
+        return np.ones(np.broadcast(np.asarray(best), np.asarray(cont)).shape)
+
+
+def test_argmax_sweeps_take_the_best_edge_as_the_general_formula_does():
+    """With the argmax rule and unweighted transitions, the sweeps take each node's best
+    out-edge directly: the same V* as a plain loop over nodes, and bit for bit the values
+    of the general formula (p_best 1), cold, warm and with forbidden pairs; lengths of
+    edges in several groups, a node without out-edges."""
+    from kinesics.runtime.choice import ArgmaxRule
+
+    t = EdgeTable(n_nodes=4, src=np.array([0, 1, 2, 1, 2]), next_node=np.array([1, 2, 1, 0, 3]),
+                  kind=np.array([0, 0, 1, 1, 1], dtype=np.int8),
+                  distance=np.array([0.0, 0.0, 1.0, 2.0, 0.5]),
+                  duration_frames=np.array([3, 3, 4, 5, 2]),
+                  motion_start=np.array([0, 3, 0, 0, 6]), motion_stop=np.array([3, 6, 3, 3, 9]))
+    idx = LEVELS[:, 0]
+    kw = dict(gamma=0.6, weigh_transitions=False, prior=0.1, tol=1e-13)
+    fast = ValueFunction(choice=ArgmaxRule(), **kw).fit(t, LEVELS, COMBOS, idx)
+    slow = ValueFunction(choice=_AlwaysBest(), **kw).fit(t, LEVELS, COMBOS, idx)
+    np.testing.assert_array_equal(fast.V_, slow.V_)
+    np.testing.assert_array_equal(fast.node_values(fast.V_), slow.node_values(slow.V_))
+    assert fast.node_values(fast.V_)[3].tolist() == [0.0, 0.0]  # no out-edges
+    # the plain loop: <V>(n, f) = max over n's out-edges of V[e, f]
+    V = fast.V0_.copy()
+    for _ in range(400):
+        nv = np.zeros((4, 2))
+        for n in range(4):
+            out = [e for e in range(5) if t.src[e] == n]
+            if out:
+                nv[n] = V[out].max(axis=0)
+        V = np.array([fast.V0_[e] + 0.6 * np.linalg.matrix_power(fast.P_, int(
+            t.duration_frames[e])) @ nv[t.next_node[e]] for e in range(5)])
+    np.testing.assert_allclose(fast.V_, V, atol=1e-10)
+    mask = np.zeros((5, 2), bool)
+    mask[2, 0] = True
+    for vf in (fast, slow):
+        vf.set_forbidden(mask)
+    a, na = fast.solve(fast.V0_ * 0.5, warm=fast.V_, tol=1e-9)
+    b, nb = slow.solve(slow.V0_ * 0.5, warm=slow.V_, tol=1e-9)
+    np.testing.assert_array_equal(a, b)
+    assert na == nb and a[2, 0] == b[2, 0] < -1000  # forbidden
+
+
 def test_discount_by_time_cost_and_unweighted_transitions():
     t = EdgeTable(n_nodes=3, src=np.array([0, 1, 2, 1]), next_node=np.array([1, 2, 1, 1]),
                   kind=np.array([0, 0, 1, 1], dtype=np.int8),

@@ -695,12 +695,22 @@ class ValueFunction:
             self._P_powers = self.P_[None]
         order = np.argsort(self._length_index, kind="stable")
         bounds = np.flatnonzero(np.diff(self._length_index[order])) + 1
-        self._groups = [(int(self._length_index[g[0]]), g) for g in np.split(order, bounds)
-                        if len(g)]
+        # edges in order of their length group: a sweep gathers the next nodes' values in
+        # that order once and multiplies each group's contiguous rows by its power of P
+        self._group_order = order
+        self._group_inv = np.empty_like(order)
+        self._group_inv[order] = np.arange(len(order))
+        self._group_next = np.asarray(table.next_node)[order]
+        ends = np.r_[bounds, len(order)].astype(np.int64)
+        begins = np.r_[0, bounds].astype(np.int64)
+        self._group_spans = [(int(self._length_index[order[a]]), int(a), int(b))
+                             for a, b in zip(begins, ends, strict=True) if b > a]
         # Nodes' out-edges, sorted by node, for segment maxima.
         self._order = table.out_order
         self._ptr = table.out_ptr
         self._has_out = np.diff(self._ptr) > 0
+        self._out_nodes = np.flatnonzero(self._has_out)
+        self._out_starts = np.asarray(self._ptr[:-1])[self._has_out]
 
     # ------------------------------------------------------------------ saving
     def to_arrays(self) -> dict[str, np.ndarray]:
@@ -760,9 +770,15 @@ class ValueFunction:
     def node_values(self, V: np.ndarray) -> np.ndarray:
         """``<V>(n, f)`` for every node and combination, shape ``(N, n_f)``."""
         table = self.table_
-        scores = V if self._unit_pt else self.p_t_[:, None] * V  # (E, n_f)
         N = table.n_nodes
         n_f = V.shape[1]
+        if self._unit_pt and table.n_edges and getattr(self.choice, "always_best", False):
+            # the common case, in every sweep: scores are the values and the choice takes
+            # the best, so <V> is each node's largest out-edge value (0 without out-edges)
+            out = np.zeros((N, n_f))
+            out[self._out_nodes] = np.maximum.reduceat(V[self._order], self._out_starts, axis=0)
+            return out
+        scores = V if self._unit_pt else self.p_t_[:, None] * V  # (E, n_f)
         best_score = np.full((N, n_f), -np.inf)
         best_val = np.zeros((N, n_f))
         if table.n_edges:
@@ -784,6 +800,12 @@ class ValueFunction:
             arg = self._order[first]  # (n_has, n_f) edge ids
             cols = np.arange(n_f)[None, :]
             best_val[self._has_out] = V[arg, cols]
+        if getattr(self.choice, "always_best", False):
+            # the choice always takes the best edge (p_best 1): <V> is its value, 0 at a
+            # node without out-edges (the general formula below gives the same numbers)
+            if self.expectation == "paper":
+                return np.where(np.isfinite(best_score), best_score, 0.0)
+            return best_val
         cont = table.continuation
         has_c = cont >= 0
         v_cont = np.zeros((N, n_f))
@@ -816,23 +838,48 @@ class ValueFunction:
             V[V <= FORBIDDEN] = V0[V <= FORBIDDEN]
         if eff is not None:
             V[eff] = FORBIDDEN
-        nxt = table.next_node
+        # the sweeps run with edges in length-group order (g): each group's rows are one
+        # contiguous block for its power of P, and nothing is scattered back until the end
+        g, nxt = self._group_order, self._group_next
+        Vp = V[g]
+        base = (V0 - self._cost)[g]
+        disc = self._discount[g][:, None]
+        effp = eff[g] if eff is not None else None
+        fast = (self._unit_pt and table.n_edges > 0
+                and getattr(self.choice, "always_best", False))
+        if fast:  # <V>(n) is the largest value of n's out-edges (see node_values)
+            src = self._group_inv[self._order]
+            S = np.empty((len(src), V.shape[1]))
+            nv = np.zeros((table.n_nodes, V.shape[1]))
+        Wp, newp, diff = np.empty_like(V), np.empty_like(V), np.empty_like(V)
+        V_edge = np.empty_like(V)
+        delta = np.inf
         for sweep in range(1, self.max_sweeps + 1):
-            W = self.node_values(V)[nxt]  # (E, n_f): value of the next choice per next feature
-            new = np.empty_like(V)
-            for li, idx in self._groups:
-                new[idx] = W[idx] @ self._P_powers[li].T
-            new = V0 - self._cost + self._discount[:, None] * new
-            if eff is not None:
-                new[eff] = FORBIDDEN
-            delta = float(np.max(np.abs(new - V))) if V.size else 0.0
-            V = new
+            # value of the next choice per next feature
+            if fast:
+                np.take(Vp, src, axis=0, out=S)
+                nv[self._out_nodes] = np.maximum.reduceat(S, self._out_starts, axis=0)
+            else:
+                V_edge[g] = Vp
+                nv = self.node_values(V_edge)
+            np.take(nv, nxt, axis=0, out=Wp)
+            for li, a, b in self._group_spans:
+                np.matmul(Wp[a:b], self._P_powers[li].T, out=newp[a:b])
+            newp *= disc
+            newp += base  # V0 - cost + discount * P_e <V>(next)
+            if effp is not None:
+                newp[effp] = FORBIDDEN
+            np.subtract(newp, Vp, out=diff)
+            delta = float(np.max(np.abs(diff, out=diff))) if V.size else 0.0
+            Vp, newp = newp, Vp
             if delta < tol:
-                return V, sweep
+                V_edge[g] = Vp
+                return V_edge, sweep
+        V_edge[g] = Vp
         warnings.warn(KinesicsWarning(
             f"value iteration stopped after {self.max_sweeps} sweeps without converging (last "
             f"change {delta:.3g}, tolerance {tol:g}); V* is approximate"), stacklevel=2)
-        return V, self.max_sweeps
+        return V_edge, self.max_sweeps
 
     # ------------------------------------------------------------------ refinement
     def set_edge_codes(self, edge_codes: np.ndarray) -> None:

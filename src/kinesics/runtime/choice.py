@@ -105,6 +105,8 @@ class ArgmaxRule(ChoiceRule):
     """Always the best-scoring edge; exact ties are broken uniformly at random."""
 
     name: ClassVar[str] = "argmax"
+    #: p_best is 1 everywhere: the expectation over a node's choice is its best edge's value
+    always_best: ClassVar[bool] = True
 
     def choose(self, scores, cont, rng):
         top = np.flatnonzero(scores == scores.max())
