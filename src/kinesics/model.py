@@ -799,10 +799,12 @@ class ListenerModel:
 
     def prepare_refine(self) -> None:
         """Compute now what the first motion label needs (the frame store's frame-distance
-        features, a second or so per 10k frames), so that no press waits for it."""
+        features, a second or so per 10k frames, and how much each frame shakes), so that no
+        press waits for it."""
         self._require()
         if self.refine_rule == "motion":
             self._frame_features()
+            self._unusual()
 
     def _unusual(self) -> np.ndarray:
         """Per frame-store frame and joint, how much more it shakes than the capture's usual
