@@ -780,7 +780,7 @@ class ListenerModel:
             ws = w[probe][:, None]
             for a in range(0, T, 65536):  # blocks: memory bounded at any corpus size
                 b = min(a + 65536, T)
-                S = left @ np.ascontiguousarray(feats.right[a:b].T)
+                S = left @ feats.right[a:b].T  # a transposed view: BLAS reads it as is
                 alike = np.max(np.where(S < radius, ws, 0.0), axis=0)
                 w[a:b] = np.maximum(w[a:b], alike)
         sig = self._unusual()
