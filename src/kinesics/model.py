@@ -780,7 +780,7 @@ class ListenerModel:
             ws = w[probe][:, None]
             for a in range(0, T, 65536):  # blocks: memory bounded at any corpus size
                 b = min(a + 65536, T)
-                S = left @ np.ascontiguousarray(feats.right[a:b].T)
+                S = left @ feats.right[a:b].T  # a transposed view: BLAS reads it as is
                 alike = np.max(np.where(S < radius, ws, 0.0), axis=0)
                 w[a:b] = np.maximum(w[a:b], alike)
         sig = self._unusual()
@@ -799,10 +799,12 @@ class ListenerModel:
 
     def prepare_refine(self) -> None:
         """Compute now what the first motion label needs (the frame store's frame-distance
-        features, a second or so per 10k frames), so that no press waits for it."""
+        features, a second or so per 10k frames, and how much each frame shakes), so that no
+        press waits for it."""
         self._require()
         if self.refine_rule == "motion":
             self._frame_features()
+            self._unusual()
 
     def _unusual(self) -> np.ndarray:
         """Per frame-store frame and joint, how much more it shakes than the capture's usual
