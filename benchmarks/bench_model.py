@@ -2,7 +2,7 @@
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_model.py [--full] [--out DIR]
+    .venv/bin/python benchmarks/bench_model.py [--full] [--out DIR] [--press-model MODEL]
 
 * paper scale: 3 takes of 60 s at 30 fps (built-in 'interest' scenario, procedural motion);
 * ``--full`` (needs ../shared/data): a scripted capture layered on all 20 ReActIdle clips
@@ -13,6 +13,9 @@ the cost of compiling the runtime model (every blend made once), a listener sess
 frame and per decision, generation speed in x real time (feature extraction + session + BVH
 writing, through ``generate_file``), and the cost of the live path per 100 ms audio block
 (``ListenerSession.push_audio``: streaming features, quantization, frames).
+
+``--press-model MODEL`` instead times only the presses on a saved model (a ``--full`` run
+saves ``reactidle-20.kin`` in ``--out``).
 
 ``--augmented N`` instead trains on a scripted capture over N augmented frames
 (:mod:`benchmarks.augment`) and prints the time per training stage and the model file's size,
@@ -82,6 +85,38 @@ def build_augmented(out: Path, n_frames: int) -> Path:
                          fps=takes[0].fps, seed=0, overwrite=True)
 
 
+def press_costs(model, rng, n: int = 5) -> None:
+    """Press -> new values through the motion rule (alike frames + shares + forbidden mask or
+    posture spreading + re-solve to 1e-3, as the live server asks): the frames of 0.75 s of
+    one take (what a reaction window rates), ``n`` presses "very bad" everywhere and ``n``
+    "bad" in context (which also reaches every edge of the posture)."""
+    from kinesics.model import Refinement
+
+    t0 = time.perf_counter()
+    model.prepare_refine()
+    print(f"prepare refinement (once)       {(time.perf_counter() - t0) * 1000:7.1f} ms")
+    T = len(model.train_index_)
+    n_f = model.value_.V0_.shape[1]
+    n_seen = int(round(0.75 * model.fps_))
+    for label, scope in (("very_bad", "everywhere"), ("bad", "context")):
+        press_ms, share_ms, sweeps_used = [], [], []
+        for _ in range(n):
+            a = int(rng.integers(0, T - n_seen))
+            w = np.clip(np.arange(1, n_seen + 1) / (0.5 * model.fps_), 0.05, 1.0)
+            r = Refinement(label, int(rng.integers(n_f)), scope,
+                           tuple(range(a, a + n_seen)), tuple(float(x) for x in w), -1)
+            t0 = time.perf_counter()
+            model._edge_shares(r)
+            share_ms.append((time.perf_counter() - t0) * 1000)
+            model.__dict__.get("_share_cache", {}).clear()
+            t0 = time.perf_counter()
+            sweeps_used.append(model.refine([r], tol=1e-3))
+            press_ms.append((time.perf_counter() - t0) * 1000)
+        print(f"press -> new values ({label:<8}) {np.median(press_ms):7.1f} ms median "
+              f"[{min(press_ms):.0f}, {max(press_ms):.0f}] of {n} (alike frames "
+              f"{np.median(share_ms):.0f} ms; {int(np.median(sweeps_used))} sweeps to 1e-3)")
+
+
 def bench(capture_dir: Path, label: str, out: Path, train_only: bool = False) -> None:
     from kinesics.capture import load_capture
     from kinesics.model import ListenerModel, generate_file
@@ -116,6 +151,8 @@ def bench(capture_dir: Path, label: str, out: Path, train_only: bool = False) ->
         print(f"peak RSS so far                 {peak_rss_mb():7.0f} MB")
         return
 
+    model.save(out / f"{label}.kin")  # for --press-model
+    print(f"model file                      {out / f'{label}.kin'}")
     vf = model.value_
     t0 = time.perf_counter()
     V, sweeps = vf.solve(vf.V0_)
@@ -129,31 +166,7 @@ def bench(capture_dir: Path, label: str, out: Path, train_only: bool = False) ->
     print(f"refine 5 labels (warm start)    {(time.perf_counter() - t0) * 1000:7.1f} ms  "
           f"({sweeps} sweeps)")
 
-    # a press: the frames of 0.75 s of one take (what a reaction window rates), very bad
-    # everywhere, through the motion rule (alike frames + forbidden mask + re-solve to 1e-3)
-    from kinesics.model import Refinement
-
-    t0 = time.perf_counter()
-    model.prepare_refine()
-    print(f"prepare refinement (once)       {(time.perf_counter() - t0) * 1000:7.1f} ms")
-    T = len(model.train_index_)
-    n_seen = int(round(0.75 * model.fps_))
-    press_ms, share_ms, sweeps_used = [], [], []
-    for _ in range(5):
-        a = int(rng.integers(0, T - n_seen))
-        w = np.clip(np.arange(1, n_seen + 1) / (0.5 * model.fps_), 0.05, 1.0)
-        r = Refinement("very_bad", int(rng.integers(n_f)), "everywhere",
-                       tuple(range(a, a + n_seen)), tuple(float(x) for x in w), -1)
-        t0 = time.perf_counter()
-        model._edge_shares(r)
-        share_ms.append((time.perf_counter() - t0) * 1000)
-        model.__dict__.get("_share_cache", {}).clear()
-        t0 = time.perf_counter()
-        sweeps_used.append(model.refine([r], tol=1e-3))
-        press_ms.append((time.perf_counter() - t0) * 1000)
-    print(f"press -> new values (motion)    {np.median(press_ms):7.1f} ms median "
-          f"[{min(press_ms):.0f}, {max(press_ms):.0f}] of 5 (alike frames "
-          f"{np.median(share_ms):.0f} ms; {int(np.median(sweeps_used))} sweeps to 1e-3)")
+    press_costs(model, rng)
 
     # runtime: compiled once (every blend clip made, vectorised); sessions are cheap
     from kinesics.runtime import ListenerSession
@@ -209,12 +222,24 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--full", action="store_true", help="also the 20-clip ReActIdle capture")
     ap.add_argument("--out", default=None, help="folder for the captures (default: temp)")
+    ap.add_argument("--press-model", default=None, metavar="MODEL",
+                    help="instead: only the press -> new values figures of this model file "
+                         "(e.g. reactidle-20.kin, which a --full run saves in --out)")
+    ap.add_argument("--presses", type=int, default=5, help="presses per label (--press-model)")
     ap.add_argument("--augmented", type=int, default=None, metavar="FRAMES",
                     help="instead: train only (time per stage, model file) on a capture "
                          "layered on this many augmented ReActIdle frames")
     args = ap.parse_args()
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="kinesics-bench-"))
     out.mkdir(parents=True, exist_ok=True)
+    if args.press_model:
+        from kinesics.model import ListenerModel
+
+        model = ListenerModel.load(args.press_model)
+        print(f"{args.press_model}: {model.table_.n_edges} edges, "
+              f"{len(model.train_index_)} frames")
+        press_costs(model, np.random.default_rng(0), args.presses)
+        return 0
     if args.augmented:
         t0 = time.perf_counter()
         cap = build_augmented(out, args.augmented)
