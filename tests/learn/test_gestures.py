@@ -134,6 +134,38 @@ def test_trigger_learns_a_planted_cue_and_round_trips(rng):
         NodTrigger.from_arrays(bad)
 
 
+def test_trigger_learns_the_delay_from_a_stepped_cue_to_the_onsets():
+    """Features in 8-frame steps (as a 0.25 s hop gives them): the cue steps up at frame s,
+    and the gesture starts at s + 6. The first frame over the threshold is s, so the trigger
+    learns a delay of 6 frames and fires on the onsets themselves; its arrays keep the
+    delay, arrays from before it load with none, and a negative one is refused."""
+    def take(seed):
+        r = np.random.default_rng(seed)
+        T = 1600
+        cue = np.zeros(T)
+        onsets = []
+        for s in range(64, T - 100, 8 * int(r.integers(10, 16))):
+            cue[s:s + 8] = 1.0
+            onsets.append(s + 6)
+        return np.column_stack([cue, r.normal(size=T)]), np.array(onsets)
+
+    train = [take(s) for s in range(3)]
+    trig = NodTrigger(max_depth=2).fit([x for x, _ in train], [o for _, o in train], FPS)
+    assert trig.delay_frames_ == 6
+    x, truth = take(7)
+    fired, _ = trig.fire(x)
+    np.testing.assert_array_equal(fired, truth)
+    assert trig.train_f1_ == pytest.approx(1.0)
+    arrays = trig.to_arrays()
+    assert int(arrays["delay_frames"]) == 6
+    np.testing.assert_array_equal(NodTrigger.from_arrays(arrays).fire(x)[0], truth)
+    old = {k: v for k, v in arrays.items() if k != "delay_frames"}
+    assert NodTrigger.from_arrays(old).delay_frames_ == 0
+    np.testing.assert_array_equal(NodTrigger.from_arrays(old).fire(x)[0], truth - 6)
+    with pytest.raises(KinesicsError, match="delay"):
+        NodTrigger.from_arrays({**arrays, "delay_frames": np.array(-1)})
+
+
 def test_a_trigger_without_nods_never_fires():
     x = np.zeros((300, 2))
     trig = NodTrigger().fit([x], [np.zeros(0, dtype=int)], FPS)
@@ -271,6 +303,23 @@ def test_each_kind_takes_the_column_set_that_times_it_on_takes_left_out():
     assert set(used.tolist()) <= {0, 1} and 0 in used
     with pytest.raises(KinesicsError, match="column sets"):
         GestureTriggers.fit(xs, gestures, FPS, columns={})
+
+
+def test_the_simplest_candidate_within_one_standard_error_is_taken():
+    """Candidates (set, depth); F1 0.60 at depth 5 beats 0.55 at depth 2 by less than one
+    standard error over 30 gestures (sqrt(0.6 * 0.4 / 30) = 0.089): depth 2 is taken; over
+    3000 gestures (0.009) the better one is; among equals of one depth the first set."""
+    from kinesics.learn.gestures import _simplest_good
+
+    cands = [("brief", 2), ("brief", 5), ("all", 2), ("all", 5)]
+    names = ["brief", "all"]
+    scores = [0.55, 0.60, 0.40, float("nan")]
+    ok = [0, 1, 2]
+    assert _simplest_good(ok, scores, cands, names, 30, 3) == 0
+    assert _simplest_good(ok, scores, cands, names, 3000, 3) == 1
+    assert _simplest_good(ok, [0.55, 0.6, 0.55, 0.0], cands, names, 30, 3) == 0
+    assert _simplest_good(ok, [0.40, 0.6, 0.55, 0.0], cands, names, 30, 3) == 2  # other set
+    assert _simplest_good([], scores, cands, names, 30, 3) == 3  # nothing measured
 
 
 def test_chance_f1_by_hand():

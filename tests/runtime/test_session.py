@@ -412,6 +412,8 @@ def test_nods_are_layered_on_the_neck_and_head_only(runtime, speech):
         trig = runtime.trigger.triggers[GESTURE_KINDS[code]]
         mine = starts[kinds == code]
         fires = trig.probability(a.features) >= trig.threshold_
+        d = trig.delay_frames_  # a gesture starts its trigger's delay after the cue
+        fires = np.r_[np.zeros(d, dtype=bool), fires[:len(fires) - d]]
         assert np.all(fires[mine])
         assert np.all(np.diff(mine) >= trig.refractory_frames_)
     # smooth: a layered nod turns the head no faster than the recorded motion ever does
@@ -423,3 +425,39 @@ def test_nods_are_layered_on_the_neck_and_head_only(runtime, speech):
     parts = [s.push_audio_block(x[i:i + 700]) for i in range(0, len(x), 700)]
     np.testing.assert_array_equal(np.concatenate([p.rotations for p in parts]), a.rotations)
     np.testing.assert_array_equal(np.concatenate([p.gesture for p in parts]), a.gesture)
+
+
+def test_a_trigger_delay_starts_the_same_gestures_that_many_frames_later(runtime, speech):
+    """With every kind's delay set to 7 frames the layer starts the same clips exactly 7
+    frames later (those that still fit in the take), the posture frames stay the same, and
+    a stream in small blocks (the delayed mask carried from block to block) plays the same."""
+    import copy
+    import dataclasses
+
+    x, sr = speech.samples, speech.sample_rate
+    out = {}
+    for d in (0, 7):
+        trig = copy.deepcopy(runtime.trigger)
+        for t in trig.triggers.values():
+            t.delay_frames_ = d
+        rt = dataclasses.replace(runtime, trigger=trig)
+        out[d] = ListenerSession(rt, seed=6, sample_rate=sr).push_audio_block(x)
+        if d:
+            s = ListenerSession(rt, seed=6, sample_rate=sr)
+            parts = [s.push_audio_block(x[i:i + 700]) for i in range(0, len(x), 700)]
+            np.testing.assert_array_equal(np.concatenate([p.gesture for p in parts]),
+                                          out[d].gesture)
+            np.testing.assert_array_equal(np.concatenate([p.rotations for p in parts]),
+                                          out[d].rotations)
+    a, b = out[0], out[7]
+    np.testing.assert_array_equal(a.edge, b.edge)
+
+    def starts(g):
+        on = g >= 0
+        return np.flatnonzero(on & np.r_[True, g[1:] != g[:-1]])
+
+    s0, s7 = starts(a.gesture), starts(b.gesture)
+    assert len(s0) >= 1
+    keep = s0 + 7 < len(a.gesture)
+    np.testing.assert_array_equal(s7, s0[keep] + 7)
+    np.testing.assert_array_equal(b.gesture[s7], a.gesture[s0[keep]])

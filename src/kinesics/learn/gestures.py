@@ -13,13 +13,15 @@ choice made once a clip cannot time one. So nods get a path of their own, beyond
 3. :class:`NodTrigger`: when to nod, from the voice features the model sees (causal): a
    balanced decision tree over the feature columns predicts "a nod starts about now"; it fires
    when its probability passes a threshold chosen on the training takes for the best nod F1
-   (within +-0.5 s), and not within a refractory time of the last nod. Backchannel studies
-   find such cues in a pause after a pitch fall, the end of a voiced run or a loudness drop;
-   the tree chooses among whatever columns it is given. :class:`GestureTriggers` fits one
-   per gesture kind, its columns (the brief cues alone or every column) and its depth chosen
-   by how well it times that kind on takes it was not fitted on: a cue as simple as "loud
-   now" is learned best by a shallow tree, a pause after a fall in quick speech by a deeper
-   one that may need a slower column.
+   (within +-0.5 s), a learned delay later (the features move in 0.25 s steps, so the first
+   frame over the threshold comes early), and not within a refractory time of the last nod.
+   Backchannel studies find such cues in a pause after a pitch fall, the end of a voiced run
+   or a loudness drop; the tree chooses among whatever columns it is given.
+   :class:`GestureTriggers` fits one per gesture kind, its columns (a family of brief cues,
+   all of them, or every column) and its depth chosen by how well it times that kind on
+   takes it was not fitted on (the simplest within one standard error of the best): a cue as
+   simple as "speech just got loud" is learned best by a shallow tree, a pause after a fall
+   in quick speech by a deeper one that may need a slower column.
 
 Everything is stored as plain arrays (no pickle): the tree as its node arrays, evaluated by
 :func:`tree_predict`.
@@ -430,6 +432,10 @@ class NodTrigger:
         Whether it can fire at all (``threshold_ is not None``).
     refractory_frames_ : int
         Least frames between two nods.
+    delay_frames_ : int
+        Frames from the first frame whose probability reaches the threshold to the nod's
+        start: the median lag of the training onsets behind those frames, at most
+        :attr:`MAX_DELAY_S` (0 in model files written before it).
     train_f1_ : float
         Nod F1 (+-0.5 s) of the fitted trigger on its training takes.
     held_out_f1_ : float
@@ -437,6 +443,10 @@ class NodTrigger:
         one and fired on that one, matches pooled over the takes (set by
         :meth:`GestureTriggers.fit`; NaN when not measured).
     """
+
+    #: Longest delay :meth:`fit` learns (seconds; also the window a fired frame is matched
+    #: to an onset in when it is learned).
+    MAX_DELAY_S = 0.5
 
     def __init__(self, tolerance_s: float = 0.1, max_depth: int = 5, min_leaf_s: float = 1.0,
                  seed: int = 0):
@@ -474,6 +484,7 @@ class NodTrigger:
         self.refractory_frames_ = int(max(round(0.8 * fps),
                                           np.percentile(gaps, 5) if len(gaps) else 0))
         self.fps_ = float(fps)
+        self.delay_frames_ = 0
         self.held_out_f1_, self.columns_name_ = float("nan"), "given"
         if Y.sum() == 0 or Y.sum() == len(Y):
             self.tree_ = {"left": np.array([-1]), "right": np.array([-1]),
@@ -502,12 +513,40 @@ class NodTrigger:
             if best[1] is None or f1 > best[0] + 1e-12:
                 best = (f1, float(c))
         self.train_f1_, self.threshold_ = best
+        if self.threshold_ is not None:
+            self.delay_frames_ = self._learn_delay(probs, all_on, fps)
+            self.train_f1_ = self._pooled_f1(probs, all_on, self.threshold_, fps)
         return self
+
+    def _learn_delay(self, probs, onsets, fps) -> int:
+        """Frames from the first frame over the threshold to the gesture onsets it matches
+        (within :attr:`MAX_DELAY_S`), their median over the training takes, clipped to
+        ``0 .. MAX_DELAY_S``.
+
+        The voice features move in steps (a 0.25 s hop, with 0.05-0.30 s of latency), so the
+        tree's probability is constant over a step and its first frame over the threshold is
+        systematically earlier than the onsets it learned from (measured: a head-shake trigger
+        fired 0.37 s before the scripted onsets, median, and scored as out of time)."""
+        cap = int(round(self.MAX_DELAY_S * fps))
+        offs = []
+        for p, on in zip(probs, onsets, strict=True):
+            fired, _ = _fire(p, self.threshold_, self.refractory_frames_)
+            on = np.asarray(on, dtype=np.int64)
+            if not len(fired) or not len(on):
+                continue
+            d = on[None, :] - fired[:, None]
+            near = d[np.arange(len(fired)), np.abs(d).argmin(axis=1)]
+            offs.append(near[np.abs(near) <= cap])
+        offs = np.concatenate(offs) if offs else np.zeros(0)
+        return int(np.clip(round(float(np.median(offs))), 0, cap)) if len(offs) else 0
 
     def _pooled_f1(self, probs, onsets, threshold, fps) -> float:
         tp = nd = nt = 0.0
+        delay = getattr(self, "delay_frames_", 0)
         for p, on in zip(probs, onsets, strict=True):
             fired, _ = _fire(p, threshold, self.refractory_frames_)
+            fired = fired + delay
+            fired = fired[fired < len(p)]
             d, g = fired / fps, np.asarray(on, dtype=float) / fps
             f1 = nod_onsets_f1(d, g)
             # pool by counts: F1 * (n_d + n_g) / 2 = matches
@@ -536,8 +575,11 @@ class NodTrigger:
         (relative to the same frame numbers)."""
         if not self.fires_:
             return np.zeros(0, dtype=np.int64), last
-        return _fire(self.probability(features), self.threshold_, self.refractory_frames_,
-                     last)
+        p = self.probability(features)
+        d = self.delay_frames_
+        if d:  # the mask shifted by the delay: frame t fires on the probability at t - d
+            p = np.r_[np.zeros(min(d, len(p))), p[:len(p) - d]]
+        return _fire(p, self.threshold_, self.refractory_frames_, last)
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         self._check()
@@ -547,6 +589,7 @@ class NodTrigger:
         else:
             out["threshold"] = np.array(self.threshold_)
         out["refractory_frames"] = np.array(self.refractory_frames_)
+        out["delay_frames"] = np.array(self.delay_frames_)
         out["fps"] = np.array(self.fps_)
         out["train_f1"] = np.array(self.train_f1_)
         out["held_out_f1"] = np.array(self.held_out_f1_)
@@ -573,6 +616,10 @@ class NodTrigger:
             raise KinesicsError("nod trigger tree points to missing nodes")
         self.threshold_ = None if never else float(arrays["threshold"])
         self.refractory_frames_ = int(arrays["refractory_frames"])
+        self.delay_frames_ = int(arrays.get("delay_frames", 0))  # absent in older model files
+        if self.delay_frames_ < 0:
+            raise KinesicsError(f"nod trigger delay must be >= 0 frames, got "
+                                f"{self.delay_frames_}")
         self.fps_ = float(arrays["fps"])
         self.train_f1_ = float(arrays.get("train_f1", np.nan))
         self.held_out_f1_ = float(arrays.get("held_out_f1", np.nan))  # absent in older model files
@@ -617,6 +664,26 @@ def chance_f1(rate_per_s: float, fired_per_s: float | None = None,
     return float(2 * p * r / (p + r)) if p + r > 0 else 0.0
 
 
+def _simplest_good(ok: list[int], scores: list[float], cands: list[tuple[str, int]],
+                   set_names: list[str], n: int, fallback: int) -> int:
+    """The candidate :meth:`GestureTriggers.fit` takes: the shallowest tree (then the first
+    column set) whose held-out F1 is within one standard error of the best one's (the
+    standard error of a share over ``n`` gestures); ``fallback`` when none was measured.
+
+    With a few dozen gestures the held-out F1 of one candidate varies by about 0.08 between
+    splits of the same takes, so the best score is often a deeper tree's luck (measured on a
+    head-shake listener: the best score picked trees of depth 4-5 in two folds of three that
+    timed new voices at 0.59, this rule mostly depth 2 at 0.63, and the played gestures
+    went from F1 0.49 to 0.56); the one-standard-error rule of CART keeps the simplest tree
+    that is as good within that noise."""
+    if not ok:
+        return fallback
+    best = max(scores[i] for i in ok)
+    se = float(np.sqrt(max(best * (1.0 - best), 0.0) / max(n, 1)))
+    good = [i for i in ok if scores[i] >= best - se - 1e-12]
+    return min(good, key=lambda i: (cands[i][1], set_names.index(cands[i][0]), i))
+
+
 #: Tree depths :meth:`GestureTriggers.fit` chooses each kind's from.
 TRIGGER_DEPTHS = (2, 3, 4, 5)
 
@@ -650,11 +717,12 @@ class GestureTriggers:
 
         ``columns``: the feature columns a tree may split on: one set (None: all), or
         candidate sets by name (a model gives ``{"brief": ..., "all": None}``:
-        :func:`kinesics.audio.brief_feature_names`). Each kind takes the column set and the
-        tree depth (of ``depths``) with the best :func:`held_out_f1`: the first set and the
-        shallowest depth on a tie, the first set and the deepest when nothing can be held
-        out (fewer than two takes with that gesture). The trigger's ``held_out_f1_`` says
-        how well it did, ``columns_name_`` which set it took.
+        :func:`kinesics.audio.brief_feature_names`). Each kind takes the shallowest tree
+        depth (of ``depths``), then the first column set, whose :func:`held_out_f1` is within
+        one standard error of the best candidate's (:func:`_simplest_good`); the first set and
+        the deepest when nothing can be held out (fewer than two takes with that gesture).
+        The trigger's ``held_out_f1_`` says how well it did, ``columns_name_`` which set it
+        took.
 
         A kind its trigger does not time clearly better than random times would on takes left
         out (:func:`chance_f1` at the rate it fired there, plus two standard errors of a
@@ -679,8 +747,8 @@ class GestureTriggers:
                     for name, d in cands]
             scores = [f for f, _ in held]
             ok = [i for i, f in enumerate(scores) if np.isfinite(f)]
-            # the first of the best (candidates run from the first set, shallowest first)
-            pick = (max(ok, key=lambda i: (scores[i], -i)) if ok else len(depths) - 1)
+            n_on = max(1, sum(len(o) for o in on))
+            pick = _simplest_good(ok, scores, cands, list(sets), n_on, len(depths) - 1)
             name, depth = cands[pick]
             trig = NodTrigger(max_depth=depth, seed=seed).fit(features, on, fps,
                                                               columns=sets[name])

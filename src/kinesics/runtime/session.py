@@ -253,13 +253,15 @@ class ListenerSession:
         self._gesture = -1  # gesture playing, and the frame it started at
         self._gesture_start = 0
         self._last_gesture: dict[str, int] = {}  # per kind: the frame it last started at
+        # per kind with a firing delay: the "may start" mask of the last delay frames heard
+        self._fire_tail: dict[str, np.ndarray] = {}
 
     def snapshot(self) -> dict:
         """An opaque copy of the session's state; :meth:`restore` returns to it."""
         keep = ("_extractor", "_rng", "_player", "_node", "_combination", "_features", "_edge",
                 "_edge_node", "_clip_t", "_clip_r", "_pos", "_frame", "_n_decisions",
                 "_pending", "_decisions", "_values", "_gesture_rng", "_gesture",
-                "_gesture_start", "_last_gesture")
+                "_gesture_start", "_last_gesture", "_fire_tail")
         state = {}
         for k in keep:
             v = getattr(self, k)
@@ -397,7 +399,7 @@ class ListenerSession:
             fire = gesture_fire(rt, x)
         kinds = [(k, t, lib.of_kind(k)) for k, t in rt.trigger.firing().items()]
         kinds = [(k, t, c) for k, t, c in kinds if len(c)]
-        fire = [fire[k] for k, _, _ in kinds]
+        fire = [self._delayed(k, t, fire[k]) for k, t, _ in kinds]
         gid = np.full(n, -1, dtype=np.int64)
         rot = block.rotations.copy()
         i = 0
@@ -437,6 +439,20 @@ class ListenerSession:
         return FrameBlock(block.start, block.fps, block.translations, rot, block.edge,
                           block.node, block.kind, block.combination, block.decision,
                           block.features, gid)
+
+    def _delayed(self, kind: str, trigger, mask: np.ndarray) -> np.ndarray:
+        """A kind's "may start" mask of this block shifted by its trigger's delay: frame ``t``
+        may start where the probability reached the threshold at ``t - delay`` (the last
+        ``delay`` frames of the previous blocks are kept; before any, nothing fires)."""
+        d = int(getattr(trigger, "delay_frames_", 0))
+        if d <= 0:
+            return mask
+        tail = self._fire_tail.get(kind)
+        if tail is None:
+            tail = np.zeros(d, dtype=bool)
+        both = np.concatenate([tail, np.asarray(mask, dtype=bool)])
+        self._fire_tail[kind] = both[len(both) - d:]
+        return both[:len(mask)]
 
     # ------------------------------------------------------------------ the loop
     def _choose(self, node: int, f: int) -> tuple[int, float]:
