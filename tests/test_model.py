@@ -469,5 +469,11 @@ def test_model_files_from_before_the_brief_loudness_keep_their_columns():
     assert old.loud_windows_s == ()
     assert feature_names(old) == tuple(n for n in feature_names(ProsodyConfig())
                                        if not n.startswith("loudness_"))
+    # a file from before the loudness rises (it has loud_windows_s) loads without them
+    mid = {k: v for k, v in now.items() if k not in ("rise_z", "rise_hold_s")}
+    old = ProsodyConfig(**_prosody_of_file(mid))
+    assert old.rise_z == () and old.loud_windows_s == ProsodyConfig().loud_windows_s
+    assert feature_names(old) == tuple(n for n in feature_names(ProsodyConfig())
+                                       if not n.startswith("loud_rise_"))
     # a file that records the field keeps it
     assert ProsodyConfig(**_prosody_of_file(now)) == ProsodyConfig()

@@ -1077,10 +1077,12 @@ class ListenerModel:
 
 def _prosody_of_file(table: dict[str, Any]) -> dict[str, Any]:
     """A model file's ``prosody`` table as :class:`ProsodyConfig` fields. Files written before
-    the brief loudness columns (``loud_windows_s``) have none: they load with ``()``, so
-    their feature columns stay the ones they were trained on."""
+    the brief loudness columns (``loud_windows_s``) or the loudness rises (``rise_z``) have
+    none of them: they load with ``()``, so their feature columns stay the ones they were
+    trained on."""
     out = dict(table)
     out.setdefault("loud_windows_s", ())
+    out.setdefault("rise_z", ())  # and before the loud_rise_* columns
     return out
 
 

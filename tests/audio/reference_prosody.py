@@ -80,6 +80,8 @@ class ReferenceSegments(_Segments):
             ends = (buf[self.VOICED, n:n + m] == buf[self.VOICED, back]).astype(np.float64)
             g = self.GAP_ENDS
             buf[g, n:n + m] = np.cumsum(np.concatenate([buf[g, n - 1:n], ends]))[1:]
+            if plan.rise_z:  # rows derived from the sums above (added after issue 19)
+                self._rises(j, n, m)
         self._n += m
         self.k += 1
         self.medians.append(self.median.value())

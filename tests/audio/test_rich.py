@@ -54,12 +54,13 @@ def test_names_of_the_rich_bank():
     assert feature_names(ProsodyConfig(bank="paper")) == FEATURE_NAMES
     assert feature_names() == feature_names(ProsodyConfig()) == feature_names(RICH)
     names = feature_names(RICH)
-    assert names[:5] == FEATURE_NAMES and len(set(names)) == len(names) == 54
+    assert names[:5] == FEATURE_NAMES and len(set(names)) == len(names) == 56
     assert names[5:15] == tuple(f"{n}_{t}" for t in ("2s", "4s") for n in FEATURE_NAMES)
     assert names[15:18] == ("intensity_voiced_mean", "intensity_voiced_var", "pitch_range")
     for n in ("intensity_voiced_mean_4s", "pitch_range_2s", "pitch_speech_mean_1s",
               "pitch_speech_var_4s", "intensity_speech_mean_4s", "pitch_slope_500ms",
-              "pitch_slope_1s", "loudness_250ms", "loudness_500ms"):
+              "pitch_slope_1s", "loudness_250ms", "loudness_500ms", "loud_rise_z050",
+              "loud_rise_z100"):
         assert n in names
     n_int = 5 * len(RICH.integrate_s)
     assert names[-n_int - len(EVENT_NAMES):-n_int] == EVENT_NAMES
@@ -71,25 +72,29 @@ def test_names_of_the_rich_bank():
     for n in names:
         assert n.startswith(("pitch", "intensity", "log_pitch", "log_intensity")) or n in (
             "voiced_share", "pause_s", "voiced_run_s", "pause_now_s") \
-            or n.startswith(("voiced_share_", "loudness_"))
+            or n.startswith(("voiced_share_", "loudness_", "loud_rise_"))
     # the existing columns stay first, also with a long window
     long = feature_names(replace(RICH, long_window_s=3.0))
     assert long[:10] == feature_names(ProsodyConfig(long_window_s=3.0, bank="paper"))
     assert long[10:] == names[5:]
     few = ProsodyConfig(bank="rich", windows_s=(), speech_windows_s=[2.5],
-                        slope_windows_s=(0.25,), loud_windows_s=[0.3], integrate_s=())
+                        slope_windows_s=(0.25,), loud_windows_s=[0.3], rise_z=[0.25],
+                        integrate_s=())
     assert feature_names(few) == (*FEATURE_NAMES, "intensity_voiced_mean",
                                   "intensity_voiced_var", "pitch_range",
                                   "pitch_speech_mean_2500ms", "pitch_speech_var_2500ms",
                                   "intensity_speech_mean_2500ms", "pitch_slope_250ms",
-                                  "loudness_300ms", *EVENT_NAMES)
+                                  "loudness_300ms", "loud_rise_z025", *EVENT_NAMES)
     # the bank before the brief loudness columns (model files written before them)
     assert feature_names(replace(RICH, loud_windows_s=())) == tuple(
         n for n in names if not n.startswith("loudness_"))
+    # ... and before the loudness rises
+    assert feature_names(replace(RICH, rise_z=())) == tuple(
+        n for n in names if not n.startswith("loud_rise_"))
     # the gesture triggers' columns: the brief ones, each a column of the bank
     brief = brief_feature_names(RICH)
     assert set(brief) <= set(names) and set(EVENT_NAMES) <= set(brief)
-    assert {"loudness_250ms", "pitch_slope_500ms"} <= set(brief)
+    assert {"loudness_250ms", "pitch_slope_500ms", "loud_rise_z050"} <= set(brief)
     assert not any(n.endswith(("_2s", "_4s", "_8s")) for n in brief)
     assert brief_feature_names(ProsodyConfig(bank="paper")) == ()
     assert window_tag(2.0) == "2s" and window_tag(0.5) == "500ms" and window_tag(1.25) == "1250ms"
@@ -110,6 +115,11 @@ def test_rich_config_is_validated_and_normalised():
                        (dict(run_gap_s=-1.0), "run_gap_s must be a positive"),
                        (dict(drop_recent_s=math.nan), "drop_recent_s must be a positive"),
                        (dict(drop_before_s="1"), "drop_before_s must be a positive"),
+                       (dict(rise_z=0.5), "rise_z must be a tuple of numbers from 0 to 5"),
+                       (dict(rise_z=(0.5, -1.0)), "rise_z must be a tuple of numbers"),
+                       (dict(rise_z=(True,)), "rise_z must be a tuple of numbers"),
+                       (dict(rise_z=(0.5, 0.501)), "rise_z must not repeat a margin"),
+                       (dict(rise_hold_s=0.0), "rise_hold_s must be a positive"),
                        (dict(lookback_s=3.0), r"lookback_s \(3 s\) must be at least the "
                                               r"longest speech window \(4 s\)")]:
         with pytest.raises(AudioError, match=match):
@@ -126,7 +136,7 @@ def test_describe_latency_is_the_same_for_both_banks():
     for key in ("hop_s", "lookahead_s", "latency_min_s", "latency_max_s", "frame_step_s",
                 "window_frames"):
         assert paper[key] == rich[key]
-    assert paper["n_features"] == 5 and rich["n_features"] == 54
+    assert paper["n_features"] == 5 and rich["n_features"] == 56
     assert paper["bank"] == "paper" and rich["bank"] == "rich"
     # a stream keeps the look-back (30 s)
     assert rich["memory_s"] == pytest.approx(30.0)
@@ -277,6 +287,47 @@ def test_brief_loudness_against_the_speakers_level():
     _, v2, _ = _by_boundary(0.25 * x)
     np.testing.assert_allclose(_col(v2, names, "loudness_250ms")[b >= 1.0], short[b >= 1.0],
                                atol=0.3)
+
+
+def test_loud_rise_times_a_loud_burst_from_its_start():
+    """loud_rise_* is the time since the voice became loud (most of the last 0.25 s above
+    the speaker's level by z standard deviations), counted frame by frame; a burst shorter
+    than that is no rise, and a steady voice never rises (its spread is taken as >= 1 dB)."""
+    soft, loud = 0.05, 0.2  # +12 dB for 0.5 s after 4 s
+    x = np.concatenate([sine(220.0, 4.0, SR, soft), sine(220.0, 0.5, SR, loud),
+                        sine(220.0, 2.0, SR, soft)])
+    track = extract_features(Audio(x, SR), 30.0, RICH)
+    t = track.times_s()
+    lat = describe_latency(SR, RICH)
+    for name in ("loud_rise_z050", "loud_rise_z100"):
+        rise = track.column(name)
+        # no rise before the burst (nor at the start): the look-back value
+        np.testing.assert_array_equal(rise[t < 4.0], RICH.lookback_s)
+        # the burst starts at 4.0 s; it is loud for 3/4 of 0.25 s about 0.19 s later
+        # (Praat's intensity window blurs its edge by a few hundredths)
+        after = t > 4.2 + lat["latency_max_s"]
+        onset = t[after] - rise[after]
+        np.testing.assert_allclose(onset, 4.0 + 0.75 * 0.25, atol=0.05)
+        assert np.ptp(onset) < 1e-9  # one rise, and the column grows a frame a frame
+        # known only once the features have seen it: never ahead of the frame's time
+        seen = rise < RICH.lookback_s
+        assert np.all(t[seen] >= 4.0 + 0.75 * 0.25 - 0.05 + lat["latency_min_s"] - 1e-9)
+    # the same burst at another recording level gives the same rise (a relative measure)
+    quiet = extract_features(Audio(0.25 * x, SR), 30.0, RICH).column("loud_rise_z050")
+    np.testing.assert_allclose(quiet, track.column("loud_rise_z050"), atol=0.04)
+    # a 0.1 s burst is not loud for most of 0.25 s: no rise
+    brief = np.concatenate([sine(220.0, 4.0, SR, soft), sine(220.0, 0.1, SR, loud),
+                            sine(220.0, 2.0, SR, soft)])
+    np.testing.assert_array_equal(
+        extract_features(Audio(brief, SR), 30.0, RICH).column("loud_rise_z050"),
+        RICH.lookback_s)
+    # a rise is forgotten after lookback_s
+    short = replace(RICH, lookback_s=5.0)
+    late = extract_features(Audio(np.concatenate([x, sine(220.0, 4.0, SR, soft)]), SR), 30.0,
+                            short)
+    tl, rl = late.times_s(), late.column("loud_rise_z050")
+    assert np.all(rl[(tl > 4.5) & (tl < 9.0)] < 5.0)
+    np.testing.assert_array_equal(rl[tl > 9.7], 5.0)
 
 
 def test_speech_windows_look_back_past_pauses():

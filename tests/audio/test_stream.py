@@ -266,3 +266,31 @@ def test_streamed_file_errors_name_the_file(tmp_path):
     with pytest.raises(AudioError, match=r"short\.wav: the audio lasts 0\.050 s, shorter than "
                                          r"the 1 s feature window"):
         list(stream_file_features(tmp_path / "short.wav", 30.0))
+
+
+@pytest.mark.parametrize("cfg", [ProsodyConfig(bank="rich"),
+                                 # a short look-back: the stream trims while rises are counted
+                                 ProsodyConfig(bank="rich", lookback_s=1.5, windows_s=(1.3,),
+                                               speech_windows_s=(0.4, 1.5), rise_z=(0.0, 2.0),
+                                               rise_hold_s=0.1)])
+def test_loud_rises_stream_equals_batch(cfg):
+    """The loud_rise_* columns count rises frame by frame against a running level: any
+    grouping of the audio into blocks gives the same values, bit for bit."""
+    rng = np.random.default_rng(5)
+    sr = 8000.0
+    x = _speechlike(9.0, sr, rng)
+    # loud bursts of 0.2-0.8 s at random times (+6 to +14 dB)
+    env = np.ones(len(x))
+    for start in np.sort(rng.uniform(0.5, 8.5, 8)):
+        a = int(start * sr)
+        env[a:a + int(rng.uniform(0.2, 0.8) * sr)] = 10 ** (rng.uniform(6, 14) / 20)
+    x = 0.2 * x * env
+    batch = extract_features(Audio(x, sr), 30.0, cfg)
+    names = [n for n in batch.names if n.startswith("loud_rise_")]
+    assert len(names) == 2
+    for n in names:  # the signal rises more than once: the columns are exercised
+        col = batch.column(n)
+        assert np.sum(np.diff(col) < 0) >= 3
+    for sizes in (_random_sizes(rng), [0, 1, 0, 0, 2, 1601], [8000]):
+        got, _, _ = _stream(x, sr, 30.0, sizes, cfg)
+        np.testing.assert_array_equal(got.values, batch.values)

@@ -115,6 +115,19 @@ Columns, with unit and (in brackets) the value when there is no voice:
   of the voiced frames of the last ``lookback_s``: a brief loud stretch of speech stands out
   here (its 1 s and longer means dilute it), relative to how loud this speaker talks, so the
   same column means the same for a quiet and a loud recording.
+* ``loud_rise_zNNN`` (seconds [``lookback_s``]): time since the voice last *became* loud,
+  one column per margin ``z`` of ``rise_z`` (``NNN`` = 100 z: ``loud_rise_z050`` for half a
+  standard deviation): an analysis frame is loud when it is voiced and its intensity is at
+  least ``z`` standard deviations (at least 1 dB: a steady tone's jitter is no rise) above
+  the mean of the speaker's voiced intensity over the last ``lookback_s`` (up to that
+  frame), and the voice becomes loud at the frame where the
+  loud share of the last ``rise_hold_s`` first reaches 3/4. Like ``pause_now_s`` it counts
+  to the frame's own time (it grows frame by frame; at most ``lookback_s``, which is also
+  the value when there was no rise in the last ``lookback_s``). A listener who answers
+  a burst of emphatic speech answers its start, a moment after it: the ``loudness_*``
+  means say that the voice is loud, not since when, and in 0.25 s steps a brief burst
+  falls between them (measured: the scripted head-shake cue, loud for 0.2 s, was met by
+  no threshold on them better than F1 0.49; by this column, 0.70).
 * ``pitch_final_slope`` (semitones per second [0]): the same over the last ``final_slope_s``
   of the last voiced run (ending at its last voiced frame, not reaching before its start),
   so a fall before a pause is held through the pause.
@@ -214,7 +227,14 @@ def brief_feature_names(config: ProsodyConfig | None = None) -> tuple[str, ...]:
     if cfg.bank != "rich":
         return ()
     return (tuple(f"pitch_slope_{window_tag(w)}" for w in cfg.slope_windows_s)
-            + tuple(f"loudness_{window_tag(w)}" for w in cfg.loud_windows_s) + EVENT_NAMES)
+            + tuple(f"loudness_{window_tag(w)}" for w in cfg.loud_windows_s)
+            + rise_names(cfg) + EVENT_NAMES)
+
+
+def rise_names(config: ProsodyConfig) -> tuple[str, ...]:
+    """Names of the ``loud_rise_*`` columns of a config (one per ``rise_z``: ``loud_rise_z050``
+    for 0.5 standard deviations)."""
+    return tuple(f"loud_rise_z{int(round(100 * z)):03d}" for z in config.rise_z)
 
 
 def _feature_names(cfg: ProsodyConfig) -> tuple[str, ...]:
@@ -233,6 +253,7 @@ def _feature_names(cfg: ProsodyConfig) -> tuple[str, ...]:
                       f"intensity_speech_mean_{t}"]
         names += [f"pitch_slope_{window_tag(w)}" for w in cfg.slope_windows_s]
         names += [f"loudness_{window_tag(w)}" for w in cfg.loud_windows_s]
+        names += rise_names(cfg)
         names += EVENT_NAMES
         names += integrated_names(cfg.integrate_s, window_tag)
     return tuple(names)
@@ -242,6 +263,8 @@ _INTENSITY_WINDOW = 6.4  # Praat's intensity window is 6.4 / minimum pitch long 
 _INTENSITY_CENTRE_DB = 60.0  # shift for numerically safe sums of squares
 _SILENCE_THRESHOLD = 0.03  # Praat's standard, relative to the loudest recent audio
 _PEAK_MEMORY_S = 30.0  # how long a loud moment sets the silence level
+_RISE_SHARE = 0.75  # "loud for most of rise_hold_s": the share of its frames that are loud
+_RISE_MIN_SD_DB = 1.0  # a steady voice's spread is taken as at least this (no rise by jitter)
 _RUN_SEGMENTS = 40  # segments analysed together (10 s at the default hop): bounded memory
 #: Start times tried for a run's sound, so that Praat puts its pitch frames on the same samples
 #: as in each segment (module notes); the first that does so for a run length is used.
@@ -310,6 +333,14 @@ class ProsodyConfig:
         Windows of the ``loudness_*`` columns (seconds; clamped to ``lookback_s``): brief
         loudness against the speaker's own level. ``()`` gives the bank as it was before
         these columns (model files written before them load so).
+    rise_z : tuple of float
+        Margins of the ``loud_rise_*`` columns, in standard deviations of the speaker's voiced
+        intensity over ``lookback_s`` above its mean (from 0 to 5, distinct to a hundredth).
+        ``()`` gives the bank as it was before these columns (model files written before
+        them load so).
+    rise_hold_s : float
+        How long the voice must be loud, for most of the time (:data:`_RISE_SHARE`), before
+        a ``loud_rise_*`` column counts a rise (seconds).
     final_slope_s : float
         End of a voiced run over which ``pitch_final_slope`` is fitted (seconds; 0.3 s is the
         fall window of the scripted nod rule).
@@ -343,7 +374,7 @@ class ProsodyConfig:
         "hop_s": (0.01, 5.0), "context_s": (0.0, 10.0), "analysis_rate_hz": (1000.0, 768000.0),
         "long_window_s": (0.01, 600.0), "windows_s": (0.01, 600.0),
         "speech_windows_s": (0.01, 600.0), "slope_windows_s": (0.002, 600.0),
-        "loud_windows_s": (0.01, 600.0),
+        "loud_windows_s": (0.01, 600.0), "rise_hold_s": (0.01, 10.0),
         "final_slope_s": (0.002, 600.0), "run_gap_s": (0.001, 600.0),
         "drop_recent_s": (0.01, 600.0), "drop_before_s": (0.01, 600.0),
         "lookback_s": (0.01, 600.0), "integrate_s": (0.01, 600.0),
@@ -366,6 +397,8 @@ class ProsodyConfig:
     speech_windows_s: tuple[float, ...] = (1.0, 4.0)
     slope_windows_s: tuple[float, ...] = (0.5, 1.0)
     loud_windows_s: tuple[float, ...] = (0.25, 0.5)
+    rise_z: tuple[float, ...] = (0.5, 1.0)
+    rise_hold_s: float = 0.25
     final_slope_s: float = 0.3
     run_gap_s: float = 0.2
     drop_recent_s: float = 0.25
@@ -409,8 +442,18 @@ class ProsodyConfig:
                      "integrate_s"):
             windows(name)
         for name in ("final_slope_s", "run_gap_s", "drop_recent_s", "drop_before_s",
-                     "lookback_s"):
+                     "lookback_s", "rise_hold_s"):
             positive(name)
+        rz = self.rise_z
+        if isinstance(rz, str | bytes) or not isinstance(rz, tuple | list) or any(
+                isinstance(z, bool) or not isinstance(z, int | float) or not math.isfinite(z)
+                or not 0.0 <= z <= 5.0 for z in rz):
+            raise AudioError(f"ProsodyConfig.rise_z must be a tuple of numbers from 0 to 5 "
+                             f"(standard deviations), got {rz!r}")
+        if len({int(round(100 * z)) for z in rz}) != len(rz):
+            raise AudioError(f"ProsodyConfig.rise_z must not repeat a margin (to a hundredth), "
+                             f"got {rz!r}")
+        object.__setattr__(self, "rise_z", tuple(float(z) for z in rz))
         mv = self.integrate_min_voiced
         if isinstance(mv, bool) or not isinstance(mv, int | float) or not 0 <= mv <= 1:
             raise AudioError(f"ProsodyConfig.integrate_min_voiced must be a share in [0, 1], "
@@ -524,6 +567,8 @@ class _Plan:
             self.speech_frames = tuple(frames(w) for w in config.speech_windows_s)
             self.slope_frames = tuple(frames(w, 2) for w in config.slope_windows_s)
             self.loud_frames = tuple(frames(w) for w in config.loud_windows_s)
+            self.rise_z = tuple(config.rise_z)
+            self.rise_frames = frames(config.rise_hold_s)
             self.final_frames = frames(config.final_slope_s, 2)
             self.gap_frames = frames(config.run_gap_s)
             self.lookback_frames = frames(config.lookback_s)
@@ -877,7 +922,7 @@ class _Segments:
         self.plan = plan
         self.k = 0  # segments analysed
         self.base = 0  # frame index of sums[:, 0]
-        rows = self.N_SUMS_RICH if plan.rich else self.N_SUMS
+        rows = self.N_SUMS_RICH + 2 * len(plan.rise_z) if plan.rich else self.N_SUMS
         self._buf = np.zeros((rows, 1 + 64 * plan.m))  # cumulative sums, then free columns
         self._n = 1  # used columns of _buf: a leading zero column, then one per frame
         self.median = _RunningMedian()
@@ -1003,12 +1048,48 @@ class _Segments:
             g = buf[self.GAP_ENDS, c - 1:c + width]
             g[1:] = ends
             np.cumsum(g, out=g)
+            if plan.rise_z:
+                self._rises(j, c, width)
         self._n += width
         self.k += n
         self.medians.extend(medians if cfg.semitones else [math.nan] * n)
         if self.keep_raw:
             self.raw_pitch.append(np.where(voiced, f0, np.nan))
             self.raw_intensity.append(db)
+
+    def _rises(self, j: np.ndarray, c: int, width: int) -> None:
+        """The ``loud_rise_*`` rows of new frames ``j`` (columns ``c .. c + width`` of the
+        buffer, the other rows' sums already in place): per ``z``, a count of loud frames
+        (voiced, intensity at least ``z`` standard deviations, never taken as less than
+        :data:`_RISE_MIN_SD_DB`, above the mean of the voiced frames of the last
+        ``lookback_s`` up to and including the frame) and a count of
+        rises (frames where the loud share of the last ``rise_hold_s`` first reaches
+        :data:`_RISE_SHARE`). Everything is an exact count of a comparison of the
+        cumulative sums, so any grouping of segments gives the same rows."""
+        plan, buf = self.plan, self._buf
+        back = np.maximum(j + 1 - plan.lookback_frames, 0) - self.base
+        rows = [self.VOICED, self.V_INT, self.V_INT2]
+        d = buf[rows, c:c + width] - buf[np.asarray(rows)[:, None], back[None, :]]
+        nv, si, si2 = d
+        has = nv > 1
+        nvs = np.where(has, nv, 1.0)
+        mean = si / nvs
+        sd = np.maximum(np.sqrt(np.maximum(si2 / nvs - mean * mean, 0.0)), _RISE_MIN_SD_DB)
+        voiced = buf[self.VOICED, c:c + width] > buf[self.VOICED, c - 1:c + width - 1]
+        vi = buf[self.V_INT, c:c + width] - buf[self.V_INT, c - 1:c + width - 1]  # v * I
+        n = plan.rise_frames
+        need = _RISE_SHARE * n
+        for i, z in enumerate(plan.rise_z):
+            lr, rr = self.N_SUMS_RICH + 2 * i, self.N_SUMS_RICH + 2 * i + 1
+            loud = buf[lr, c - 1:c + width]
+            loud[1:] = voiced & has & (vi >= mean + z * sd)
+            np.cumsum(loud, out=loud)
+            # the loud share over the n frames ending at j, and ending at j - 1
+            now = buf[lr, c:c + width] - buf[lr, np.maximum(j + 1 - n, 0) - self.base]
+            was = buf[lr, c - 1:c + width - 1] - buf[lr, np.maximum(j - n, 0) - self.base]
+            r = buf[rr, c - 1:c + width]
+            r[1:] = (now >= need) & (was < need)
+            np.cumsum(r, out=r)
 
     def _reserve(self, extra: int) -> None:
         """Room for ``extra`` more columns (the buffer grows geometrically)."""
@@ -1049,6 +1130,12 @@ class _Segments:
             age = np.asarray(times_s, dtype=float) - k * self.plan.hop_time
             rows[:, -1] = np.where(pause > 0, np.minimum(pause + age, self.plan.config.lookback_s),
                                    0.0)
+            nr = len(self.plan.rise_z)
+            if nr:  # the time since a rise as of the frame's own time, as pause_now_s
+                rise = rows[:, ev - nr:ev]
+                look = self.plan.config.lookback_s
+                rows[:, ev - nr:ev] = np.where(rise < look,
+                                               np.minimum(rise + age[:, None], look), look)
         return rows
 
     def _stats(self, k: np.ndarray) -> np.ndarray:
@@ -1201,6 +1288,12 @@ class _Segments:
                 cols.append((now - level)[:, None])
         # events: the last voiced frame is jv - 1, the start of its run js
         spoke = c1 > c_lo
+        for i in range(len(plan.rise_z)):  # time since the last rise (lookback_s if none)
+            rr = self.N_SUMS_RICH + 2 * i + 1
+            r1 = self._at(rr, j1)
+            rose = r1 > self._at(rr, lo)
+            jr = np.searchsorted(self.sums[rr], r1, side="left") + self.base - 1
+            cols.append(np.where(rose, (j1 - jr) * plan.dt, cfg.lookback_s)[:, None])
         jv = np.maximum(np.searchsorted(cv, c1, side="left") + self.base, lo)
         last = np.maximum(jv - 1, lo)  # the last voiced frame (lo when there is none)
         gaps = self._at(self.GAP_ENDS, last)
