@@ -457,6 +457,26 @@ def test_a_version_1_model_file_still_loads_with_its_edge_labels(interest_model,
     np.testing.assert_array_equal(m.value_.V0_, arrays["value.V0_base"])
 
 
+def test_trigger_column_sets_keep_the_loudness_cues_apart():
+    from kinesics.audio import ProsodyConfig, brief_feature_names
+    from kinesics.model import _trigger_column_sets
+
+    names = list(feature_names(ProsodyConfig()))
+    brief = [names.index(n) for n in brief_feature_names(ProsodyConfig())]
+    sets = _trigger_column_sets(names, brief)
+    assert list(sets) == ["brief", "pitch", "loudness", "all"] and sets["all"] is None
+    assert sets["brief"] == brief
+    assert {names[i] for i in sets["loudness"]} == {
+        "loudness_250ms", "loudness_500ms", "loud_rise_z050", "loud_rise_z100",
+        "intensity_drop"}
+    assert sorted(sets["pitch"] + sets["loudness"]) == sorted(brief)
+    assert {"pitch_final_slope", "pause_now_s", "pitch_slope_500ms"} <= {
+        names[i] for i in sets["pitch"]}
+    # one family only: no split (the brief set is that family)
+    pitch_only = [i for i in brief if names[i].startswith("pitch")]
+    assert list(_trigger_column_sets(names, pitch_only)) == ["brief", "all"]
+
+
 def test_model_files_from_before_the_brief_loudness_keep_their_columns():
     from dataclasses import asdict
 

@@ -419,8 +419,9 @@ class ListenerModel:
             keep = [k for k, n in kinds_found.items()
                     if n >= max(3, s.min_gestures_per_min * minutes)]
             found = [{k: g[k] for k in keep} for g in found]
-            # timed by the brief cues (events, slopes, brief loudness: brief_feature_names)
-            # or by every column, and by a tree as deep as the cue needs: whichever times
+            # timed by the brief cues (events, slopes, brief loudness: brief_feature_names),
+            # by those of loudness or the others alone (_trigger_column_sets), or by every
+            # column, and by a tree as deep as the cue needs: whichever times
             # the kind best on takes left out (over every column a tree may learn which
             # recordings were nodded at rather than when; a cue such as "the pause after a
             # fall in quick speech" may need a slower column)
@@ -429,7 +430,7 @@ class ListenerModel:
                      if n in names_now]
             self.trigger_ = GestureTriggers.fit(
                 [t.features.values for t in takes], found, fps, seed=s.seed,
-                columns={"brief": brief, "all": None} if brief else None)
+                columns=_trigger_column_sets(names_now, brief) if brief else None)
             # a kind the voice does not time (on takes left out, no better than random
             # times) is idle motion too: left to the graph, not played as a gesture
             # (the count per take is of what was found, timed or not)
@@ -1073,6 +1074,28 @@ class ListenerModel:
         model.train_index_ = arrays["value.train_index"]
         model.path_ = Path(path)
         return model
+
+
+def _trigger_column_sets(names: Sequence[str], brief: Sequence[int]
+                         ) -> dict[str, list[int] | None]:
+    """The candidate column sets of the gesture triggers (:meth:`GestureTriggers.fit` takes,
+    per kind, the one that times it best on takes left out): the brief cues
+    (:func:`~kinesics.audio.brief_feature_names`: column indices ``brief`` into ``names``),
+    those of loudness alone (``loudness_*``, ``loud_rise_*``, ``intensity_drop``), the other
+    brief cues alone (pitch slopes, pauses, voiced runs), and every column.
+
+    A listener's gesture answers one kind of cue, and a tree offered both families splits on
+    the other one by chance with a few dozen gestures (measured: chin lifts after a pitch fall
+    and a pause were timed 0.62 with the loudness rises among the brief cues, 0.69 with
+    the families apart, 0.70 before the rises were added)."""
+    brief = [int(i) for i in brief]
+    loud = [i for i in brief if names[i].startswith(("loudness_", "loud_rise_", "intensity_"))]
+    rest = [i for i in brief if i not in loud]
+    sets: dict[str, list[int] | None] = {"brief": brief}
+    if loud and rest:
+        sets["pitch"], sets["loudness"] = rest, loud
+    sets["all"] = None
+    return sets
 
 
 def _prosody_of_file(table: dict[str, Any]) -> dict[str, Any]:
