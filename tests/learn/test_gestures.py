@@ -166,6 +166,34 @@ def test_trigger_learns_the_delay_from_a_stepped_cue_to_the_onsets():
         NodTrigger.from_arrays({**arrays, "delay_frames": np.array(-1)})
 
 
+def test_a_cue_that_shows_after_the_onset_is_learned_within_late_s():
+    """The cue steps up 5 frames after each gesture began (features that describe the voice
+    late): with positives only within tolerance_s of the onsets no frame of the cue is one
+    and nothing is timed; with late_s = 0.2 s the trigger fires on the cue, 5 frames late,
+    well within the +-0.5 s of the F1."""
+    def take(seed):
+        r = np.random.default_rng(seed)
+        T = 1600
+        cue = np.zeros(T)
+        onsets = []
+        o = 60
+        while o < T - 100:
+            cue[o + 5:o + 13] = 1.0
+            onsets.append(o)
+            o += int(r.integers(90, 140))
+        return np.column_stack([cue, r.normal(size=T)]), np.array(onsets)
+
+    train = [take(s) for s in range(3)]
+    xs, ons = [x for x, _ in train], [o for _, o in train]
+    x, truth = take(9)
+    blind = NodTrigger(max_depth=2, late_s=0.0).fit(xs, ons, FPS)
+    assert nod_onsets_f1(blind.fire(x)[0] / FPS, truth / FPS) < 0.5
+    trig = NodTrigger(max_depth=2).fit(xs, ons, FPS)
+    fired, _ = trig.fire(x)
+    assert nod_onsets_f1(fired / FPS, truth / FPS) > 0.95
+    assert np.all((fired - truth >= 0) & (fired - truth <= 6))
+
+
 def test_a_trigger_without_nods_never_fires():
     x = np.zeros((300, 2))
     trig = NodTrigger().fit([x], [np.zeros(0, dtype=int)], FPS)
