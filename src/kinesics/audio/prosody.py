@@ -1276,13 +1276,12 @@ class _Segments:
         for n in plan.slope_frames:
             cols.append(self._slope(j1 - np.minimum(j1, n), j1, n)[:, None])
         if plan.loud_frames:  # brief loudness against the speaker's level (lookback_s)
-            vl = self._at([self.VOICED, self.V_INT], lo)
-            nl, il = self._at([self.VOICED, self.V_INT], j1) - vl
+            at1 = self._at([self.VOICED, self.V_INT], j1)
+            nl, il = at1 - self._at([self.VOICED, self.V_INT], lo)
             level = np.where(nl > 0, il / np.where(nl > 0, nl, 1.0), floor - _INTENSITY_CENTRE_DB)
             for n in plan.loud_frames:
                 j0 = np.maximum(j1 - np.minimum(j1, n), lo)
-                nv, iv = self._at([self.VOICED, self.V_INT], j1) - self._at(
-                    [self.VOICED, self.V_INT], j0)
+                nv, iv = at1 - self._at([self.VOICED, self.V_INT], j0)
                 now = np.where(nv > 0, iv / np.where(nv > 0, nv, 1.0),
                                floor - _INTENSITY_CENTRE_DB)
                 cols.append((now - level)[:, None])

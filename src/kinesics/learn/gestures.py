@@ -673,6 +673,11 @@ def chance_f1(rate_per_s: float, fired_per_s: float | None = None,
     return float(2 * p * r / (p + r)) if p + r > 0 else 0.0
 
 
+def _share_se(p: float, n: int) -> float:
+    """Standard error of a share ``p`` (an F1) measured over ``n`` gestures."""
+    return float(np.sqrt(max(p * (1.0 - p), 0.0) / max(n, 1)))
+
+
 def _simplest_good(ok: list[int], scores: list[float], cands: list[tuple[str, int]],
                    set_names: list[str], n: int, fallback: int) -> int:
     """The candidate :meth:`GestureTriggers.fit` takes: the shallowest tree (then the first
@@ -688,8 +693,7 @@ def _simplest_good(ok: list[int], scores: list[float], cands: list[tuple[str, in
     if not ok:
         return fallback
     best = max(scores[i] for i in ok)
-    se = float(np.sqrt(max(best * (1.0 - best), 0.0) / max(n, 1)))
-    good = [i for i in ok if scores[i] >= best - se - 1e-12]
+    good = [i for i in ok if scores[i] >= best - _share_se(best, n) - 1e-12]
     return min(good, key=lambda i: (cands[i][1], set_names.index(cands[i][0]), i))
 
 
@@ -762,9 +766,9 @@ class GestureTriggers:
             trig = NodTrigger(max_depth=depth, seed=seed).fit(features, on, fps,
                                                               columns=sets[name])
             trig.held_out_f1_, trig.columns_name_ = float(scores[pick]), name
-            chance, n = held[pick][1], max(1, sum(len(o) for o in on))
+            chance = held[pick][1]
             if (np.isfinite(trig.held_out_f1_)
-                    and trig.held_out_f1_ <= chance + 2 * np.sqrt(chance * (1 - chance) / n)):
+                    and trig.held_out_f1_ <= chance + 2 * _share_se(chance, n_on)):
                 untimed[k] = trig.held_out_f1_
                 continue
             out[k] = trig

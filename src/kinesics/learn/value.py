@@ -622,7 +622,7 @@ class ValueFunction:
             if not into.any():
                 break
             eff |= into
-            dead = self._dead_places(eff)
+            dead = d2 if not full.any() else self._dead_places(eff)  # d2 when eff is trial
         self._dead = dead
         self._eff = eff & ~dead[table.src]
 
@@ -775,9 +775,7 @@ class ValueFunction:
         if self._unit_pt and table.n_edges and getattr(self.choice, "always_best", False):
             # the common case, in every sweep: scores are the values and the choice takes
             # the best, so <V> is each node's largest out-edge value (0 without out-edges)
-            out = np.zeros((N, n_f))
-            out[self._out_nodes] = np.maximum.reduceat(V[self._order], self._out_starts, axis=0)
-            return out
+            return self._max_out(V[self._order], np.zeros((N, n_f)))
         scores = V if self._unit_pt else self.p_t_[:, None] * V  # (E, n_f)
         best_score = np.full((N, n_f), -np.inf)
         best_val = np.zeros((N, n_f))
@@ -819,6 +817,12 @@ class ValueFunction:
         out = p * take_best + (1.0 - p) * v_cont
         return np.where(finite, out, 0.0)
 
+    def _max_out(self, S: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """``out[n]`` = the largest row of ``S`` (rows in out-edge order, :attr:`_order`)
+        among node ``n``'s out-edges, for nodes with out-edges (other rows untouched)."""
+        out[self._out_nodes] = np.maximum.reduceat(S, self._out_starts, axis=0)
+        return out
+
     def solve(self, V0: np.ndarray, warm: np.ndarray | None = None,
               tol: float | None = None) -> tuple[np.ndarray, int]:
         """Iterate ``V = V0 + gamma * P_e <V>(next)`` to the tolerance (``tol``, default
@@ -858,7 +862,7 @@ class ValueFunction:
             # value of the next choice per next feature
             if fast:
                 np.take(Vp, src, axis=0, out=S)
-                nv[self._out_nodes] = np.maximum.reduceat(S, self._out_starts, axis=0)
+                self._max_out(S, nv)
             else:
                 V_edge[g] = Vp
                 nv = self.node_values(V_edge)
