@@ -376,3 +376,56 @@ def test_shown_frames_and_clip_shares():
     w[3:5] = 1.0
     np.testing.assert_allclose(clip_shares(w, table.motion_start, table.motion_stop),
                                [0, 2 / 3, 0, 0])
+
+
+@pytest.mark.parametrize("layout", ["per-edge", "per-group", "segments"])
+def test_every_sweep_layout_solves_the_same_bellman_equation(layout, monkeypatch):
+    """The sweeps apply P per edge (few combinations) or per edge-length group (many), and
+    take node maxima by out-edge rank (out-degree <= MAX_RANKS) or by segments: each layout
+    gives the V* of a plain loop, with forbidden pairs, on a graph of mixed out-degrees
+    (one node without out-edges) and edge lengths."""
+    import kinesics.learn.value as value
+    from kinesics.runtime.choice import ArgmaxRule
+
+    if layout == "per-group":
+        monkeypatch.setattr(value, "MAX_EDGE_COEFFICIENTS", 0)
+    if layout == "segments":
+        monkeypatch.setattr(value, "MAX_RANKS", 2)
+    rng = np.random.default_rng(3)
+    N, T = 9, 40
+    src, nxt, kind = [], [], []
+    for n in range(N - 1):  # node N - 1 has no out-edges
+        for k in range(int(rng.integers(1, 6))):
+            src.append(n)
+            nxt.append(int(rng.integers(0, N)))
+            kind.append(0 if k == 0 else 1)
+    E = len(src)
+    dur = rng.integers(1, 7, E)
+    start = rng.integers(0, T - 6, E)
+    t = EdgeTable(n_nodes=N, src=np.array(src), next_node=np.array(nxt),
+                  kind=np.array(kind, dtype=np.int8), distance=rng.uniform(0.1, 2.0, E) *
+                  (np.array(kind) == 1), duration_frames=dur, motion_start=start,
+                  motion_stop=start + dur)
+    levels = rng.integers(0, 2, (T, 2))
+    combos = np.array([[0, 0], [0, 1], [1, 0], [1, 1]])
+    vf = ValueFunction(choice=ArgmaxRule(), gamma=0.7, weigh_transitions=False, prior=0.5,
+                       tol=1e-13).fit(t, levels, combos, levels[:, 0] * 2 + levels[:, 1])
+    assert (vf._coef is None) == (layout == "per-group")
+    assert (vf._rank_counts is None) == (layout == "segments")
+    mask = np.zeros(vf.V0_.shape, bool)
+    mask[rng.choice(E, 3, replace=False), rng.integers(0, 4, 3)] = True
+    for forbid in (None, mask):
+        vf.set_forbidden(forbid)
+        V, _ = vf.solve(vf.V0_, tol=1e-13)
+        eff = vf._eff if vf._eff is not None else np.zeros_like(mask)
+        R = vf.V0_.copy()
+        for _ in range(300):
+            nv = np.zeros((N, 4))
+            for n in range(N):
+                out = [e for e in range(E) if src[e] == n]
+                if out:
+                    nv[n] = R[out].max(axis=0)
+            R = np.array([vf.V0_[e] + 0.7 * np.linalg.matrix_power(vf.P_, int(dur[e]))
+                          @ nv[nxt[e]] for e in range(E)])
+            R[eff] = -1e5
+        np.testing.assert_allclose(V, R, atol=1e-9)

@@ -56,6 +56,14 @@ FORBID_SHARE = 0.5
 #: motion) are forbidden too (:meth:`ValueFunction.set_forbidden`).
 MAX_FORBID_STEPS = 64
 
+#: The sweeps apply ``P`` as per-edge coefficients while these number at most this many
+#: (``n_f^2 x E``; 32 MB), else as one matrix product per edge-length group.
+MAX_EDGE_COEFFICIENTS = 4_000_000
+
+#: The argmax sweeps take node maxima by out-edge rank up to this out-degree (else one
+#: segment reduction per node).
+MAX_RANKS = 64
+
 
 @dataclass(frozen=True, eq=False)
 class EdgeTable:
@@ -693,24 +701,60 @@ class ValueFunction:
         else:
             self._length_index = np.zeros(table.n_edges, dtype=np.int64)
             self._P_powers = self.P_[None]
-        order = np.argsort(self._length_index, kind="stable")
-        bounds = np.flatnonzero(np.diff(self._length_index[order])) + 1
-        # edges in order of their length group: a sweep gathers the next nodes' values in
-        # that order once and multiplies each group's contiguous rows by its power of P
-        self._group_order = order
-        self._group_inv = np.empty_like(order)
-        self._group_inv[order] = np.arange(len(order))
-        self._group_next = np.asarray(table.next_node)[order]
-        ends = np.r_[bounds, len(order)].astype(np.int64)
-        begins = np.r_[0, bounds].astype(np.int64)
-        self._group_spans = [(int(self._length_index[order[a]]), int(a), int(b))
-                             for a, b in zip(begins, ends, strict=True) if b > a]
         # Nodes' out-edges, sorted by node, for segment maxima.
         self._order = table.out_order
         self._ptr = table.out_ptr
         self._has_out = np.diff(self._ptr) > 0
         self._out_nodes = np.flatnonzero(self._has_out)
         self._out_starts = np.asarray(self._ptr[:-1])[self._has_out]
+        # The argmax sweeps' node maxima by rank: nodes in order of falling out-degree
+        # (where[n] is node n's place), edges so that slice k holds the k-th out-edge of each
+        # node that has one (a prefix of that order): a node's largest value is then a few
+        # element-wise maxima of contiguous slices, not one segment reduction per node.
+        deg = np.diff(self._ptr)
+        rank_nodes = np.argsort(-deg, kind="stable")
+        top = int(deg.max(initial=0))
+        ranked = None
+        self._rank_counts = None
+        if 0 < top <= MAX_RANKS:
+            sdeg = deg[rank_nodes]
+            self._rank_counts = [int(np.sum(sdeg > k)) for k in range(top)]
+            starts = self._ptr[rank_nodes]
+            ranked = np.concatenate([self._order[starts[:c] + k]
+                                     for k, c in enumerate(self._rank_counts)])
+        n_f = self.P_.shape[0]
+        few = n_f * n_f * table.n_edges <= MAX_EDGE_COEFFICIENTS
+        # The sweeps hold V transposed, (n_f, E), edges in one order: by rank when P is
+        # applied per edge (the maxima need no gather), else by length group (each group's
+        # columns one contiguous block for its power of P).
+        if few and ranked is not None:
+            order = ranked
+        else:
+            order = np.argsort(self._length_index, kind="stable")
+        self._sweep_order = order
+        inv = np.empty_like(order)
+        inv[order] = np.arange(len(order))
+        self._sweep_next = np.asarray(table.next_node)[order]
+        if ranked is not None:
+            self._rank_take = None if order is ranked else inv[ranked]
+            where = np.empty(table.n_nodes, dtype=np.int64)
+            where[rank_nodes] = np.arange(table.n_nodes)
+            self._rank_next = where[self._sweep_next]
+        disc = self._discount[order]
+        if few:
+            # discount x P_e per edge, (n_f, n_f, E): P is applied to all edges at once
+            # instead of in one small product per length group
+            self._coef = np.ascontiguousarray(
+                (self._P_powers[self._length_index[order]] * disc[:, None, None])
+                .transpose(1, 2, 0))
+        else:
+            self._coef = None
+            self._disc_s = disc
+            bounds = np.flatnonzero(np.diff(self._length_index[order])) + 1
+            ends = np.r_[bounds, len(order)].astype(np.int64)
+            begins = np.r_[0, bounds].astype(np.int64)
+            self._group_spans = [(int(self._length_index[order[i]]), int(i), int(j))
+                                 for i, j in zip(begins, ends, strict=True) if j > i]
 
     # ------------------------------------------------------------------ saving
     def to_arrays(self) -> dict[str, np.ndarray]:
@@ -842,48 +886,60 @@ class ValueFunction:
             V[V <= FORBIDDEN] = V0[V <= FORBIDDEN]
         if eff is not None:
             V[eff] = FORBIDDEN
-        # the sweeps run with edges in length-group order (g): each group's rows are one
-        # contiguous block for its power of P, and nothing is scattered back until the end
-        g, nxt = self._group_order, self._group_next
-        Vp = V[g]
-        base = (V0 - self._cost)[g]
-        disc = self._discount[g][:, None]
-        effp = eff[g] if eff is not None else None
-        fast = (self._unit_pt and table.n_edges > 0
-                and getattr(self.choice, "always_best", False))
-        if fast:  # <V>(n) is the largest value of n's out-edges (see node_values)
-            src = self._group_inv[self._order]
-            S = np.empty((len(src), V.shape[1]))
-            nv = np.zeros((table.n_nodes, V.shape[1]))
-        Wp, newp, diff = np.empty_like(V), np.empty_like(V), np.empty_like(V)
+        g = self._sweep_order
+        cur = np.ascontiguousarray(V[g].T)  # (n_f, E), edges in the sweeps' order
+        base = np.ascontiguousarray((V0 - self._cost)[g].T)
+        effT = np.ascontiguousarray(eff[g].T) if eff is not None else None
+        ranked = (self._unit_pt and table.n_edges > 0 and self._rank_counts is not None
+                  and getattr(self.choice, "always_best", False))
+        if ranked:  # <V>(n) is the largest value of n's out-edges (see node_values)
+            S = cur if self._rank_take is None else np.empty_like(cur)
+            U = np.zeros((cur.shape[0], table.n_nodes))  # in rank order, 0 without out-edges
+            counts = self._rank_counts
+        W, new, diff = np.empty_like(cur), np.empty_like(cur), np.empty_like(cur)
         V_edge = np.empty_like(V)
         delta = np.inf
         for sweep in range(1, self.max_sweeps + 1):
             # value of the next choice per next feature
-            if fast:
-                np.take(Vp, src, axis=0, out=S)
-                self._max_out(S, nv)
+            if ranked:
+                if self._rank_take is not None:
+                    np.take(cur, self._rank_take, axis=1, out=S)
+                else:
+                    S = cur
+                U[:, :counts[0]] = S[:, :counts[0]]
+                at = counts[0]
+                for c in counts[1:]:
+                    np.maximum(U[:, :c], S[:, at:at + c], out=U[:, :c])
+                    at += c
+                np.take(U, self._rank_next, axis=1, out=W)
             else:
-                V_edge[g] = Vp
-                nv = self.node_values(V_edge)
-            np.take(nv, nxt, axis=0, out=Wp)
-            for li, a, b in self._group_spans:
-                np.matmul(Wp[a:b], self._P_powers[li].T, out=newp[a:b])
-            newp *= disc
-            newp += base  # V0 - cost + discount * P_e <V>(next)
-            if effp is not None:
-                newp[effp] = FORBIDDEN
-            np.subtract(newp, Vp, out=diff)
+                V_edge[g] = cur.T
+                np.take(self.node_values(V_edge).T, self._sweep_next, axis=1, out=W)
+            self._backup(W, base, new)  # V0 - cost + discount * P_e <V>(next)
+            if effT is not None:
+                new[effT] = FORBIDDEN
+            np.subtract(new, cur, out=diff)
             delta = float(np.max(np.abs(diff, out=diff))) if V.size else 0.0
-            Vp, newp = newp, Vp
+            cur, new = new, cur
             if delta < tol:
-                V_edge[g] = Vp
+                V_edge[g] = cur.T
                 return V_edge, sweep
-        V_edge[g] = Vp
+        V_edge[g] = cur.T
         warnings.warn(KinesicsWarning(
             f"value iteration stopped after {self.max_sweeps} sweeps without converging (last "
             f"change {delta:.3g}, tolerance {tol:g}); V* is approximate"), stacklevel=2)
         return V_edge, self.max_sweeps
+
+    def _backup(self, W: np.ndarray, base: np.ndarray, out: np.ndarray) -> None:
+        """``out = base + discount_e * P_e W`` for every edge, all ``(n_f, E)`` in the sweeps'
+        order."""
+        if self._coef is not None:
+            np.einsum("ije,je->ie", self._coef, W, out=out)
+        else:
+            for li, a, b in self._group_spans:
+                np.matmul(self._P_powers[li], W[:, a:b], out=out[:, a:b])
+            out *= self._disc_s
+        out += base
 
     # ------------------------------------------------------------------ refinement
     def set_edge_codes(self, edge_codes: np.ndarray) -> None:
