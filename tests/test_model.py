@@ -470,8 +470,8 @@ def test_trigger_column_sets_keep_the_loudness_cues_apart():
         "loudness_250ms", "loudness_500ms", "loud_rise_z050", "loud_rise_z100",
         "intensity_drop"}
     assert sorted(sets["pitch"] + sets["loudness"]) == sorted(brief)
-    assert {"pitch_final_slope", "pause_now_s", "pitch_slope_500ms"} <= {
-        names[i] for i in sets["pitch"]}
+    assert {"pitch_final_slope", "pause_now_s", "pitch_slope_500ms", "since_pause_s",
+            "pitch_pause_slope"} <= {names[i] for i in sets["pitch"]}
     # one family only: no split (the brief set is that family)
     pitch_only = [i for i in brief if names[i].startswith("pitch")]
     assert list(_trigger_column_sets(names, pitch_only)) == ["brief", "all"]
@@ -495,5 +495,11 @@ def test_model_files_from_before_the_brief_loudness_keep_their_columns():
     assert old.rise_z == () and old.loud_windows_s == ProsodyConfig().loud_windows_s
     assert feature_names(old) == tuple(n for n in feature_names(ProsodyConfig())
                                        if not n.startswith("loud_rise_"))
+    # ... and one from before the columns after a pause, without those
+    late = {k: v for k, v in now.items() if k != "after_pause"}
+    old = ProsodyConfig(**_prosody_of_file(late))
+    assert not old.after_pause and old.rise_z == ProsodyConfig().rise_z
+    assert feature_names(old) == tuple(n for n in feature_names(ProsodyConfig())
+                                       if n not in ("since_pause_s", "pitch_pause_slope"))
     # a file that records the field keeps it
     assert ProsodyConfig(**_prosody_of_file(now)) == ProsodyConfig()

@@ -1102,12 +1102,13 @@ def _trigger_column_sets(names: Sequence[str], brief: Sequence[int]
 
 def _prosody_of_file(table: dict[str, Any]) -> dict[str, Any]:
     """A model file's ``prosody`` table as :class:`ProsodyConfig` fields. Files written before
-    the brief loudness columns (``loud_windows_s``) or the loudness rises (``rise_z``) have
-    none of them: they load with ``()``, so their feature columns stay the ones they were
-    trained on."""
+    the brief loudness columns (``loud_windows_s``), the loudness rises (``rise_z``) or the
+    columns after a pause (``after_pause``) have none of them: they load without them, so
+    their feature columns stay the ones they were trained on."""
     out = dict(table)
     out.setdefault("loud_windows_s", ())
     out.setdefault("rise_z", ())  # and before the loud_rise_* columns
+    out.setdefault("after_pause", False)  # and before since_pause_s / pitch_pause_slope
     return out
 
 

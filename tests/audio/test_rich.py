@@ -21,7 +21,7 @@ from kinesics.audio import (
     read_audio,
     samples_at_frames,
 )
-from kinesics.audio.prosody import EVENT_NAMES, _plan_for, window_tag
+from kinesics.audio.prosody import AFTER_PAUSE_NAMES, EVENT_NAMES, _plan_for, window_tag
 from kinesics.errors import AudioError
 from tests.audio.signals import glide, harmonic, sine
 from tests.conftest import speech_files
@@ -54,7 +54,7 @@ def test_names_of_the_rich_bank():
     assert feature_names(ProsodyConfig(bank="paper")) == FEATURE_NAMES
     assert feature_names() == feature_names(ProsodyConfig()) == feature_names(RICH)
     names = feature_names(RICH)
-    assert names[:5] == FEATURE_NAMES and len(set(names)) == len(names) == 56
+    assert names[:5] == FEATURE_NAMES and len(set(names)) == len(names) == 58
     assert names[5:15] == tuple(f"{n}_{t}" for t in ("2s", "4s") for n in FEATURE_NAMES)
     assert names[15:18] == ("intensity_voiced_mean", "intensity_voiced_var", "pitch_range")
     for n in ("intensity_voiced_mean_4s", "pitch_range_2s", "pitch_speech_mean_1s",
@@ -63,7 +63,7 @@ def test_names_of_the_rich_bank():
               "loud_rise_z100"):
         assert n in names
     n_int = 5 * len(RICH.integrate_s)
-    assert names[-n_int - len(EVENT_NAMES):-n_int] == EVENT_NAMES
+    assert names[-n_int - 7:-n_int] == EVENT_NAMES + AFTER_PAUSE_NAMES
     assert names[-n_int:] == tuple(f"{p}{n}_avg{t}" for t in ("2s", "4s", "8s") for p, n in
                                    (("", "pitch_mean"), ("log_", "pitch_var"),
                                     ("", "intensity_mean"), ("log_", "intensity_var"),
@@ -71,7 +71,7 @@ def test_names_of_the_rich_bank():
     # the quantizer's pitch/intensity pairing goes by name prefix
     for n in names:
         assert n.startswith(("pitch", "intensity", "log_pitch", "log_intensity")) or n in (
-            "voiced_share", "pause_s", "voiced_run_s", "pause_now_s") \
+            "voiced_share", "pause_s", "voiced_run_s", "pause_now_s", "since_pause_s") \
             or n.startswith(("voiced_share_", "loudness_", "loud_rise_"))
     # the existing columns stay first, also with a long window
     long = feature_names(replace(RICH, long_window_s=3.0))
@@ -84,16 +84,20 @@ def test_names_of_the_rich_bank():
                                   "intensity_voiced_var", "pitch_range",
                                   "pitch_speech_mean_2500ms", "pitch_speech_var_2500ms",
                                   "intensity_speech_mean_2500ms", "pitch_slope_250ms",
-                                  "loudness_300ms", "loud_rise_z025", *EVENT_NAMES)
+                                  "loudness_300ms", "loud_rise_z025", *EVENT_NAMES,
+                                  *AFTER_PAUSE_NAMES)
     # the bank before the brief loudness columns (model files written before them)
     assert feature_names(replace(RICH, loud_windows_s=())) == tuple(
         n for n in names if not n.startswith("loudness_"))
     # ... and before the loudness rises
     assert feature_names(replace(RICH, rise_z=())) == tuple(
         n for n in names if not n.startswith("loud_rise_"))
+    # ... and before the columns after a pause
+    assert feature_names(replace(RICH, after_pause=False)) == tuple(
+        n for n in names if n not in AFTER_PAUSE_NAMES)
     # the gesture triggers' columns: the brief ones, each a column of the bank
     brief = brief_feature_names(RICH)
-    assert set(brief) <= set(names) and set(EVENT_NAMES) <= set(brief)
+    assert set(brief) <= set(names) and set(EVENT_NAMES + AFTER_PAUSE_NAMES) <= set(brief)
     assert {"loudness_250ms", "pitch_slope_500ms", "loud_rise_z050"} <= set(brief)
     assert not any(n.endswith(("_2s", "_4s", "_8s")) for n in brief)
     assert brief_feature_names(ProsodyConfig(bank="paper")) == ()
@@ -136,7 +140,7 @@ def test_describe_latency_is_the_same_for_both_banks():
     for key in ("hop_s", "lookahead_s", "latency_min_s", "latency_max_s", "frame_step_s",
                 "window_frames"):
         assert paper[key] == rich[key]
-    assert paper["n_features"] == 5 and rich["n_features"] == 56
+    assert paper["n_features"] == 5 and rich["n_features"] == 58
     assert paper["bank"] == "paper" and rich["bank"] == "rich"
     # a stream keeps the look-back (30 s)
     assert rich["memory_s"] == pytest.approx(30.0)
@@ -373,6 +377,41 @@ def test_pause_now_grows_frame_by_frame_through_a_pause():
     lat = describe_latency(SR, RICH)
     age = now[inside] - pause[inside]
     assert np.all((age >= lat["latency_min_s"] - 1e-9) & (age <= lat["latency_max_s"] + 1e-9))
+
+
+def test_since_pause_follows_the_last_pause_after_the_voice_resumes():
+    """since_pause_s counts from the last pause's start frame by frame, through the pause and
+    on after the voice resumes, and pitch_pause_slope keeps the fall before that pause, where
+    pause_now_s drops to 0 and pitch_final_slope moves to the new run; once a gap has lasted
+    run_gap_s both are pause_now_s and pitch_final_slope, and a shorter gap is no pause."""
+    x = np.concatenate([glide(200.0, -4.0, 1.5, SR), _zeros(0.4), harmonic(180.0, 1.6, SR)])
+    track = extract_features(Audio(x, SR), 30.0, RICH)
+    t = track.times_s()
+    since, slope = track.column("since_pause_s"), track.column("pitch_pause_slope")
+    now, final = track.column("pause_now_s"), track.column("pitch_final_slope")
+    paused = track.column("pause_s") >= RICH.run_gap_s
+    np.testing.assert_array_equal(since[paused & (t < 2.5)], now[paused & (t < 2.5)])
+    np.testing.assert_array_equal(slope[paused], final[paused])
+    after = (t > 2.4) & (t < 3.2) & ~paused  # the voice is back (from 1.9 s)
+    assert after.sum() > 10
+    np.testing.assert_allclose(np.diff(since[after]), 1 / 30.0, atol=1e-9)
+    np.testing.assert_allclose(since[after], t[after] - 1.5, atol=0.05)
+    assert np.all(now[after] == 0)
+    assert np.all(slope[after] < -3.0)  # the glide fell 4 st a second
+    assert np.all(np.abs(final[after]) < 2.0)  # the new run is level
+    early = (t > 0.5) & (t < 1.4)  # no pause yet (the start of the audio reads as silence)
+    np.testing.assert_array_equal(slope[early], 0.0)
+    np.testing.assert_array_equal(since[early], RICH.lookback_s)
+    # a gap shorter than run_gap_s inside a run is no pause: the columns go on as before it
+    y = np.concatenate([glide(200.0, -4.0, 1.5, SR), _zeros(0.5), harmonic(180.0, 1.1, SR),
+                        _zeros(0.16), harmonic(180.0, 1.0, SR)])
+    short = extract_features(Audio(y, SR), 30.0, RICH)
+    t2, s2 = short.times_s(), short.column("since_pause_s")
+    blip = (t2 > 3.0) & (t2 < 3.6)
+    gap = short.column("pause_s")[blip]
+    assert gap.max() > 0.1 and gap.max() < RICH.run_gap_s  # the features saw the gap
+    np.testing.assert_allclose(s2[blip], t2[blip] - 1.5, atol=0.05)
+    assert np.all(short.column("pitch_pause_slope")[blip] < -3.0)
 
 
 def test_silence_gives_documented_finite_values():

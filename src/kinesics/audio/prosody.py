@@ -145,6 +145,16 @@ Columns, with unit and (in brackets) the value when there is no voice:
   0.25 s segment boundaries; this one grows frame by frame through a pause, so a cue timed
   from the end of the voice (a backchannel about 0.5 s into a pause) can be placed at the
   frame. Still causal: it assumes the pause goes on until audio says otherwise.
+* ``since_pause_s`` (seconds [``lookback_s``]) and ``pitch_pause_slope`` (semitones per
+  second [0]), with ``after_pause``: the time since the last pause began, as of the frame's
+  own time like ``pause_now_s``, and the ``pitch_final_slope`` of the voiced run that ended
+  there. A pause is an unvoiced gap of at least ``run_gap_s`` (a shorter one is part of the
+  run, as for ``voiced_run_s``): from then on they are ``pause_now_s`` and
+  ``pitch_final_slope``, and once the voice resumes they keep following that pause until the
+  next one, where the event columns start on the new run. A listener who answers the end of
+  a phrase 0.5-1 s later answers it whether or not the speaker has gone on (measured: on the
+  demo's scripted listeners a third of the nods after a fall and a pause came after the voice
+  had resumed, where ``pause_now_s`` is 0 and the final slope is the new run's).
 
 A slope needs at least ``max(3, n / 4)`` voiced frames in its window of ``n`` frames, else it
 is 0. "No voice" means no voiced frame in the window (for the ``speech``, event and final-slope
@@ -190,6 +200,9 @@ BANKS: tuple[str, ...] = ("paper", "rich")
 #: Event columns of the rich bank (after its windowed ones), see the module notes.
 EVENT_NAMES: tuple[str, ...] = ("pitch_final_slope", "pause_s", "voiced_run_s",
                                 "intensity_drop", "pause_now_s")
+#: The columns that follow the last pause after the voice resumes (``ProsodyConfig
+#: .after_pause``; after :data:`EVENT_NAMES`), see the module notes.
+AFTER_PAUSE_NAMES: tuple[str, ...] = ("since_pause_s", "pitch_pause_slope")
 
 
 def window_tag(seconds: float) -> str:
@@ -228,7 +241,12 @@ def brief_feature_names(config: ProsodyConfig | None = None) -> tuple[str, ...]:
         return ()
     return (tuple(f"pitch_slope_{window_tag(w)}" for w in cfg.slope_windows_s)
             + tuple(f"loudness_{window_tag(w)}" for w in cfg.loud_windows_s)
-            + rise_names(cfg) + EVENT_NAMES)
+            + rise_names(cfg) + EVENT_NAMES + after_pause_names(cfg))
+
+
+def after_pause_names(config: ProsodyConfig) -> tuple[str, ...]:
+    """:data:`AFTER_PAUSE_NAMES` when the config has them (``after_pause``), else ``()``."""
+    return AFTER_PAUSE_NAMES if config.after_pause else ()
 
 
 def rise_names(config: ProsodyConfig) -> tuple[str, ...]:
@@ -255,6 +273,7 @@ def _feature_names(cfg: ProsodyConfig) -> tuple[str, ...]:
         names += [f"loudness_{window_tag(w)}" for w in cfg.loud_windows_s]
         names += rise_names(cfg)
         names += EVENT_NAMES
+        names += after_pause_names(cfg)
         names += integrated_names(cfg.integrate_s, window_tag)
     return tuple(names)
 
@@ -341,6 +360,9 @@ class ProsodyConfig:
     rise_hold_s : float
         How long the voice must be loud, for most of the time (:data:`_RISE_SHARE`), before
         a ``loud_rise_*`` column counts a rise (seconds).
+    after_pause : bool
+        Add the ``since_pause_s`` and ``pitch_pause_slope`` columns (module notes). False
+        gives the bank as it was before them (model files written before them load so).
     final_slope_s : float
         End of a voiced run over which ``pitch_final_slope`` is fitted (seconds; 0.3 s is the
         fall window of the scripted nod rule).
@@ -399,6 +421,7 @@ class ProsodyConfig:
     loud_windows_s: tuple[float, ...] = (0.25, 0.5)
     rise_z: tuple[float, ...] = (0.5, 1.0)
     rise_hold_s: float = 0.25
+    after_pause: bool = True
     final_slope_s: float = 0.3
     run_gap_s: float = 0.2
     drop_recent_s: float = 0.25
@@ -454,6 +477,9 @@ class ProsodyConfig:
             raise AudioError(f"ProsodyConfig.rise_z must not repeat a margin (to a hundredth), "
                              f"got {rz!r}")
         object.__setattr__(self, "rise_z", tuple(float(z) for z in rz))
+        if not isinstance(self.after_pause, bool):
+            raise AudioError(f"ProsodyConfig.after_pause must be true or false, got "
+                             f"{self.after_pause!r}")
         mv = self.integrate_min_voiced
         if isinstance(mv, bool) or not isinstance(mv, int | float) or not 0 <= mv <= 1:
             raise AudioError(f"ProsodyConfig.integrate_min_voiced must be a share in [0, 1], "
@@ -570,6 +596,7 @@ class _Plan:
             self.rise_z = tuple(config.rise_z)
             self.rise_frames = frames(config.rise_hold_s)
             self.final_frames = frames(config.final_slope_s, 2)
+            self.after_pause = bool(config.after_pause)
             self.gap_frames = frames(config.run_gap_s)
             self.lookback_frames = frames(config.lookback_s)
             self.drop_frames = (frames(config.drop_recent_s), frames(config.drop_before_s))
@@ -1125,17 +1152,20 @@ class _Segments:
         if self.plan.rich and len(k):
             if times_s is None:
                 raise AudioError("internal: the rich bank needs the frames' times")
-            ev = len(rows[0]) - len(EVENT_NAMES)
+            na = len(AFTER_PAUSE_NAMES) if self.plan.after_pause else 0
+            ev = len(rows[0]) - len(EVENT_NAMES) - na
             pause = rows[:, ev + EVENT_NAMES.index("pause_s")]
             age = np.asarray(times_s, dtype=float) - k * self.plan.hop_time
-            rows[:, -1] = np.where(pause > 0, np.minimum(pause + age, self.plan.config.lookback_s),
-                                   0.0)
+            look = self.plan.config.lookback_s
+            rows[:, ev + EVENT_NAMES.index("pause_now_s")] = np.where(
+                pause > 0, np.minimum(pause + age, look), 0.0)
             nr = len(self.plan.rise_z)
-            if nr:  # the time since a rise as of the frame's own time, as pause_now_s
-                rise = rows[:, ev - nr:ev]
-                look = self.plan.config.lookback_s
-                rows[:, ev - nr:ev] = np.where(rise < look,
-                                               np.minimum(rise + age[:, None], look), look)
+            # the times since a rise and since the last pause as of the frame's own time
+            grow = list(range(ev - nr, ev)) + ([ev + len(EVENT_NAMES)] if na else [])
+            if grow:
+                since = rows[:, grow]
+                rows[:, grow] = np.where(since < look, np.minimum(since + age[:, None], look),
+                                         look)
         return rows
 
     def _stats(self, k: np.ndarray) -> np.ndarray:
@@ -1313,6 +1343,23 @@ class _Segments:
         drop = np.where(both, before[1] / np.where(both, before[0], 1.0)
                         - recent[1] / np.where(both, recent[0], 1.0), 0.0)
         cols.append(np.stack([final, pause, run, drop, np.zeros_like(drop)], axis=1))
+        if plan.after_pause:
+            # in a pause (run_gap_s of unvoiced frames so far: a shorter gap is still the
+            # run): that pause; else the last such gap before this run (its first unvoiced
+            # frame jp, one past the last voiced frame of the run before it)
+            c_js = self._at(self.VOICED, js)
+            jp = np.maximum(np.searchsorted(cv, c_js, side="left") + self.base, lo)
+            before = c_js > c_lo  # a run ended at that gap within the look-back
+            g2 = self._at(self.GAP_ENDS, np.maximum(jp - 1, lo))
+            js2 = np.maximum(np.searchsorted(self.sums[self.GAP_ENDS], g2, side="left")
+                             + self.base, lo)
+            jf2 = np.maximum(jp - plan.final_frames, js2)
+            slope2 = np.where(before, self._slope(jf2, jp, plan.final_frames), 0.0)
+            paused = spoke & (j1 - jv >= plan.gap_frames)
+            since = np.where(paused, j1 - jv, np.where(spoke & before, j1 - jp,
+                                                       plan.lookback_frames)) * plan.dt
+            cols.append(np.stack([np.minimum(since, cfg.lookback_s),
+                                  np.where(paused, final, slope2)], axis=1))
         return cols
 
     def _medians_at(self, k: np.ndarray) -> np.ndarray:
