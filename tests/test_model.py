@@ -397,6 +397,86 @@ def test_very_bad_everywhere_takes_the_motion_off_the_screen(interest_model, int
         m.undo_id("r2")
 
 
+def test_very_bad_forbids_an_edge_that_shows_enough_of_the_motion(interest_model, monkeypatch):
+    """Very bad forbids an edge whose shown frames are at least half the labelled motion, or
+    hold FORBID_SECONDS of it (the end of a long clip), and only lowers one with less."""
+    import kinesics.model as km
+    from kinesics.learn.value import FORBID_SECONDS, FORBID_SHARE
+    from kinesics.model import Refinement
+
+    monkeypatch.setattr(km, "ALIKE_FACTOR", 0.0)  # the frames given, no alike motion
+    model, path = interest_model
+    m = ListenerModel.load(path)
+    t, fps = m.table_, m.fps_
+    length = t.motion_stop - m._shown_start()
+    need = int(np.ceil(FORBID_SECONDS * fps))
+    cont = np.flatnonzero((t.kind == 0) & (length * FORBID_SHARE > need + 2))
+    assert len(cont)
+    e = int(cont[0])
+    n_f = m.value_.V0_.shape[1]
+    for n, forbidden in ((need + 1, True), (need - 2, False)):
+        frames = tuple(range(int(t.motion_stop[e]) - n, int(t.motion_stop[e])))
+        r = Refinement("very_bad", 0, "everywhere", frames, (1.0,) * n, -1)
+        V0, forbid = m.value_.V0_.copy(), np.zeros((t.n_edges, n_f), dtype=bool)
+        m._apply_one(V0, forbid, r)
+        assert m._edge_shares(r)[e] < FORBID_SHARE
+        assert bool(forbid[e].all()) is forbidden and V0[e, 0] < m.value_.V0_[e, 0]
+
+
+def test_a_label_spreads_from_specific_motion_only(interest_model, monkeypatch):
+    """A label reaches the frames alike to those seen, unless a seen frame is alike to more
+    than MAX_ALIKE_SHARE of the capture (ordinary motion: it reaches only itself); frames that
+    shake the same joints as a seen frame that shakes unusually are alike too."""
+    import kinesics.model as km
+    from kinesics.model import Refinement
+
+    model, path = interest_model
+    m = ListenerModel.load(path)
+    m.prepare_refine()
+    m._sig = np.zeros_like(m._unusual())  # nothing shakes
+    t = m.table_
+    e = int(np.argmax(t.motion_stop - t.motion_start))
+    frames = tuple(range(int(t.motion_start[e]), int(t.motion_stop[e])))
+    r = Refinement("very_bad", 0, "everywhere", frames, (1.0,) * len(frames), -1)
+    spread = np.flatnonzero(m._alike_weights(r) > 0)
+    assert len(spread) > len(frames) and set(frames) <= set(spread.tolist())
+    monkeypatch.setattr(km, "MAX_ALIKE_SHARE", (len(spread) - len(frames)) / 4 / len(
+        m.train_index_))  # below what the seen frames are alike to
+    narrower = np.flatnonzero(m._alike_weights(r) > 0)
+    assert set(frames) <= set(narrower.tolist()) and len(narrower) < len(spread)
+    monkeypatch.setattr(km, "MAX_ALIKE_SHARE", 0.0)  # every seen frame is ordinary
+    assert np.flatnonzero(m._alike_weights(r) > 0).tolist() == list(frames)
+    far = np.setdiff1d(np.arange(len(m.train_index_)), frames)[::7]
+    m._sig[list(frames), 0] = 5.0  # the frames seen shake joint 0
+    m._sig[far, 0] = 5.5  # and frames elsewhere about as much: those are alike
+    assert set(np.flatnonzero(m._alike_weights(r) > 0)) == set(frames) | set(far.tolist())
+
+
+def test_no_session_starts_in_a_dead_end_of_forbidden_motion(interest_model):
+    """A take's first node (entered by no edge) whose every out-edge is forbidden is a dead
+    end (its motion still plays if the character is there): sessions no longer start there,
+    and the choice there is the same (its values all move by DEAD_END)."""
+    from kinesics.learn.value import DEAD_END
+
+    model, path = interest_model
+    m = ListenerModel.load(path)
+    t = m.table_
+    first = np.flatnonzero(np.bincount(t.next_node, minlength=t.n_nodes) == 0)
+    first = [n for n in first if len(t.out_edges(n))]
+    assert first and set(first) <= set(m.compile().start_nodes.tolist())
+    n = int(first[0])
+    out = t.out_edges(n)
+    mask = np.zeros(m.value_.V_.shape, dtype=bool)
+    mask[out] = True
+    m.value_.set_forbidden(mask)
+    assert m.value_._dead[n].all() and not m.value_._eff[out].any()
+    V, V0 = m.value_.tables()
+    np.testing.assert_allclose(V[out], m.value_.V_[out] + DEAD_END)
+    assert np.array_equal(np.argmax(V[out], axis=0), np.argmax(m.value_.V_[out], axis=0))
+    starts = m.compile().start_nodes.tolist()
+    assert n not in starts and set(first) - {n} <= set(starts)
+
+
 def test_the_same_labels_give_the_same_model_by_the_api_the_csv_and_the_log(
         interest_model, tmp_path, capsys):
     from kinesics.serve.feedback import FeedbackLog, Press, press_record

@@ -35,6 +35,7 @@ from kinesics.learn.codes import ResponseAxis
 from kinesics.learn.gestures import GESTURE_KINDS, GestureLibrary, GestureTriggers, find_gestures
 from kinesics.learn.quantize import DEFAULT_N_SHIFTS
 from kinesics.learn.value import (
+    FORBID_SECONDS,
     FORBID_SHARE,
     LABELS,
     SCOPES,
@@ -69,6 +70,10 @@ POSTURE_RATE = 0.5
 
 #: At most this many of a label's frames are searched for alike frames (evenly spaced).
 MAX_ALIKE_SEEN = 12
+
+#: A seen frame alike to more than this share of the capture's frames spreads a label no
+#: further than itself (:meth:`ListenerModel._alike_weights`).
+MAX_ALIKE_SHARE = 0.1
 
 #: Motion that shakes more than usual (:meth:`ListenerModel._unusual`: the robust z-score
 #: of a joint's log RMS angular acceleration over ``DYN_WINDOW_S`` above ``UNUSUAL_Z``) is
@@ -751,15 +756,20 @@ class ListenerModel:
         if key in cache:
             return cache[key]
         w = self._alike_weights(r)
-        t = self.table_
-        k = int(self.graph_.blend_frames)
-        start = np.where((t.kind == TRANSITION) & (t.duration_frames > k),
-                         t.motion_start - k, t.motion_start)
-        shares = clip_shares(w, start, t.motion_stop)
+        shares = clip_shares(w, self._shown_start(), self.table_.motion_stop)
         if len(cache) > 4096:
             cache.clear()
         cache[key] = shares
         return shares
+
+    def _shown_start(self) -> np.ndarray:
+        """First frame-store frame each edge shows, shape (E,): a transition's blend shows
+        the ``blend_frames`` before its motion as they fade in (its shown frames run to
+        ``motion_stop``)."""
+        t = self.table_
+        k = int(self.graph_.blend_frames)
+        return np.where((t.kind == TRANSITION) & (t.duration_frames > k), t.motion_start - k,
+                        t.motion_start)
 
     def _alike_weights(self, r: Refinement) -> np.ndarray:
         """Per frame-store frame, how surely it is the labelled motion or alike motion,
@@ -768,24 +778,31 @@ class ListenerModel:
         w = np.zeros(T)
         np.maximum.at(w, np.asarray(r.frames, dtype=np.int64), np.asarray(r.weights))
         seen = np.flatnonzero(w > 0)
+        sig = self._unusual()
+        hot = seen[np.abs(sig[seen]).max(axis=1) > 0]
         feats = self._frame_features()
         radius = ALIKE_FACTOR * float(self.graph_.stats.get("threshold", 0.0))
         if radius > 0 and len(seen):
             # alike frames of at most MAX_ALIKE_SEEN seen frames, evenly spaced (neighbouring
-            # frames of one clip are alike to much the same frames)
+            # frames of one clip are alike to much the same frames); a seen frame alike to
+            # more than MAX_ALIKE_SHARE of the capture is ordinary motion that says nothing of
+            # what the watcher meant, and reaches no further (measured: the ordinary idle
+            # frames a press on a jerky stretch also caught were alike to 40 % of the
+            # capture, a look-away's to 0.2-4 %; spread from, they left no posture reachable
+            # from another)
             probe = seen
-            if len(seen) > MAX_ALIKE_SEEN:
-                probe = seen[np.unique(np.round(np.linspace(0, len(seen) - 1,
-                                                            MAX_ALIKE_SEEN)).astype(int))]
+            if len(probe) > MAX_ALIKE_SEEN:
+                probe = probe[np.unique(np.round(np.linspace(0, len(probe) - 1,
+                                                             MAX_ALIKE_SEEN)).astype(int))]
             left = feats.left_rows(probe)
-            ws = w[probe][:, None]
+            near = np.empty((len(probe), T), dtype=bool)
             for a in range(0, T, 65536):  # blocks: memory bounded at any corpus size
                 b = min(a + 65536, T)
                 S = left @ feats.right[a:b].T  # a transposed view: BLAS reads it as is
-                alike = np.max(np.where(S < radius, ws, 0.0), axis=0)
-                w[a:b] = np.maximum(w[a:b], alike)
-        sig = self._unusual()
-        hot = seen[np.abs(sig[seen]).max(axis=1) > 0]
+                np.less(S, radius, out=near[:, a:b])
+            ws = w[probe]
+            for i in np.flatnonzero(near.sum(axis=1) <= MAX_ALIKE_SHARE * T):
+                w[near[i]] = np.maximum(w[near[i]], ws[i])
         if len(hot):
             # shaking recurs elsewhere in other poses: frames that shake the same joints
             # about as much (every joint of it within UNUSUAL_MATCH) are alike too
@@ -865,6 +882,11 @@ class ListenerModel:
             V0[r.edge, cols] = target
             return {"edges": 1, "forbidden_edges": 0, "frames": len(r.frames)}
         share = self._edge_shares(r)
+        # the edges that are mostly the labelled motion or show much of it: very bad forbids
+        # them, good and bad lift a ban there (the posture's other edges below are no part)
+        shown = self.table_.motion_stop - self._shown_start()
+        strong = np.flatnonzero(np.clip(share, 0.0, 1.0) >= FORBID_SHARE)
+        strong = np.union1d(strong, np.flatnonzero(share * shown >= FORBID_SECONDS * self.fps_))
         H = getattr(self.value_, "edge_codes_", None)
         if r.label != "very_bad" and H is not None and POSTURE_RATE > 0:
             # good and bad say whether the motion suits the voice: they reach, in part,
@@ -877,7 +899,6 @@ class ListenerModel:
         hit = np.flatnonzero(share > 0)
         sub = np.ix_(hit, cols)
         V0[sub] += share[hit][:, None] * (target - V0[sub])
-        strong = hit[share[hit] >= FORBID_SHARE]
         forbid[np.ix_(strong, cols)] = r.label == "very_bad"
         return {"edges": int(len(hit)), "forbidden_edges": int(len(strong))
                 if r.label == "very_bad" else 0, "frames": int(len(r.frames))}
@@ -1240,7 +1261,8 @@ def _forbid_notes(before: dict, after: dict) -> list[str]:
                      "nothing is forbidden, the motion is only lowered")
     if after.get("dead_ends", 0) > before.get("dead_ends", 0):
         notes.append(f"{after['dead_ends'] - before.get('dead_ends', 0)} (node, context) "
-                     "places can only play this motion: there it is lowered, not forbidden")
+                     "places lead back to the rest only through this motion: there it is lowered, "
+                     "not forbidden")
     if after.get("unreachable", 0) > before.get("unreachable", 0):
         notes.append(f"{after['unreachable'] - before.get('unreachable', 0)} (node, context) "
                      "places are now reached only through forbidden motion")

@@ -429,3 +429,33 @@ def test_every_sweep_layout_solves_the_same_bellman_equation(layout, monkeypatch
                           @ nv[nxt[e]] for e in range(E)])
             R[eff] = -1e5
         np.testing.assert_allclose(V, R, atol=1e-9)
+
+
+def test_a_loop_with_no_allowed_way_back_is_a_dead_end_not_a_trap():
+    """Forbidding the only way out of a loop (4 -> 0) would trap a character that entered it
+    (3 <-> 4) in that motion for good: the loop is a dead end, so the way in (1 -> 3) is
+    forbidden and the way out stays choosable; nodes that can still get back are untouched."""
+    from kinesics.learn.value import FORBIDDEN
+
+    t = EdgeTable(n_nodes=5, src=np.array([0, 1, 2, 1, 3, 4, 4]),
+                  next_node=np.array([1, 2, 0, 3, 4, 3, 0]),
+                  kind=np.array([0, 0, 1, 1, 0, 1, 1], dtype=np.int8),
+                  distance=np.array([0.0, 0.0, 1.0, 1.0, 0.0, 1.0, 1.0]),
+                  duration_frames=np.full(7, 3),
+                  motion_start=np.array([0, 3, 0, 6, 6, 6, 0]),
+                  motion_stop=np.array([3, 6, 3, 9, 9, 9, 3]))
+    vf = ValueFunction(gamma=0.5, sigma=1.0, prior=0.0, tol=1e-12).fit(t, LEVELS, COMBOS,
+                                                                       LEVELS[:, 0])
+    mask = np.zeros((7, 2), dtype=bool)
+    mask[6, :] = True  # the only way back from the loop
+    vf.set_forbidden(mask)
+    assert vf._dead[:, 0].tolist() == [False, False, False, True, True]
+    assert vf._eff[:, 0].tolist() == [False, False, False, True, False, False, False]
+    vf.V_, _ = vf.solve(vf.V0_, warm=vf.V_)
+    assert np.all(vf.V_[3] == FORBIDDEN) and np.all(vf.V_[6] > FORBIDDEN / 2)
+    assert vf.forbid_report()["dead_ends"] == 4  # nodes 3 and 4, in both combinations
+    # forbidding the loop's turn back (4 -> 3) leaves node 4 its way out: nothing is dead
+    mask[:] = False
+    mask[5, 1] = True
+    vf.set_forbidden(mask)
+    assert not vf._dead.any() and vf._eff.tolist() == mask.tolist()

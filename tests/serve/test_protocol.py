@@ -213,7 +213,8 @@ def test_press_is_logged_fsynced_acked_then_new_values_apply_at_next_decision(
         ref.refine(read_feedback_log(log), tol=live.refine_tol)
         new = ref.value_.tables()[0]
         assert line["refinements"][0]["frames"] == list(ref.feedback_[0].frames)
-        assert np.array_equal(live.model.value_.V_, new)
+        assert np.array_equal(live.model.value_.V_, ref.value_.V_)
+        assert np.array_equal(live.model.value_.tables()[0], new)
         n_before = len(ws.frames)
         swapped_at = end
         end = _feed(ws, speech, 5.0, start=0) + end

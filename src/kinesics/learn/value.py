@@ -48,13 +48,22 @@ SCOPES = ("context", "everywhere")
 #: (the model file's value range is +-1e6).
 FORBIDDEN = -1e5
 
+#: Added to the values sessions play (:meth:`ValueFunction.tables`) of the out-edges of a dead
+#: end (a place from which only forbidden motion leads back, where something must play): the
+#: choice there is the same (all its out-edges move together), but the runtime can tell it
+#: from allowed motion, so that no session starts in it
+#: (:attr:`kinesics.runtime.RuntimeModel.start_nodes`). Between :data:`FORBIDDEN` and any
+#: value a solve gives.
+DEAD_END = -1e4
+
 #: A "very bad" label forbids every edge whose shown frames are at least this share of the
-#: labelled motion (edges with less of it are lowered in proportion).
+#: labelled motion, or hold at least :data:`FORBID_SECONDS` of it (edges with less of it are
+#: lowered in proportion).
 FORBID_SHARE = 0.5
 
-#: At most this many steps back from a dead end (a place that can only play forbidden
-#: motion) are forbidden too (:meth:`ValueFunction.set_forbidden`).
-MAX_FORBID_STEPS = 64
+#: ... or whose shown frames hold at least this much of the labelled motion (seconds): a
+#: long clip that ends or starts in the motion shows it as surely as a short one inside it.
+FORBID_SECONDS = 0.3
 
 #: The sweeps apply ``P`` as per-edge coefficients while these number at most this many
 #: (``n_f^2 x E``; 32 MB), else as one matrix product per edge-length group.
@@ -597,10 +606,15 @@ class ValueFunction:
         """Forbid (edge, combination) pairs: ``mask`` bool, shape (E, n_f), or None.
 
         A forbidden pair is left out of every choice and of the look-ahead's expectation
-        (its ``V*`` is :data:`FORBIDDEN`) wherever its node has an allowed out-edge in that
-        combination. Where it has none (a *dead end* of that combination), its out-edges stay
-        choosable with their values (the labels have lowered them), since something must
-        play; :meth:`forbid_report` counts such places. Takes effect at the next solve.
+        (its ``V*`` is :data:`FORBIDDEN`) wherever its node is not a *dead end* of that
+        combination: a place from which no path of allowed edges leads back to the rest of
+        the graph (its largest strongly connected set of places), because every way on is
+        forbidden, or leads only to such places, or only round a loop of them. Something
+        must play there, so its out-edges stay choosable with their values (the labels have
+        lowered them; :meth:`tables` marks them :data:`DEAD_END`), and the allowed edges
+        that lead into it from the rest are forbidden too, so the look-ahead never walks in
+        (that leaves every other place its way back). :meth:`forbid_report` counts the dead
+        ends. Takes effect at the next solve.
         """
         table = self.table_
         if mask is None or not np.any(mask):
@@ -613,41 +627,50 @@ class ValueFunction:
             raise KinesicsError(f"forbidden mask must have shape ({table.n_edges}, "
                                 f"{self.n_combinations_}), got {mask.shape}")
         self.forbid_ = mask
-        eff = mask.copy()
-        dead = self._dead_places(eff)
-        # a place that can only play forbidden motion is forbidden ground too: the edges
-        # leading into it are forbidden, back to places that have another way (so the
-        # look-ahead never walks into a dead end), unless that would leave a context with
-        # nothing to play; what is left dead only lowers its motion
-        for _ in range(MAX_FORBID_STEPS):
-            into = dead[table.next_node] & ~eff
-            if not into.any():
-                break
-            trial = eff | into
-            d2 = self._dead_places(trial)
-            full = d2[self._has_out].all(axis=0)  # contexts with nothing left
-            into[:, full] = False
-            if not into.any():
-                break
-            eff |= into
-            dead = d2 if not full.any() else self._dead_places(eff)  # d2 when eff is trial
+        dead = self._dead_places(mask)
+        into = dead[table.next_node] & ~dead[table.src] & ~mask
         self._dead = dead
-        self._eff = eff & ~dead[table.src]
+        self._eff = (mask | into) & ~dead[table.src]
 
     def _dead_places(self, mask: np.ndarray) -> np.ndarray:
-        """(node, combination) pairs with out-edges, all of them in ``mask``."""
+        """(node, combination) pairs with out-edges from which no path of edges outside
+        ``mask`` reaches the largest strongly connected set of nodes those edges join, or a
+        node without out-edges (all of them, in a combination where ``mask`` leaves no
+        edge)."""
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import breadth_first_order, connected_components
+
         table = self.table_
-        allowed = (~mask[self._order]).astype(np.int32)
-        starts = self._ptr[:-1][self._has_out]
-        count = np.zeros((table.n_nodes, mask.shape[1]), dtype=np.int64)
-        count[self._has_out] = np.add.reduceat(allowed, starts, axis=0)
-        return self._has_out[:, None] & (count == 0)
+        N = table.n_nodes
+        dead = np.zeros((N, mask.shape[1]), dtype=bool)
+        cols, which = np.unique(mask, axis=1, return_inverse=True)
+        for c in range(cols.shape[1]):
+            ok = ~cols[:, c]
+            if ok.all():
+                continue  # nothing forbidden: the graph as built (one strong component)
+            if not ok.any():
+                dead[:, which.ravel() == c] = self._has_out[:, None]
+                continue
+            src, nxt = table.src[ok], table.next_node[ok]
+            G = csr_matrix((np.ones(len(src), dtype=np.int8), (src, nxt)), shape=(N, N))
+            _, comp = connected_components(G, directed=True, connection="strong")
+            # the places that reach the main set (or a node without out-edges, where play
+            # ends): a search back along the edges from a place N joined to all of those
+            main = np.flatnonzero((comp == np.bincount(comp).argmax()) | ~self._has_out)
+            back = csr_matrix((np.ones(len(src) + len(main), dtype=np.int8),
+                               (np.r_[nxt, np.full(len(main), N)], np.r_[src, main])),
+                              shape=(N + 1, N + 1))
+            reach = np.zeros(N + 1, dtype=bool)
+            reach[breadth_first_order(back, N, directed=True, return_predecessors=False)] = True
+            dead[:, which.ravel() == c] = (self._has_out & ~reach[:N])[:, None]
+        return dead
 
     def forbid_report(self) -> dict[str, int]:
         """What the forbidden pairs leave: ``forbidden`` pairs in force, ``dead_ends``
-        (node, combination) pairs with nothing allowed to play (there the forbidden motion
-        is only lowered), ``unreachable`` (node, combination) pairs every way into which is
-        forbidden, ``empty`` combinations with no allowed edge at all."""
+        (node, combination) pairs from which only forbidden motion leads back to the rest of
+        the graph (there the forbidden motion is only lowered), ``unreachable`` (node,
+        combination) pairs every way into which is forbidden, ``empty`` combinations with no
+        allowed edge at all."""
         if self._eff is None:
             return {"forbidden": 0, "dead_ends": 0, "unreachable": 0, "empty": 0}
         table = self.table_
@@ -662,12 +685,16 @@ class ValueFunction:
 
     def tables(self) -> tuple[np.ndarray, np.ndarray]:
         """The tables sessions play: ``V*`` and ``V0`` (the greedy policy's), forbidden pairs
-        at :data:`FORBIDDEN` in both (copies)."""
+        at :data:`FORBIDDEN` in both, the out-edges of dead ends lowered by :data:`DEAD_END`
+        (copies)."""
         self._require()
-        V0 = self.V0_.copy()
+        V, V0 = self.V_.copy(), self.V0_.copy()
         if getattr(self, "_eff", None) is not None:
             V0[self._eff] = FORBIDDEN
-        return self.V_.copy(), V0
+            dead = self._dead[self.table_.src]
+            V[dead] += DEAD_END
+            V0[dead] += DEAD_END
+        return V, V0
 
     def _prepare(self, table: EdgeTable) -> None:
         D = np.asarray(table.distance, dtype=float)

@@ -22,7 +22,7 @@ import numpy as np
 from kinesics.audio import ProsodyConfig
 from kinesics.errors import KinesicsError
 from kinesics.graph.graph import CONTINUATION, TRANSITION, MotionGraph
-from kinesics.learn.value import FORBIDDEN, EdgeTable
+from kinesics.learn.value import DEAD_END, EdgeTable
 from kinesics.runtime.choice import ChoiceRule, RandomRule, RatioRule
 
 __all__ = ["POLICIES", "Policy", "RuntimeModel"]
@@ -233,14 +233,15 @@ class RuntimeModel:
     @cached_property
     def start_nodes(self) -> np.ndarray:
         """The nodes a session may start at (sorted): every node, unless refinement forbade
-        motion (``V*`` at :data:`~kinesics.learn.value.FORBIDDEN`); then the nodes that, in
-        every voice context, have an allowed out-edge and are entered by an allowed edge (or
-        by none), so that no session starts inside forbidden motion (a dead end of it plays
-        on). Every node if no node qualifies."""
+        motion (``V*`` at :data:`~kinesics.learn.value.FORBIDDEN`, or lowered by
+        :data:`~kinesics.learn.value.DEAD_END` where a dead end of it must still play);
+        then the nodes that, in every voice context, have an allowed out-edge and are
+        entered by an allowed edge (or by none: a take's first node), so that no session
+        starts inside forbidden motion. Every node if no node qualifies."""
         V = self.values.get("value", next(iter(self.values.values())))
         t = self.table
         N = t.n_nodes
-        allowed = V > 0.5 * FORBIDDEN
+        allowed = V > 0.5 * DEAD_END
         if allowed.all() or not t.n_edges:
             return _frozen(np.arange(N, dtype=np.int64))
         out_ok = np.zeros((N, V.shape[1]), dtype=bool)
