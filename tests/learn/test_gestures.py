@@ -45,6 +45,27 @@ def test_find_nods_recovers_scripted_nods_and_nothing_else():
     assert len(find_nods(_nodding(18.0, []))) == 0
 
 
+def test_a_gesture_that_shakes_frame_to_frame_is_no_clip():
+    """A nod cut from a stretch of frame-to-frame shaking (broken capture) is left in the
+    motion and not made a clip; the smooth nods are cut as before, the same clips."""
+    m = _nodding(15.0, [2.0, 6.5, 11.0], seed=2)
+    nods = find_nods(m)
+    bm = find_body_map(m.skeleton)
+    joints = [*bm.neck, bm.head]
+    a, _, b = nods[1]
+    rng = np.random.default_rng(0)
+    r = np.array(m.rotations)
+    noise = quat.from_rotvec(rng.normal(0.0, np.radians(1.5), (b - a + 1, len(joints), 3)))
+    r[a:b + 1][:, joints] = quat.normalize(quat.mul(r[a:b + 1][:, joints], noise))
+    shaky = Motion(m.skeleton, m.translations, r, m.fps)
+    lib, (clean,) = GestureLibrary.from_motions([shaky], [nods])
+    ref, _ = GestureLibrary.from_motions([m], [nods])
+    assert lib.n_gestures == 2
+    np.testing.assert_array_equal(lib.clips[0], ref.clips[0])
+    np.testing.assert_array_equal(lib.clips[1, :lib.lengths[1]], ref.clips[2, :ref.lengths[2]])
+    np.testing.assert_array_equal(clean.rotations[a:b + 1], shaky.rotations[a:b + 1])
+
+
 def test_library_clips_are_additive_and_the_cleaned_motion_has_no_nods():
     truth = [2.0, 6.5, 11.0]
     m = _nodding(15.0, truth, seed=2)

@@ -198,6 +198,25 @@ def find_nods(motion: Motion, *, min_peak_rad: float = 4.0 * _DEG, noise_factor:
                        min_separation_s=min_separation_s, max_length_s=max_length_s)
 
 
+#: A gesture whose frame-to-frame roughness (:func:`_roughness`) is more than this many
+#: times the median of the listener's gestures is broken capture: it is not made a clip
+#: (and stays in the motion the graph is built from).
+ROUGH_FACTOR = 5.0
+
+
+def _roughness(rotations: np.ndarray) -> float:
+    """Median over frames of how much the joints' rotation step changes from one frame to the
+    next (radians per frame, mean over joints) of ``rotations`` ``(L, G, 4)``: near 0 for a
+    smooth move however fast, large for frame-to-frame shaking; 0 below three frames."""
+    q = np.asarray(rotations, dtype=float)
+    if q.shape[0] < 3:
+        return 0.0
+    a, b = q[:-1], q[1:]
+    b = np.where((np.sum(a * b, axis=-1) < 0)[..., None], -b, b)  # the nearer sign
+    step = quat.to_rotvec(quat.mul(quat.conj(a), b))  # (L-1, G, 3)
+    return float(np.median(np.linalg.norm(np.diff(step, axis=0), axis=-1).mean(axis=1)))
+
+
 @dataclass(frozen=True, eq=False)
 class GestureLibrary:
     """Recorded gestures as additive clips on a few joints.
@@ -283,22 +302,32 @@ class GestureLibrary:
         joints = np.array(tuple(bm.neck) + (bm.head,), dtype=np.int64)
         cuts: dict[int, list[np.ndarray]] = {}
         cleaned = []
-        for m, g in zip(motions, gestures, strict=True):
-            by_kind = g if isinstance(g, dict) else {"nod": g}
+        spans = [(i, GESTURE_KINDS.index(name) if name in GESTURE_KINDS else -1, name, int(a),
+                  int(b))
+                 for i, g in enumerate(gestures)
+                 for name, rows in (g if isinstance(g, dict) else {"nod": g}).items()
+                 for a, _, b in np.asarray(rows, dtype=np.int64).reshape(-1, 3)]
+        unknown = sorted({name for _, k, name, _, _ in spans if k < 0})
+        if unknown:
+            raise KinesicsError(f"unknown gesture kind {unknown[0]!r}; known: "
+                                f"{', '.join(GESTURE_KINDS)}")
+        rough = [_roughness(motions[i].rotations[a:b + 1][:, joints]) for i, _, _, a, b in spans]
+        # a clip that shakes from frame to frame far more than the listener's gestures do is
+        # broken capture, not a gesture: played again and again it would shake the head
+        # (measured: clips cut from planted jerky stretches had 5x the jerk of the others)
+        usual = float(np.median(rough)) if rough else 0.0
+        broken = {j for j, x in enumerate(rough) if x > ROUGH_FACTOR * usual}
+        for i, m in enumerate(motions):
             r = np.array(m.rotations)
-            for name, rows in by_kind.items():
-                if name not in GESTURE_KINDS:
-                    raise KinesicsError(f"unknown gesture kind {name!r}; known: "
-                                        f"{', '.join(GESTURE_KINDS)}")
-                kind = GESTURE_KINDS.index(name)
-                for a, _, b in np.asarray(rows, dtype=np.int64).reshape(-1, 3):
-                    seg = r[a:b + 1][:, joints]  # (L, G, 4)
-                    s = np.linspace(0.0, 1.0, seg.shape[0])[:, None]
-                    ref = quat.slerp(np.broadcast_to(seg[0], seg.shape),
-                                     np.broadcast_to(seg[-1], seg.shape), s)
-                    cuts.setdefault(kind, []).append(
-                        quat.normalize(quat.mul(quat.conj(ref), seg)))
-                    r[a:b + 1, joints] = ref
+            for j, (mi, kind, _, a, b) in enumerate(spans):
+                if mi != i or j in broken:
+                    continue
+                seg = r[a:b + 1][:, joints]  # (L, G, 4)
+                s = np.linspace(0.0, 1.0, seg.shape[0])[:, None]
+                ref = quat.slerp(np.broadcast_to(seg[0], seg.shape),
+                                 np.broadcast_to(seg[-1], seg.shape), s)
+                cuts.setdefault(kind, []).append(quat.normalize(quat.mul(quat.conj(ref), seg)))
+                r[a:b + 1, joints] = ref
             cleaned.append(Motion(m.skeleton, m.translations, r, m.fps))
         if not cuts:
             return (cls(joints, np.zeros((0, 1, joints.size, 4)), np.zeros(0, dtype=np.int64),
