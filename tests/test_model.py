@@ -407,6 +407,7 @@ def test_very_bad_forbids_an_edge_that_shows_enough_of_the_motion(interest_model
     monkeypatch.setattr(km, "ALIKE_FACTOR", 0.0)  # the frames given, no alike motion
     model, path = interest_model
     m = ListenerModel.load(path)
+    m._pose_sig = np.zeros((len(m.train_index_), m.graph_.frames.rotations.shape[1]))
     t, fps = m.table_, m.fps_
     length = t.motion_stop - m._shown_start()
     need = int(np.ceil(FORBID_SECONDS * fps))
@@ -434,6 +435,7 @@ def test_a_label_spreads_from_specific_motion_only(interest_model, monkeypatch):
     m = ListenerModel.load(path)
     m.prepare_refine()
     m._sig = np.zeros_like(m._unusual())  # nothing shakes
+    m._pose_sig = np.zeros_like(m._sig)  # nor is turned far
     t = m.table_
     e = int(np.argmax(t.motion_stop - t.motion_start))
     frames = tuple(range(int(t.motion_start[e]), int(t.motion_stop[e])))
@@ -450,6 +452,39 @@ def test_a_label_spreads_from_specific_motion_only(interest_model, monkeypatch):
     m._sig[list(frames), 0] = 5.0  # the frames seen shake joint 0
     m._sig[far, 0] = 5.5  # and frames elsewhere about as much: those are alike
     assert set(np.flatnonzero(m._alike_weights(r) > 0)) == set(frames) | set(far.tolist())
+
+
+def test_a_label_on_a_joint_turned_away_reaches_that_turn_in_other_poses(interest_model,
+                                                                        monkeypatch):
+    """For "very bad", a seen frame with a joint turned far from its usual orientation (a head
+    turned away) is alike to frames elsewhere whose same joint is turned alike, whatever the
+    rest of the body does; frames with that joint as usual are not."""
+    import kinesics.model as km
+    from kinesics.model import Refinement
+    from kinesics.motion import quat
+
+    monkeypatch.setattr(km, "ALIKE_FACTOR", 0.0)  # no frame-distance spreading
+    model, path = interest_model
+    m = ListenerModel.load(path)
+    m._sig = np.zeros((len(m.train_index_), m.graph_.frames.rotations.shape[1]))
+    rot = np.array(m.graph_.frames.rotations)
+    T, J = rot.shape[:2]
+    j = J // 2
+    turn = quat.from_axis_angle(np.array([0.0, 1.0, 0.0]), np.radians(70.0))
+    elsewhere = np.arange(T // 2, T // 2 + 40)
+    seen = np.arange(10, 30)
+    for f in (seen, elsewhere):
+        rot[f, j] = quat.normalize(quat.mul(rot[f, j], turn))
+    m.graph_.frames = replace(m.graph_.frames, rotations=rot)  # a look-away planted twice
+    r = Refinement("very_bad", 0, "everywhere", tuple(int(x) for x in seen),
+                   (1.0,) * len(seen), -1)
+    w = m._alike_weights(r)
+    assert m._unusual_pose()[seen, j].min() > 30
+    assert np.all(w[elsewhere] > 0) and np.all(w[seen] > 0)
+    others = np.setdiff1d(np.arange(T), np.r_[seen, elsewhere])
+    assert np.mean(w[others] > 0) < 0.02
+    # good and bad are about the posture (the motion codes carry them there), not the turn
+    assert not np.any(m._alike_weights(replace(r, label="bad"))[elsewhere] > 0)
 
 
 def test_no_session_starts_in_a_dead_end_of_forbidden_motion(interest_model):

@@ -752,7 +752,7 @@ class ListenerModel:
         """How much of each edge's shown frames is the labelled motion or alike motion,
         shape (E,) (cached per refinement)."""
         cache = self.__dict__.setdefault("_share_cache", {})
-        key = (r.frames, r.weights)
+        key = (r.frames, r.weights, r.label == "very_bad")
         if key in cache:
             return cache[key]
         w = self._alike_weights(r)
@@ -803,6 +803,24 @@ class ListenerModel:
             ws = w[probe]
             for i in np.flatnonzero(near.sum(axis=1) <= MAX_ALIKE_SHARE * T):
                 w[near[i]] = np.maximum(w[near[i]], ws[i])
+        dev = self._unusual_pose()
+        odd = seen[dev[seen].max(axis=1) > 0] if r.label == "very_bad" else seen[:0]
+        if len(odd):
+            # a part of the body turned far from its usual orientation (a head turned away,
+            # an arm raised) recurs with the rest of the body in other poses, where the frame
+            # distance does not find it: frames whose every such joint is turned within
+            # UNUSUAL_MATCH of its turn of the seen frame's orientation are alike too. For
+            # "very bad" only ("never play this"): good and bad are about the posture, which
+            # they reach through the motion codes (measured: "bad" on the wrong posture
+            # spread so lowered the right one too, -0.07 after 20 presses)
+            q = self.graph_.frames.rotations
+            odd = odd[np.argsort(-w[odd], kind="stable")][:MAX_UNUSUAL_SEEN]
+            for x in odd:
+                cols = np.flatnonzero(dev[x] > 0)
+                cos = np.abs(np.sum(q[:, cols] * q[x, cols], axis=-1))  # (T, c)
+                tol = np.radians(UNUSUAL_MATCH * dev[x, cols])
+                ok = np.all(cos >= np.cos(0.5 * tol), axis=1)
+                w[ok] = np.maximum(w[ok], w[x])
         if len(hot):
             # shaking recurs elsewhere in other poses: frames that shake the same joints
             # about as much (every joint of it within UNUSUAL_MATCH) are alike too
@@ -823,6 +841,7 @@ class ListenerModel:
         if self.refine_rule == "motion":
             self._frame_features()
             self._unusual()
+            self._unusual_pose()
 
     def _unusual(self) -> np.ndarray:
         """Per frame-store frame and joint, how much more it shakes than the capture's usual
@@ -856,6 +875,27 @@ class ListenerModel:
         sig = np.where(z > UNUSUAL_Z, z, 0.0)
         self._sig = sig
         return sig
+
+    def _unusual_pose(self) -> np.ndarray:
+        """Per frame-store frame and joint, how far the joint is turned from its usual
+        orientation (degrees), where that is unusual for it, shape (T, J): the angle to the
+        joint's mean orientation over the capture, kept where its robust z-score (median
+        and MAD over all frames) exceeds ``UNUSUAL_Z`` (else 0). Computed once."""
+        dev = self.__dict__.get("_pose_sig")
+        if dev is not None:
+            return dev
+        q = np.asarray(self.graph_.frames.rotations, dtype=float)  # (T, J, 4)
+        ref = q[len(q) // 2]
+        aligned = np.where((np.sum(q * ref, axis=-1) < 0)[..., None], -q, q)
+        mean = aligned.mean(axis=0)
+        mean /= np.maximum(np.linalg.norm(mean, axis=-1, keepdims=True), 1e-12)
+        ang = np.degrees(2.0 * np.arccos(np.clip(np.abs(np.sum(aligned * mean, axis=-1)),
+                                                 0.0, 1.0)))
+        med = np.median(ang, axis=0)
+        z = (ang - med) / np.maximum(1.4826 * np.median(np.abs(ang - med), axis=0), 1e-6)
+        dev = np.where(z > UNUSUAL_Z, ang, 0.0)
+        self._pose_sig = dev
+        return dev
 
     def _frame_features(self):
         """The graph's frame-distance features of the frame store (computed once)."""
