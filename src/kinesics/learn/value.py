@@ -643,13 +643,15 @@ class ValueFunction:
         table = self.table_
         N = table.n_nodes
         dead = np.zeros((N, mask.shape[1]), dtype=bool)
-        cols, which = np.unique(mask, axis=1, return_inverse=True)
-        for c in range(cols.shape[1]):
-            ok = ~cols[:, c]
+        groups: dict[bytes, list[int]] = {}  # combinations with the same mask: solved once
+        for f in range(mask.shape[1]):
+            groups.setdefault(np.packbits(mask[:, f]).tobytes(), []).append(f)
+        for same in groups.values():
+            ok = ~mask[:, same[0]]
             if ok.all():
                 continue  # nothing forbidden: the graph as built (one strong component)
             if not ok.any():
-                dead[:, which.ravel() == c] = self._has_out[:, None]
+                dead[:, same] = self._has_out[:, None]
                 continue
             src, nxt = table.src[ok], table.next_node[ok]
             G = csr_matrix((np.ones(len(src), dtype=np.int8), (src, nxt)), shape=(N, N))
@@ -662,7 +664,7 @@ class ValueFunction:
                               shape=(N + 1, N + 1))
             reach = np.zeros(N + 1, dtype=bool)
             reach[breadth_first_order(back, N, directed=True, return_predecessors=False)] = True
-            dead[:, which.ravel() == c] = (self._has_out & ~reach[:N])[:, None]
+            dead[:, same] = (self._has_out & ~reach[:N])[:, None]
         return dead
 
     def forbid_report(self) -> dict[str, int]:
