@@ -85,6 +85,9 @@ DYN_WINDOW_S = 0.3
 UNUSUAL_Z = 3.0
 UNUSUAL_MATCH = 0.5
 MAX_UNUSUAL_SEEN = 16
+#: At most this many of a "very bad" label's frames with a joint turned unusually far are
+#: compared for the same turn (:meth:`ListenerModel._alike_weights`).
+MAX_POSE_SEEN = 4
 
 
 @dataclass(frozen=True)
@@ -814,13 +817,21 @@ class ListenerModel:
             # they reach through the motion codes (measured: "bad" on the wrong posture
             # spread so lowered the right one too, -0.07 after 20 presses)
             q = self.graph_.frames.rotations
+            # the surest few, evenly spread (neighbouring frames hold much the same turn)
             odd = odd[np.argsort(-w[odd], kind="stable")][:MAX_UNUSUAL_SEEN]
+            odd = np.sort(odd)[np.unique(np.round(np.linspace(0, len(odd) - 1, min(
+                len(odd), MAX_POSE_SEEN))).astype(int))]
+            by_cols: dict[tuple[int, ...], list[int]] = {}
             for x in odd:
-                cols = np.flatnonzero(dev[x] > 0)
-                cos = np.abs(np.sum(q[:, cols] * q[x, cols], axis=-1))  # (T, c)
-                tol = np.radians(UNUSUAL_MATCH * dev[x, cols])
-                ok = np.all(cos >= np.cos(0.5 * tol), axis=1)
-                w[ok] = np.maximum(w[ok], w[x])
+                by_cols.setdefault(tuple(np.flatnonzero(dev[x] > 0).tolist()), []).append(int(x))
+            for key, xs in by_cols.items():
+                cols = np.array(key)
+                qc = q[:, cols]  # (T, c, 4), once for the probes turning these joints
+                for x in xs:
+                    cos = np.abs(np.einsum("tcj,cj->tc", qc, q[x, cols]))
+                    ok = np.all(cos >= np.cos(0.5 * np.radians(UNUSUAL_MATCH * dev[x, cols])),
+                                axis=1)
+                    w[ok] = np.maximum(w[ok], w[x])
         if len(hot):
             # shaking recurs elsewhere in other poses: frames that shake the same joints
             # about as much (every joint of it within UNUSUAL_MATCH) are alike too
@@ -842,6 +853,7 @@ class ListenerModel:
             self._frame_features()
             self._unusual()
             self._unusual_pose()
+            import scipy.sparse.csgraph  # noqa: F401  (the first "very bad" needs it)
 
     def _unusual(self) -> np.ndarray:
         """Per frame-store frame and joint, how much more it shakes than the capture's usual
