@@ -293,6 +293,11 @@ class Connection:
         if cid is not None:
             event = {**event, "id": cid}
         self.outbox.event(event)
+        if event.get("type") == "ack":  # now its values may go out
+            if self.audience is not None:
+                self.audience.acked(event)
+            else:
+                self.live.acked(event["press"])
 
 
 def _gone(exc: BaseException) -> bool:

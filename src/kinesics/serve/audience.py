@@ -272,7 +272,14 @@ class AudienceStream:
         for ev in events:
             if ev is not ok[0]:
                 self.box.event(ev)
+                self.acked(ev)
         return ok[0]
+
+    def acked(self, event: dict[str, Any]) -> None:
+        """An event for one character has been sent: if it is a press's ack, that
+        character's values for it may follow."""
+        if event.get("type") == "ack":
+            self.characters[event["character"]][0].acked(event["press"])
 
     def end(self, reason: str, code: int = 1000) -> None:
         """The sessions ended (server shutdown): end the client's stream once."""

@@ -31,6 +31,7 @@ Nothing here knows about WebSockets: :mod:`kinesics.serve.app` adapts a connecti
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 import os
@@ -67,6 +68,7 @@ from kinesics.serve.protocol import (
 )
 
 DEFAULT_REFINE_TOL = 1e-3  # value-iteration tolerance of a live re-solve (the model's: 1e-6)
+ACK_WAIT_S = 1.0  # longest a press's values wait for its ack to be sent
 
 __all__ = ["LiveModel", "LiveSession", "Outbox", "Stats", "Subscriber"]
 
@@ -411,6 +413,7 @@ class LiveModel:
         self._ops: asyncio.Queue | None = None
         self._worker: asyncio.Task | None = None
         self._inflight: set[asyncio.Task] = set()
+        self._unacked: dict[str, asyncio.Event] = {}
         self.closing = False
         self.started = time.monotonic()
 
@@ -598,6 +601,8 @@ class LiveModel:
                  for i, it in enumerate(items)]
         ls.pending_presses += 1
         ls.presses += 1
+        # its new values go out after its ack (acked(), called once the ack is sent)
+        self._unacked[pid] = asyncio.Event()
 
         async def commit() -> None:
             try:
@@ -649,6 +654,24 @@ class LiveModel:
     async def _write(self, record: dict) -> None:
         """One log line, written and fsynced on the log thread."""
         await asyncio.get_running_loop().run_in_executor(self._log_pool, self.log.write, record)
+
+    def acked(self, press_id: str) -> None:
+        """The ``ack`` of a press has been sent: its ``values`` may follow (the protocol's
+        order, however fast the solve)."""
+        ev = self._unacked.pop(press_id, None)
+        if ev is not None:
+            ev.set()
+
+    async def _after_acks(self, run: list[tuple]) -> None:
+        """Wait (at most ACK_WAIT_S) until the acks of the presses in ``run`` are sent."""
+        waits = [self._unacked[op[1].id] for op in run
+                 if op[0] == "press" and op[1].id in self._unacked]
+        if waits:
+            with contextlib.suppress(TimeoutError, asyncio.TimeoutError):
+                await asyncio.wait_for(asyncio.gather(*(e.wait() for e in waits)), ACK_WAIT_S)
+        for op in run:
+            if op[0] == "press":
+                self._unacked.pop(op[1].id, None)
 
     async def _protected(self, coro) -> None:
         """Run a log-and-queue step to its end even if the caller is cancelled (its client
@@ -704,6 +727,7 @@ class LiveModel:
                                      "message": f"refinement failed: {exc}", "fatal": False})
                     result = None
                 if result is not None:
+                    await self._after_acks(run)
                     await self._publish(result, run)
             if stop:
                 return
