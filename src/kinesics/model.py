@@ -793,10 +793,7 @@ class ListenerModel:
             # frames a press on a jerky stretch also caught were alike to 40 % of the
             # capture, a look-away's to 0.2-4 %; spread from, they left no posture reachable
             # from another)
-            probe = seen
-            if len(probe) > MAX_ALIKE_SEEN:
-                probe = probe[np.unique(np.round(np.linspace(0, len(probe) - 1,
-                                                             MAX_ALIKE_SEEN)).astype(int))]
+            probe = _evenly(seen, MAX_ALIKE_SEEN)
             left = feats.left_rows(probe)
             near = np.empty((len(probe), T), dtype=bool)
             for a in range(0, T, 65536):  # blocks: memory bounded at any corpus size
@@ -819,8 +816,7 @@ class ListenerModel:
             q = self.graph_.frames.rotations
             # the surest few, evenly spread (neighbouring frames hold much the same turn)
             odd = odd[np.argsort(-w[odd], kind="stable")][:MAX_UNUSUAL_SEEN]
-            odd = np.sort(odd)[np.unique(np.round(np.linspace(0, len(odd) - 1, min(
-                len(odd), MAX_POSE_SEEN))).astype(int))]
+            odd = _evenly(np.sort(odd), MAX_POSE_SEEN)
             by_cols: dict[tuple[int, ...], list[int]] = {}
             for x in odd:
                 by_cols.setdefault(tuple(np.flatnonzero(dev[x] > 0).tolist()), []).append(int(x))
@@ -1149,6 +1145,13 @@ class ListenerModel:
         model.train_index_ = arrays["value.train_index"]
         model.path_ = Path(path)
         return model
+
+
+def _evenly(idx: np.ndarray, n: int) -> np.ndarray:
+    """At most ``n`` of the entries of ``idx``, evenly spaced (all of them when fewer)."""
+    if len(idx) <= n:
+        return idx
+    return idx[np.unique(np.round(np.linspace(0, len(idx) - 1, n)).astype(int))]
 
 
 def _trigger_column_sets(names: Sequence[str], brief: Sequence[int]
