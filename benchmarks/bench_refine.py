@@ -31,8 +31,10 @@ the model gets the watcher's first N.
 Figures per (flaw, rule, N), mean and min-max over watcher seeds: the flaw's screen time on the
 new voices (share of output frames whose picture is flawed motion) before and after, posture
 balanced accuracy, nod F1, and jerk and mean angular speed relative to the model before any
-press and to a model of the clean capture (the same takes without the flaw). Skips (exit 0)
-when the shared data is absent.
+press and to a model of the clean capture (the same takes without the flaw); and, per visible
+flaw, the same for an *oracle* (exactly the flawed frames labelled "very bad", nothing alike):
+what removing the flaw itself costs the motion. Skips (exit 0) when the shared data is
+absent.
 """
 
 from __future__ import annotations
@@ -169,6 +171,28 @@ def _score(model, cap, test, answers, th, flags, base=None) -> dict[str, float]:
     return out
 
 
+def _oracle(base_model, store: np.ndarray):
+    """The flaw labelled perfectly: one "very bad", everywhere, on exactly the frames flagged
+    (> 0.5), spread to nothing alike. What removing the flaw itself costs the motion, the
+    yardstick for the rules' naturalness (a capture whose flaw hid half of a posture has
+    calmer motion left, however well it is labelled)."""
+    import kinesics.model as km
+    from kinesics.model import Refinement
+
+    m = copy.deepcopy(base_model)
+    frames = np.flatnonzero(store > 0.5)
+    shape = (len(store), m.graph_.frames.rotations.shape[1])
+    m._sig = np.zeros(shape)  # nothing shakes, nothing is turned far: no spreading
+    m._pose_sig = np.zeros(shape)
+    saved, km.ALIKE_FACTOR = km.ALIKE_FACTOR, 0.0
+    try:
+        m.refine([Refinement("very_bad", 0, "everywhere", tuple(int(x) for x in frames),
+                             tuple(float(store[x]) for x in frames), -1)])
+    finally:
+        km.ALIKE_FACTOR = saved
+    return m
+
+
 def _stats(v) -> str:
     a = np.asarray(v, dtype=float)
     return f"{a.mean():.3f} [{a.min():.3f},{a.max():.3f}]"
@@ -250,6 +274,12 @@ def main(argv=None) -> int:
         else:
             judge, scope = flaw_judge(store, "very_bad"), "everywhere"
         results[kind] = {"before": before, "rules": {}}
+        if kind != "wrong_response":
+            o = _score(_oracle(base_model, store), cap, test, answers, th, store)
+            results[kind]["oracle"] = o
+            print(f"oracle (the flawed frames labelled exactly): flaw {o['flaw']:.3f}, bacc "
+                  f"{o['bacc']:.3f}, jerk/clean {o['jerk'] / ref['jerk']:.3f}, speed/clean "
+                  f"{o['speed'] / ref['speed']:.3f}", flush=True)
         print(f"{'rule':7} {'N':>3} {'presses':>7} {'flaw':>22} {'bacc':>22} {'nod F1':>22} "
               f"{'jerk/before':>22} {'speed/before':>22} {'jerk/clean':>22} "
               f"{'speed/clean':>22}")

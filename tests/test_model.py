@@ -454,6 +454,34 @@ def test_a_label_spreads_from_specific_motion_only(interest_model, monkeypatch):
     assert set(np.flatnonzero(m._alike_weights(r) > 0)) == set(frames) | set(far.tolist())
 
 
+def test_a_shaking_label_reaches_whole_runs_of_alike_shaking(interest_model, monkeypatch):
+    """Shaking alike to a seen frame's reaches the whole run of frames around it that shakes
+    those joints more than usual (the measure ramps over its window at a run's ends); a run
+    that never shakes about as much is not reached, nor the frames just outside a run."""
+    import kinesics.model as km
+    from kinesics.model import Refinement
+
+    monkeypatch.setattr(km, "ALIKE_FACTOR", 0.0)  # no frame-distance spreading
+    model, path = interest_model
+    m = ListenerModel.load(path)
+    T, J = len(m.train_index_), m.graph_.frames.rotations.shape[1]
+    m._sig = np.zeros((T, J))
+    m._pose_sig = np.zeros((T, J))
+    seen = np.arange(10, 20)
+    m._sig[seen, 0] = 5.0
+    ramp = np.arange(T // 2, T // 2 + 30)  # weak at its ends, as much as the seen in its middle
+    m._sig[ramp, 0] = 1.0
+    m._sig[ramp[10:20], 0] = 5.0
+    weak = np.arange(T // 2 + 60, T // 2 + 90)  # shakes, but never about as much
+    m._sig[weak, 0] = 1.0
+    r = Refinement("very_bad", 0, "everywhere", tuple(int(x) for x in seen),
+                   (1.0,) * len(seen), -1)
+    w = m._alike_weights(r)
+    assert np.all(w[ramp] == 1.0) and np.all(w[seen] == 1.0)
+    assert not np.any(w[weak] > 0) and w[ramp[0] - 1] == 0 and w[ramp[-1] + 1] == 0
+    assert np.count_nonzero(w) == len(seen) + len(ramp)
+
+
 def test_a_label_on_a_joint_turned_away_reaches_that_turn_in_other_poses(interest_model,
                                                                         monkeypatch):
     """For "very bad", a seen frame with a joint turned far from its usual orientation (a head

@@ -35,16 +35,19 @@ from kinesics.learn.codes import ResponseAxis
 from kinesics.learn.gestures import GESTURE_KINDS, GestureLibrary, GestureTriggers, find_gestures
 from kinesics.learn.quantize import DEFAULT_N_SHIFTS
 from kinesics.learn.value import (
+    FORBID_FADE,
     FORBID_SECONDS,
     FORBID_SHARE,
     LABELS,
     SCOPES,
     ValueFunction,
-    clip_shares,
     edge_table_from_graph,
+    fade_peaks,
     level_given_code_pairs,
     level_given_codes,
     shown_frames,
+    shown_shares,
+    shown_start,
     state_match_values,
 )
 from kinesics.modelcheck import check_model_archive
@@ -88,6 +91,12 @@ MAX_UNUSUAL_SEEN = 16
 #: At most this many of a "very bad" label's frames with a joint turned unusually far are
 #: compared for the same turn (:meth:`ListenerModel._alike_weights`).
 MAX_POSE_SEEN = 4
+#: ... and a joint's turn counts as unusually far only from this many degrees (besides its
+#: robust z-score): a joint that hardly moves makes an ordinary shift of a few degrees
+#: "unusual" (measured: a press on a look-away spread through a thigh turned 8 degrees to
+#: 470 frames of clean motion, and the character played calmer motion, jerk 0.80 of the
+#: clean model's).
+UNUSUAL_MIN_DEG = 20.0
 
 
 @dataclass(frozen=True)
@@ -754,25 +763,30 @@ class ListenerModel:
     def _edge_shares(self, r: Refinement) -> np.ndarray:
         """How much of each edge's shown frames is the labelled motion or alike motion,
         shape (E,) (cached per refinement)."""
+        return self._edge_reach(r)[0]
+
+    def _edge_reach(self, r: Refinement) -> tuple[np.ndarray, np.ndarray]:
+        """Per edge, the share of its shown frames that is the labelled or alike motion
+        (:func:`shown_shares`) and the peak share of the picture it takes as a transition's
+        blend fades out (:func:`fade_peaks`), both shape (E,) (cached per refinement)."""
         cache = self.__dict__.setdefault("_share_cache", {})
         key = (r.frames, r.weights, r.label == "very_bad")
         if key in cache:
             return cache[key]
         w = self._alike_weights(r)
-        shares = clip_shares(w, self._shown_start(), self.table_.motion_stop)
+        g = self.graph_
+        reach = (shown_shares(w, g.node_frame, self.table_, int(g.blend_frames)),
+                 fade_peaks(w, g.node_frame, self.table_, int(g.blend_frames)))
         if len(cache) > 4096:
             cache.clear()
-        cache[key] = shares
-        return shares
+        cache[key] = reach
+        return reach
 
     def _shown_start(self) -> np.ndarray:
         """First frame-store frame each edge shows, shape (E,): a transition's blend shows
         the ``blend_frames`` before its motion as they fade in (its shown frames run to
         ``motion_stop``)."""
-        t = self.table_
-        k = int(self.graph_.blend_frames)
-        return np.where((t.kind == TRANSITION) & (t.duration_frames > k), t.motion_start - k,
-                        t.motion_start)
+        return shown_start(self.table_, int(self.graph_.blend_frames))
 
     def _alike_weights(self, r: Refinement) -> np.ndarray:
         """Per frame-store frame, how surely it is the labelled motion or alike motion,
@@ -830,13 +844,21 @@ class ListenerModel:
                     w[ok] = np.maximum(w[ok], w[x])
         if len(hot):
             # shaking recurs elsewhere in other poses: frames that shake the same joints
-            # about as much (every joint of it within UNUSUAL_MATCH) are alike too
+            # about as much (every joint of it within UNUSUAL_MATCH) are alike too, with the
+            # whole run of frames around them that shakes any of those joints more than usual (the
+            # shaking measure ramps over its window at a run's ends: measured, the first
+            # frames of a shaking stretch went unlabelled and blends showed them)
             hot = hot[np.argsort(-w[hot], kind="stable")][:MAX_UNUSUAL_SEEN]
+            starts = np.zeros(T, dtype=bool)
+            starts[np.asarray(self.graph_.take_offsets[:-1], dtype=np.int64)] = True
             for x in hot:
                 cols = np.flatnonzero(sig[x] != 0)
                 ref = sig[x, cols]
                 tol = UNUSUAL_MATCH * np.abs(ref)
                 ok = np.all(np.abs(sig[:, cols] - ref) <= tol, axis=1)
+                shaking = np.any(sig[:, cols] > 0, axis=1)
+                run = np.cumsum(starts | np.diff(shaking, prepend=False))  # run ids
+                ok = shaking & np.isin(run, run[ok & shaking])
                 w[ok] = np.maximum(w[ok], w[x])
         return w
 
@@ -887,21 +909,30 @@ class ListenerModel:
     def _unusual_pose(self) -> np.ndarray:
         """Per frame-store frame and joint, how far the joint is turned from its usual
         orientation (degrees), where that is unusual for it, shape (T, J): the angle to the
-        joint's mean orientation over the capture, kept where its robust z-score (median
-        and MAD over all frames) exceeds ``UNUSUAL_Z`` (else 0). Computed once."""
+        joint's usual orientation over the capture (the mean of its nearer half of frames),
+        kept where its robust z-score (median and MAD over all frames) exceeds
+        ``UNUSUAL_Z`` and it is at least ``UNUSUAL_MIN_DEG`` (else 0). Computed once."""
         dev = self.__dict__.get("_pose_sig")
         if dev is not None:
             return dev
         q = np.asarray(self.graph_.frames.rotations, dtype=float)  # (T, J, 4)
         ref = q[len(q) // 2]
         aligned = np.where((np.sum(q * ref, axis=-1) < 0)[..., None], -q, q)
-        mean = aligned.mean(axis=0)
-        mean /= np.maximum(np.linalg.norm(mean, axis=-1, keepdims=True), 1e-12)
-        ang = np.degrees(2.0 * np.arccos(np.clip(np.abs(np.sum(aligned * mean, axis=-1)),
-                                                 0.0, 1.0)))
+        def angles(center):
+            center = center / np.maximum(np.linalg.norm(center, axis=-1, keepdims=True), 1e-12)
+            return np.degrees(2.0 * np.arccos(np.clip(np.abs(np.sum(aligned * center, axis=-1)),
+                                                      0.0, 1.0)))
+
+        # the usual orientation: the mean of the half of the frames nearest the plain mean
+        # (a turn held often, a look-away in a fifth of the capture, pulls the plain mean
+        # towards itself and hides in the spread; measured: 3 in 4 such frames were not
+        # unusual by the plain mean)
+        ang = angles(aligned.mean(axis=0))
+        near = ang <= np.median(ang, axis=0)
+        ang = angles(np.einsum("tj,tjk->jk", near.astype(float), aligned))
         med = np.median(ang, axis=0)
         z = (ang - med) / np.maximum(1.4826 * np.median(np.abs(ang - med), axis=0), 1e-6)
-        dev = np.where(z > UNUSUAL_Z, ang, 0.0)
+        dev = np.where((z > UNUSUAL_Z) & (ang >= UNUSUAL_MIN_DEG), ang, 0.0)
         self._pose_sig = dev
         return dev
 
@@ -929,12 +960,13 @@ class ListenerModel:
                 return {"edges": 0, "forbidden_edges": 0, "frames": 0}
             V0[r.edge, cols] = target
             return {"edges": 1, "forbidden_edges": 0, "frames": len(r.frames)}
-        share = self._edge_shares(r)
-        # the edges that are mostly the labelled motion or show much of it: very bad forbids
-        # them, good and bad lift a ban there (the posture's other edges below are no part)
+        share, fade = self._edge_reach(r)
+        # the edges that are mostly the labelled motion, show much of it or fade out through
+        # it: very bad forbids them, good and bad lift a ban there (the posture's other
+        # edges below are no part)
         shown = self.table_.motion_stop - self._shown_start()
-        strong = np.flatnonzero(np.clip(share, 0.0, 1.0) >= FORBID_SHARE)
-        strong = np.union1d(strong, np.flatnonzero(share * shown >= FORBID_SECONDS * self.fps_))
+        strong = np.flatnonzero((share >= FORBID_SHARE) | (fade >= FORBID_FADE)
+                                | (share * shown >= FORBID_SECONDS * self.fps_))
         H = getattr(self.value_, "edge_codes_", None)
         if r.label != "very_bad" and H is not None and POSTURE_RATE > 0:
             # good and bad say whether the motion suits the voice: they reach, in part,

@@ -65,6 +65,13 @@ FORBID_SHARE = 0.5
 #: long clip that ends or starts in the motion shows it as surely as a short one inside it.
 FORBID_SECONDS = 0.3
 
+#: ... or, for a transition, whose blend fades out of its source take through the labelled
+#: motion while that is still at least this share of the picture (:func:`fade_peaks`): a
+#: shaking stretch at a fifth of the picture still shakes (measured: the last shaking frames
+#: on screen after a jerky stretch was forbidden were such fades, at 0.01-0.2 of the
+#: picture, on transitions whose share of the motion was 0.01-0.03).
+FORBID_FADE = 0.1
+
 #: The sweeps apply ``P`` as per-edge coefficients while these number at most this many
 #: (``n_f^2 x E``; 32 MB), else as one matrix product per edge-length group.
 MAX_EDGE_COEFFICIENTS = 4_000_000
@@ -223,6 +230,63 @@ def clip_shares(weights: np.ndarray, start: np.ndarray, stop: np.ndarray) -> np.
     start = np.asarray(start, dtype=np.int64)
     stop = np.asarray(stop, dtype=np.int64)
     return (c[stop] - c[start]) / np.maximum(stop - start, 1)
+
+
+def shown_start(table: EdgeTable, blend_frames: int) -> np.ndarray:
+    """First frame-store frame each edge shows, shape (E,): a transition's blend shows the
+    ``blend_frames`` before its motion as they fade in (its shown frames run to
+    ``motion_stop``)."""
+    k = max(int(blend_frames), 1)
+    start = np.where((table.kind == TRANSITION) & (table.duration_frames > k),
+                     table.motion_start - k, table.motion_start)
+    return np.maximum(start, 0)
+
+
+def shown_shares(weights: np.ndarray, node_frame: np.ndarray, table: EdgeTable,
+                 blend_frames: int) -> np.ndarray:
+    """How much of what each edge shows is the weighted motion, shape (E,), in [0, 1].
+
+    The mean of per-frame ``weights`` (shape (T,)) over the frames the edge shows (see
+    :func:`shown_frames`): its motion, a transition's blend frames before it, and, faded
+    out over the blend (weight ``1 - a``), the source frames the blend leaves: a blend out of
+    a node just before the motion shows it as it fades.
+    """
+    from kinesics.graph.blend import smoothstep
+
+    w = np.asarray(weights, dtype=float)
+    k = max(int(blend_frames), 1)
+    tr = table.kind == TRANSITION
+    start = shown_start(table, k)
+    shares = clip_shares(w, start, table.motion_stop)
+    if tr.any() and len(w):
+        # fade[f] = sum over t < k of (1 - a_t) w[f + t] (one convolution over the store)
+        fade = np.convolve(w, (1.0 - smoothstep(k))[::-1], mode="full")[k - 1:k - 1 + len(w)]
+        e = np.flatnonzero(tr)
+        f = np.clip(np.asarray(node_frame, dtype=np.int64)[table.src[e]], 0, len(w) - 1)
+        shown = np.maximum(table.motion_stop[e] - start[e], 1)
+        shares[e] += fade[f] / shown
+    return np.clip(shares, 0.0, 1.0)
+
+
+def fade_peaks(weights: np.ndarray, node_frame: np.ndarray, table: EdgeTable,
+               blend_frames: int) -> np.ndarray:
+    """The largest share of the picture the weighted motion takes as each transition's blend
+    fades out of its source take, shape (E,) (0 for continuations): ``max_t (1 - a_t)
+    w[node_frame[src] + t]`` over the blend. A blend that leaves just as the source take
+    enters the motion shows it briefly, but plainly (:data:`FORBID_FADE`)."""
+    from kinesics.graph.blend import smoothstep
+
+    w = np.asarray(weights, dtype=float)
+    peaks = np.zeros(len(table.kind))
+    e = np.flatnonzero(table.kind == TRANSITION)
+    if not len(e) or not len(w):
+        return peaks
+    f = np.asarray(node_frame, dtype=np.int64)[table.src[e]]
+    out = np.zeros(len(e))
+    for t, fade in enumerate(1.0 - smoothstep(max(int(blend_frames), 1))):
+        np.maximum(out, fade * w[np.clip(f + t, 0, len(w) - 1)], out=out)
+    peaks[e] = out
+    return peaks
 
 
 def feature_transition_matrix(index: np.ndarray, n_combinations: int,
