@@ -187,11 +187,42 @@ def test_trigger_learns_the_delay_from_a_stepped_cue_to_the_onsets():
         NodTrigger.from_arrays({**arrays, "delay_frames": np.array(-1)})
 
 
+def test_a_lasting_cue_is_answered_once_at_its_start():
+    """A cue that lasts (2 s of loud speech) answered by one gesture at its start: the trigger
+    fires once per cue, where it begins, not again after every refractory time; a model file
+    from before rising-edge firing (no "onsets" array) fires on every frame over the
+    threshold, as it was fitted."""
+    def take(seed):
+        r = np.random.default_rng(seed)
+        T = 2400
+        cue = np.zeros(T)
+        onsets = []
+        for s in range(60, T - 300, int(r.integers(230, 260))):
+            # a brief cue, then 40 frames later a lasting one (4 s): one gesture each
+            cue[s:s + 15] = 1.0
+            cue[s + 40:s + 160] = 1.0
+            onsets += [s, s + 40]
+        return np.column_stack([cue, r.normal(size=T)]), np.array(onsets)
+
+    train = [take(s) for s in range(3)]
+    trig = NodTrigger(max_depth=2).fit([x for x, _ in train], [o for _, o in train], FPS)
+    assert trig.onsets_ and trig.refractory_frames_ < 120  # the lasting cue outlasts it
+    x, truth = take(5)
+    fired, _ = trig.fire(x)
+    np.testing.assert_array_equal(fired, truth)
+    arrays = trig.to_arrays()
+    np.testing.assert_array_equal(NodTrigger.from_arrays(arrays).fire(x)[0], truth)
+    old = NodTrigger.from_arrays({k: v for k, v in arrays.items() if k != "onsets"})
+    assert not old.onsets_
+    level = old.fire(x)[0]
+    assert len(level) > len(truth) and set(truth.tolist()) <= set(level.tolist())
+
+
 def test_a_cue_that_shows_after_the_onset_is_learned_within_late_s():
     """The cue steps up 5 frames after each gesture began (features that describe the voice
     late): with positives only within tolerance_s of the onsets no frame of the cue is one
-    and nothing is timed; with late_s = 0.2 s the trigger fires on the cue, 5 frames late,
-    well within the +-0.5 s of the F1."""
+    and the cue's rise is not what fires; with late_s = 0.2 s the trigger fires on the cue,
+    5 frames late, well within the +-0.5 s of the F1."""
     def take(seed):
         r = np.random.default_rng(seed)
         T = 1600
@@ -208,7 +239,9 @@ def test_a_cue_that_shows_after_the_onset_is_learned_within_late_s():
     xs, ons = [x for x, _ in train], [o for _, o in train]
     x, truth = take(9)
     blind = NodTrigger(max_depth=2, late_s=0.0).fit(xs, ons, FPS)
-    assert nod_onsets_f1(blind.fire(x)[0] / FPS, truth / FPS) < 0.5
+    lag = blind.fire(x)[0][:, None] - truth[None, :]
+    on_rise = np.any((lag >= 0) & (lag <= 6), axis=1)
+    assert on_rise.mean() < 0.5
     trig = NodTrigger(max_depth=2).fit(xs, ons, FPS)
     fired, _ = trig.fire(x)
     assert nod_onsets_f1(fired / FPS, truth / FPS) > 0.95
@@ -300,6 +333,35 @@ def _cued_take(seed: int, noise: int = 3):
         onsets.append(a + 9)
     x = np.column_stack([cue + 0.05 * r.normal(size=T), r.normal(size=(T, noise))])
     return x, np.array(onsets, dtype=np.int64)
+
+
+def test_held_out_f1_holds_out_folds_of_takes_beyond_max_held_out_folds(monkeypatch):
+    """Beyond MAX_HELD_OUT_FOLDS takes, take i is held out with the others of fold i mod K:
+    K fits, and the pooled F1 of each fold's trigger fired on its own held-out takes."""
+    import kinesics.learn.gestures as G
+
+    monkeypatch.setattr(G, "MAX_HELD_OUT_FOLDS", 2)
+    takes = [_cued_take(s, noise=2) for s in range(4)]
+    xs, ons = [x for x, _ in takes], [o for _, o in takes]
+    fits = []
+    real_fit = G.NodTrigger.fit
+
+    def counted(self, features, onsets, fps, columns=None):
+        fits.append(len(features))
+        return real_fit(self, features, onsets, fps, columns=columns)
+
+    monkeypatch.setattr(G.NodTrigger, "fit", counted)
+    f1, _ = held_out_f1(xs, ons, FPS, max_depth=2)
+    assert fits == [2, 2]
+    tp = n = 0.0
+    for k in (0, 1):
+        trig = real_fit(G.NodTrigger(max_depth=2), [xs[j] for j in (1 - k, 3 - k)],
+                        [ons[j] for j in (1 - k, 3 - k)], FPS)
+        for i in (k, k + 2):
+            d, g = trig.fire(xs[i])[0] / FPS, ons[i] / FPS
+            tp += G.nod_onsets_f1(d, g) * (len(d) + len(g)) / 2
+            n += len(d) + len(g)
+    assert f1 == pytest.approx(2 * tp / n)
 
 
 def test_held_out_f1_by_hand():

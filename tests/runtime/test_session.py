@@ -13,7 +13,7 @@ import soundfile as sf
 from kinesics.audio import extract_features
 from kinesics.errors import KinesicsError
 from kinesics.graph.graph import TRANSITION
-from kinesics.learn.gestures import GESTURE_KINDS
+from kinesics.learn.gestures import GESTURE_KINDS, rising
 from kinesics.model import generate, generate_file, load_runtime
 from kinesics.motion import Motion
 from kinesics.motion.bvh import read_bvh
@@ -412,6 +412,8 @@ def test_nods_are_layered_on_the_neck_and_head_only(runtime, speech):
         trig = runtime.trigger.triggers[GESTURE_KINDS[code]]
         mine = starts[kinds == code]
         fires = trig.probability(a.features) >= trig.threshold_
+        assert trig.onsets_  # where the probability rises to the threshold, once per cue
+        fires = rising(fires)
         d = trig.delay_frames_  # a gesture starts its trigger's delay after the cue
         fires = np.r_[np.zeros(d, dtype=bool), fires[:len(fires) - d]]
         assert np.all(fires[mine])

@@ -12,9 +12,10 @@ choice made once a clip cannot time one. So nods get a path of their own, beyond
    carries the nod alone. It is played on top of any motion: ``q = q_base delta``.
 3. :class:`NodTrigger`: when to nod, from the voice features the model sees (causal): a
    balanced decision tree over the feature columns predicts "a nod starts about now"; it fires
-   when its probability passes a threshold chosen on the training takes for the best nod F1
-   (within +-0.5 s), a learned delay later (the features move in 0.25 s steps, so the first
-   frame over the threshold comes early), and not within a refractory time of the last nod.
+   where its probability rises to a threshold chosen on the training takes for the best nod
+   F1 (within +-0.5 s; once per cue, however long the cue lasts), a learned delay later (the
+   features move in 0.25 s steps, so the first frame over the threshold comes early), and
+   not within a refractory time of the last nod.
    Backchannel studies find such cues in a pause after a pitch fall, the end of a voiced run
    or a loudness drop; the tree chooses among whatever columns it is given.
    :class:`GestureTriggers` fits one per gesture kind, its columns (a family of brief cues,
@@ -41,7 +42,7 @@ from kinesics.motion.motion import Motion
 
 __all__ = ["GESTURE_KINDS", "TRIGGER_DEPTHS", "GestureLibrary", "GestureTriggers", "NodTrigger",
            "chance_f1", "find_gestures", "find_nods", "gesture_signals", "held_out_f1",
-           "nod_onsets_f1", "tree_predict"]
+           "nod_onsets_f1", "rising", "tree_predict"]
 
 _DEG = np.pi / 180.0
 
@@ -423,13 +424,22 @@ def nod_onsets_f1(detected: np.ndarray, truth: np.ndarray, margin_s: float = 0.5
     return 2 * p * r / (p + r) if p + r else 0.0
 
 
-def _fire(prob: np.ndarray, threshold: float, refractory: int, last: int = -10**9
-          ) -> tuple[np.ndarray, int]:
-    """Frames where the trigger fires: ``prob >= threshold`` and at least ``refractory``
-    frames after the previous firing (``last``: the frame of the one before these frames,
-    counted in the same frame numbers). Sequential by nature, O(T)."""
+def rising(mask: np.ndarray, before: bool = False) -> np.ndarray:
+    """Where a bool mask ``(T,)`` turns on: ``mask[t]`` and not ``mask[t - 1]`` (``before``:
+    the mask's value just before frame 0)."""
+    m = np.asarray(mask, dtype=bool)
+    return m & ~np.r_[bool(before), m[:-1]]
+
+
+def _fire(prob: np.ndarray, threshold: float, refractory: int, last: int = -10**9,
+          onsets: bool = True) -> tuple[np.ndarray, int]:
+    """Frames where the trigger fires: where ``prob`` reaches ``threshold`` (with ``onsets``,
+    only where it rises to it from below: a cue that lasts is one cue), at least
+    ``refractory`` frames after the previous firing (``last``: the frame of the one before
+    these frames, counted in the same frame numbers). Sequential by nature, O(T)."""
     out = []
-    cand = np.flatnonzero(prob >= threshold)
+    above = prob >= threshold
+    cand = np.flatnonzero(rising(above) if onsets else above)
     for t in cand:  # candidates only: a handful per second at most
         if t - last >= refractory:
             out.append(int(t))
@@ -468,6 +478,12 @@ class NodTrigger:
         Whether it can fire at all (``threshold_ is not None``).
     refractory_frames_ : int
         Least frames between two nods.
+    onsets_ : bool
+        Whether it fires only where the probability *rises* to the threshold (a cue that
+        lasts, such as a stretch of loud speech, is answered once, not again after every
+        refractory time; measured on the trigger alone over four captures each, held-out
+        F1: head shakes 0.58 -> 0.60, chin lifts 0.84 -> 0.88, nods 0.74 -> 0.79 and 0.87
+        -> 0.89). False in model files written before it: they fire as they were fitted.
     delay_frames_ : int
         Frames from the first frame whose probability reaches the threshold to the nod's
         start: the median lag of the training onsets behind those frames, at most
@@ -523,6 +539,7 @@ class NodTrigger:
                                           np.percentile(gaps, 5) if len(gaps) else 0))
         self.fps_ = float(fps)
         self.delay_frames_ = 0
+        self.onsets_ = True
         self.held_out_f1_, self.columns_name_ = float("nan"), "given"
         if Y.sum() == 0 or Y.sum() == len(Y):
             self.tree_ = {"left": np.array([-1]), "right": np.array([-1]),
@@ -568,7 +585,8 @@ class NodTrigger:
         cap = int(round(self.MAX_DELAY_S * fps))
         offs = []
         for p, on in zip(probs, onsets, strict=True):
-            fired, _ = _fire(p, self.threshold_, self.refractory_frames_)
+            fired, _ = _fire(p, self.threshold_, self.refractory_frames_,
+                             onsets=self.onsets_)
             on = np.asarray(on, dtype=np.int64)
             if not len(fired) or not len(on):
                 continue
@@ -582,7 +600,7 @@ class NodTrigger:
         tp = nd = nt = 0.0
         delay = getattr(self, "delay_frames_", 0)
         for p, on in zip(probs, onsets, strict=True):
-            fired, _ = _fire(p, threshold, self.refractory_frames_)
+            fired, _ = _fire(p, threshold, self.refractory_frames_, onsets=self.onsets_)
             fired = fired + delay
             fired = fired[fired < len(p)]
             d, g = fired / fps, np.asarray(on, dtype=float) / fps
@@ -617,7 +635,8 @@ class NodTrigger:
         d = self.delay_frames_
         if d:  # the mask shifted by the delay: frame t fires on the probability at t - d
             p = np.r_[np.zeros(min(d, len(p))), p[:len(p) - d]]
-        return _fire(p, self.threshold_, self.refractory_frames_, last)
+        return _fire(p, self.threshold_, self.refractory_frames_, last,
+                     onsets=getattr(self, "onsets_", False))
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         self._check()
@@ -628,6 +647,7 @@ class NodTrigger:
             out["threshold"] = np.array(self.threshold_)
         out["refractory_frames"] = np.array(self.refractory_frames_)
         out["delay_frames"] = np.array(self.delay_frames_)
+        out["onsets"] = np.array(bool(getattr(self, "onsets_", False)))
         out["fps"] = np.array(self.fps_)
         out["train_f1"] = np.array(self.train_f1_)
         out["held_out_f1"] = np.array(self.held_out_f1_)
@@ -655,6 +675,7 @@ class NodTrigger:
         self.threshold_ = None if never else float(arrays["threshold"])
         self.refractory_frames_ = int(arrays["refractory_frames"])
         self.delay_frames_ = int(arrays.get("delay_frames", 0))  # absent in older model files
+        self.onsets_ = bool(np.asarray(arrays.get("onsets", False)))  # and this one too
         if self.delay_frames_ < 0:
             raise KinesicsError(f"nod trigger delay must be >= 0 frames, got "
                                 f"{self.delay_frames_}")
@@ -664,10 +685,19 @@ class NodTrigger:
         return self
 
 
+#: :func:`held_out_f1` holds out one take at a time up to this many takes, and beyond it
+#: this many folds of takes (take ``i`` in fold ``i mod MAX_HELD_OUT_FOLDS``): a trigger is
+#: chosen among 16 candidates per gesture kind, each fitted once per fold (measured: with
+#: one fold per take, the 20-clip ReActIdle capture spent 144 s of its 183 s of training in
+#: 1,284 tree fits).
+MAX_HELD_OUT_FOLDS = 5
+
+
 def held_out_f1(features: Sequence[np.ndarray], onsets: Sequence[np.ndarray], fps: float,
                 columns: Sequence[int] | None = None, **settings) -> tuple[float, float]:
     """Gesture F1 (+-0.5 s) of :class:`NodTrigger` (``settings``: its parameters) fitted on
-    all takes but one and fired on that one, matches pooled over the takes, and the
+    all takes but one (or, with more than :data:`MAX_HELD_OUT_FOLDS` takes, all folds of
+    takes but one) and fired on the takes held out, matches pooled over the takes, and the
     :func:`chance_f1` of random times at the rate it fired at; NaNs with fewer than two
     takes, or fewer than two that have a gesture (nothing to hold out)."""
     if len(features) != len(onsets):
@@ -675,15 +705,18 @@ def held_out_f1(features: Sequence[np.ndarray], onsets: Sequence[np.ndarray], fp
     if len(features) < 2 or sum(1 for o in onsets if len(o)) < 2:
         return float("nan"), float("nan")
     tp = nd = ng = 0.0
-    for i in range(len(features)):
-        rest = [j for j in range(len(features)) if j != i]
+    n = len(features)
+    fold = np.arange(n) % min(n, MAX_HELD_OUT_FOLDS)
+    for k in range(int(fold.max()) + 1):
+        rest = np.flatnonzero(fold != k)
         trig = NodTrigger(**settings).fit([features[j] for j in rest],
                                           [onsets[j] for j in rest], fps, columns=columns)
-        fired, _ = trig.fire(features[i])
-        d, g = fired / fps, np.asarray(onsets[i], dtype=float) / fps
-        tp += nod_onsets_f1(d, g) * (len(d) + len(g)) / 2  # F1 * (n_d + n_g) / 2 = matches
-        nd += len(d)
-        ng += len(g)
+        for i in np.flatnonzero(fold == k):
+            fired, _ = trig.fire(features[i])
+            d, g = fired / fps, np.asarray(onsets[i], dtype=float) / fps
+            tp += nod_onsets_f1(d, g) * (len(d) + len(g)) / 2  # F1 * (n_d + n_g) / 2 = matches
+            nd += len(d)
+            ng += len(g)
     seconds = sum(len(x) for x in features) / float(fps)
     return (2 * tp / (nd + ng) if nd + ng else float("nan"),
             chance_f1(ng / seconds, nd / seconds))

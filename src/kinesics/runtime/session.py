@@ -26,6 +26,7 @@ from kinesics.audio import StreamingExtractor, n_frames_for
 from kinesics.errors import KinesicsError
 from kinesics.graph.graph import TRANSITION
 from kinesics.graph.walk import Player
+from kinesics.learn.gestures import rising
 from kinesics.runtime.choice import ChoiceRule
 from kinesics.runtime.model import Policy, RuntimeModel
 
@@ -255,13 +256,14 @@ class ListenerSession:
         self._last_gesture: dict[str, int] = {}  # per kind: the frame it last started at
         # per kind with a firing delay: the "may start" mask of the last delay frames heard
         self._fire_tail: dict[str, np.ndarray] = {}
+        self._fire_prev: dict[str, bool] = {}  # per kind: reached the threshold last frame
 
     def snapshot(self) -> dict:
         """An opaque copy of the session's state; :meth:`restore` returns to it."""
         keep = ("_extractor", "_rng", "_player", "_node", "_combination", "_features", "_edge",
                 "_edge_node", "_clip_t", "_clip_r", "_pos", "_frame", "_n_decisions",
                 "_pending", "_decisions", "_values", "_gesture_rng", "_gesture",
-                "_gesture_start", "_last_gesture", "_fire_tail")
+                "_gesture_start", "_last_gesture", "_fire_tail", "_fire_prev")
         state = {}
         for k in keep:
             v = getattr(self, k)
@@ -441,9 +443,17 @@ class ListenerSession:
                           block.features, gid)
 
     def _delayed(self, kind: str, trigger, mask: np.ndarray) -> np.ndarray:
-        """A kind's "may start" mask of this block shifted by its trigger's delay: frame ``t``
-        may start where the probability reached the threshold at ``t - delay`` (the last
-        ``delay`` frames of the previous blocks are kept; before any, nothing fires)."""
+        """A kind's "may start" mask of this block: where the probability reached the
+        threshold (with the trigger's ``onsets_``, where it rose to it: the mask's last value
+        of the previous block is kept), shifted by the trigger's delay: frame ``t`` may start
+        on the probability at ``t - delay`` (the last ``delay`` frames of the previous blocks
+        are kept; before any, nothing fires)."""
+        if getattr(trigger, "onsets_", False):
+            mask = np.asarray(mask, dtype=bool)
+            before = self._fire_prev.get(kind, False)
+            if len(mask):
+                self._fire_prev[kind] = bool(mask[-1])
+            mask = rising(mask, before)
         d = int(getattr(trigger, "delay_frames_", 0))
         if d <= 0:
             return mask
