@@ -93,7 +93,7 @@ def press_costs(model, rng, n: int = 5) -> None:
     from kinesics.model import Refinement
 
     t0 = time.perf_counter()
-    model.prepare_refine()
+    model.prepare_refine()  # a no-op when already done
     print(f"prepare refinement (once)       {(time.perf_counter() - t0) * 1000:7.1f} ms")
     T = len(model.train_index_)
     n_f = model.value_.V0_.shape[1]
@@ -162,9 +162,12 @@ def bench(capture_dir: Path, label: str, out: Path, train_only: bool = False) ->
     E, n_f = vf.V0_.shape
     items = [(int(rng.integers(E)), int(rng.integers(n_f)), "good") for _ in range(5)]
     t0 = time.perf_counter()
+    model.prepare_refine()  # once per model (what a server does at start)
+    print(f"prepare refinement (once)       {(time.perf_counter() - t0) * 1000:7.1f} ms")
+    t0 = time.perf_counter()
     sweeps = model.refine(items)
-    print(f"refine 5 labels (warm start)    {(time.perf_counter() - t0) * 1000:7.1f} ms  "
-          f"({sweeps} sweeps)")
+    print(f"refine 5 edge labels (CSV rows, warm start, to the solve's own tolerance) "
+          f"{(time.perf_counter() - t0) * 1000:7.1f} ms  ({sweeps} sweeps)")
 
     press_costs(model, rng)
 
