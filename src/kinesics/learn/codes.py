@@ -446,7 +446,9 @@ class ResponseAxis:
         axis = vt[0]
         r_hat = Yhat @ axis
         r = Yc @ axis
-        if np.corrcoef(r_hat, r)[0, 1] < 0:  # orientation: the voice's sign (cosmetic)
+        # orientation: the voice's sign (cosmetic); the covariance's sign is the
+        # correlation's, and a constant voice (silent audio) has none to warn about
+        if float((r_hat - r_hat.mean()) @ (r - r.mean())) < 0:
             axis = -axis
             r = -r
         self.axis_ = axis
