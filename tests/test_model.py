@@ -264,7 +264,9 @@ def test_cli_train_info_generate_refine(interest_capture, tmp_path, capsys):
         if v["trigger_fires"] and v["trigger_held_out_f1"] is not None:  # how it was chosen
             assert (f"trigger depth {v['trigger_depth']}: F1 {v['trigger_held_out_f1']:.2f} "
                     "on takes left out") in text
+            assert v["trigger_once_per_cue"] is True  # a new model fires where a cue begins
     assert any(v["trigger_held_out_f1"] is not None for v in kinds.values())
+    assert "once per cue" in text
     wav = next(interest_capture.glob("*.wav"))
     out = tmp_path / "gen.bvh"
     feats = tmp_path / "f.csv"

@@ -631,7 +631,11 @@ class ListenerModel:
                                else float(t.held_out_f1_)),
                            "trigger_depth": (None if t is None or not t.fires_
                                              or "depth" not in t.tree_  # older files
-                                             else int(t.tree_["depth"]))}
+                                             else int(t.tree_["depth"])),
+                           # where the probability rises to the threshold (else, in files
+                           # from before it, on every frame over it)
+                           "trigger_once_per_cue": (None if t is None or not t.fires_
+                                                    else bool(getattr(t, "onsets_", False)))}
         f1 = [v["trigger_train_f1"] for v in per_kind.values()
               if v["trigger_fires"] and v["trigger_train_f1"] is not None]
         return {"found_per_take": dict(found) if found is not None else None,

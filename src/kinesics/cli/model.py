@@ -229,8 +229,10 @@ def format_summary(s: dict) -> str:
                     if k.get("trigger_held_out_f1") is not None else "")
             depth = (f"depth {k['trigger_depth']}: " if k.get("trigger_depth") is not None
                      else "")
+            once = {True: ", once per cue", False: ", on every frame over its threshold"}.get(
+                k.get("trigger_once_per_cue"), "")
             kt = (f"trigger {depth}{held}F1 {k['trigger_train_f1']:.2f} on the training takes"
-                  if k["trigger_fires"] and k.get("trigger_train_f1") is not None
+                  f"{once}" if k["trigger_fires"] and k.get("trigger_train_f1") is not None
                   else "trigger fires" if k["trigger_fires"]
                   else "too rare or not timed by the voice: not the listener's own (left "
                        "to the graph)"
