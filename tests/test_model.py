@@ -517,6 +517,38 @@ def test_a_label_on_a_joint_turned_away_reaches_that_turn_in_other_poses(interes
     assert not np.any(m._alike_weights(replace(r, label="bad"))[elsewhere] > 0)
 
 
+def test_a_very_bad_on_a_turned_joint_spreads_from_the_turned_frames_only(interest_model,
+                                                                        monkeypatch):
+    """A "very bad" whose seen frames include frames with a joint turned unusually far spreads
+    by the frame distance from those frames only: the seen frames before the turn (the
+    posture it came with) reach nothing alike. Without a turned frame, every seen frame
+    spreads, as before."""
+    import kinesics.model as km
+    from kinesics.model import Refinement
+
+    monkeypatch.setattr(km, "UNUSUAL_MATCH", 0.0)  # the same turn: no frame but the seen
+    model, path = interest_model
+    m = ListenerModel.load(path)
+    m.prepare_refine()
+    T, J = len(m.train_index_), m.graph_.frames.rotations.shape[1]
+    m._sig = np.zeros((T, J))
+    m._pose_sig = np.zeros((T, J))
+    t = m.table_
+    e = int(np.argmax(t.motion_stop - t.motion_start))
+    plain = tuple(range(int(t.motion_start[e]), int(t.motion_stop[e])))  # ordinary motion
+    r = Refinement("very_bad", 0, "everywhere", plain, (1.0,) * len(plain), -1)
+    alone = np.flatnonzero(m._alike_weights(r) > 0)
+    assert len(alone) > len(plain)  # ordinary seen frames spread when nothing is turned
+    turned = (10, 11, 12)  # a head turned far, elsewhere in the capture
+    m._pose_sig[list(turned), 0] = 60.0
+    both = replace(r, frames=turned + plain, weights=(1.0,) * (len(turned) + len(plain)))
+    w = m._alike_weights(both)
+    from_turned = m._alike_weights(replace(r, frames=turned, weights=(1.0,) * 3))
+    # the plain frames keep their own label, and reach only what the turned frames reach
+    assert set(np.flatnonzero(w > 0)) == set(plain) | set(np.flatnonzero(from_turned > 0))
+    assert not set(alone) - set(plain) <= set(np.flatnonzero(w > 0))
+
+
 def test_no_session_starts_in_a_dead_end_of_forbidden_motion(interest_model):
     """A take's first node (entered by no edge) whose every out-edge is forbidden is a dead
     end (its motion still plays if the character is there): sessions no longer start there,

@@ -801,6 +801,8 @@ class ListenerModel:
         seen = np.flatnonzero(w > 0)
         sig = self._unusual()
         hot = seen[np.abs(sig[seen]).max(axis=1) > 0]
+        dev = self._unusual_pose()
+        odd = seen[dev[seen].max(axis=1) > 0] if r.label == "very_bad" else seen[:0]
         feats = self._frame_features()
         radius = ALIKE_FACTOR * float(self.graph_.stats.get("threshold", 0.0))
         if radius > 0 and len(seen):
@@ -811,7 +813,12 @@ class ListenerModel:
             # frames a press on a jerky stretch also caught were alike to 40 % of the
             # capture, a look-away's to 0.2-4 %; spread from, they left no posture reachable
             # from another)
-            probe = _evenly(seen, MAX_ALIKE_SEEN)
+            # for "very bad" on frames with a joint turned unusually far (a look-away, a raised
+            # arm), the label is about that joint: the seen frames without the turn (the
+            # reaction window's start, before it) are the posture it came with, and reach
+            # nothing alike (measured over 8 watcher seeds: they spread to 130-640 frames of
+            # clean motion, and one seed's posture fell from 0.69 to 0.50)
+            probe = _evenly(odd if len(odd) else seen, MAX_ALIKE_SEEN)
             left = feats.left_rows(probe)
             near = np.empty((len(probe), T), dtype=bool)
             for a in range(0, T, 65536):  # blocks: memory bounded at any corpus size
@@ -821,8 +828,6 @@ class ListenerModel:
             ws = w[probe]
             for i in np.flatnonzero(near.sum(axis=1) <= MAX_ALIKE_SHARE * T):
                 w[near[i]] = np.maximum(w[near[i]], ws[i])
-        dev = self._unusual_pose()
-        odd = seen[dev[seen].max(axis=1) > 0] if r.label == "very_bad" else seen[:0]
         if len(odd):
             # a part of the body turned far from its usual orientation (a head turned away,
             # an arm raised) recurs with the rest of the body in other poses, where the frame
