@@ -42,11 +42,10 @@ from kinesics.learn.value import (
     SCOPES,
     ValueFunction,
     edge_table_from_graph,
-    fade_peaks,
     level_given_code_pairs,
     level_given_codes,
     shown_frames,
-    shown_shares,
+    shown_reach,
     shown_start,
     state_match_values,
 )
@@ -771,16 +770,16 @@ class ListenerModel:
 
     def _edge_reach(self, r: Refinement) -> tuple[np.ndarray, np.ndarray]:
         """Per edge, the share of its shown frames that is the labelled or alike motion
-        (:func:`shown_shares`) and the peak share of the picture it takes as a transition's
-        blend fades out (:func:`fade_peaks`), both shape (E,) (cached per refinement)."""
+        and the peak share of the picture it takes as a transition's blend fades out
+        (:func:`~kinesics.learn.value.shown_reach`), both shape (E,) (cached per
+        refinement)."""
         cache = self.__dict__.setdefault("_share_cache", {})
         key = (r.frames, r.weights, r.label == "very_bad")
         if key in cache:
             return cache[key]
         w = self._alike_weights(r)
         g = self.graph_
-        reach = (shown_shares(w, g.node_frame, self.table_, int(g.blend_frames)),
-                 fade_peaks(w, g.node_frame, self.table_, int(g.blend_frames)))
+        reach = shown_reach(w, g.node_frame, self.table_, int(g.blend_frames))
         if len(cache) > 4096:
             cache.clear()
         cache[key] = reach

@@ -378,28 +378,28 @@ def test_shown_frames_and_clip_shares():
                                [0, 2 / 3, 0, 0])
 
 
-def test_shown_shares_and_fade_peaks_count_what_a_blend_fades_out_of():
+def test_shown_reach_counts_what_a_blend_fades_out_of():
     """A transition's share of a motion counts the source frames its blend fades out of
     (weighted 1 - a); its fade peak is the largest such weight, as shown_frames draws it."""
     from kinesics.graph.blend import smoothstep
-    from kinesics.learn.value import fade_peaks, shown_frames, shown_shares
+    from kinesics.learn.value import shown_frames, shown_reach
 
     table = toy_table()
     node_frame = np.array([0, 3, 6])
     a = smoothstep(1)[0]
     w = np.zeros(9)
     w[6] = 1.0  # the frame e2's blend fades out of (node 2)
-    np.testing.assert_allclose(shown_shares(w, node_frame, table, 1), [0, 0, (1 - a) / 3, 0])
+    np.testing.assert_allclose(shown_reach(w, node_frame, table, 1)[0], [0, 0, (1 - a) / 3, 0])
     w[3] = 1.0  # node 1: e1's first frame, and what e3's blend fades out of
-    np.testing.assert_allclose(shown_shares(w, node_frame, table, 1),
+    np.testing.assert_allclose(shown_reach(w, node_frame, table, 1)[0],
                                [0, 1 / 3, (1 - a) / 3, (1 - a) / 3])
-    peaks = fade_peaks(w, node_frame, table, 1)
+    peaks = shown_reach(w, node_frame, table, 1)[1]
     np.testing.assert_allclose(peaks, [0, 0, 1 - a, 1 - a])
     # the same as the largest faded-out share of the picture shown_frames gives
     for e in (2, 3):
         fa, wa, fb, wb = shown_frames(node_frame, table, 1, np.full(4, e), np.arange(4))
         assert peaks[e] == pytest.approx(np.max(wb * w[fb]))
-    assert np.all(shown_shares(np.ones(9), node_frame, table, 1) <= 1.0)
+    assert np.all(shown_reach(np.ones(9), node_frame, table, 1)[0] <= 1.0)
 
 
 @pytest.mark.parametrize("layout", ["per-edge", "per-group", "segments"])

@@ -66,7 +66,7 @@ FORBID_SHARE = 0.5
 FORBID_SECONDS = 0.3
 
 #: ... or, for a transition, whose blend fades out of its source take through the labelled
-#: motion while that is still at least this share of the picture (:func:`fade_peaks`): a
+#: motion while that is still at least this share of the picture (:func:`shown_reach`): a
 #: shaking stretch at a fifth of the picture still shakes (measured: the last shaking frames
 #: on screen after a jerky stretch was forbidden were such fades, at 0.01-0.2 of the
 #: picture, on transitions whose share of the motion was 0.01-0.03).
@@ -242,51 +242,39 @@ def shown_start(table: EdgeTable, blend_frames: int) -> np.ndarray:
     return np.maximum(start, 0)
 
 
-def shown_shares(weights: np.ndarray, node_frame: np.ndarray, table: EdgeTable,
-                 blend_frames: int) -> np.ndarray:
-    """How much of what each edge shows is the weighted motion, shape (E,), in [0, 1].
+def shown_reach(weights: np.ndarray, node_frame: np.ndarray, table: EdgeTable,
+                blend_frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """How much of what each edge shows is the weighted motion, and how plainly its blend
+    shows it as it fades out: ``(shares, peaks)``, both shape (E,).
 
-    The mean of per-frame ``weights`` (shape (T,)) over the frames the edge shows (see
-    :func:`shown_frames`): its motion, a transition's blend frames before it, and, faded
-    out over the blend (weight ``1 - a``), the source frames the blend leaves: a blend out of
-    a node just before the motion shows it as it fades.
+    ``shares`` (in [0, 1]): the mean of per-frame ``weights`` (shape (T,)) over the frames the
+    edge shows (see :func:`shown_frames`): its motion, a transition's blend frames before it,
+    and, faded out over the blend (weight ``1 - a``), the source frames the blend leaves: a
+    blend out of a node just before the motion shows it as it fades. ``peaks``: the largest
+    share of the picture the motion takes in that fade-out, ``max_t (1 - a_t)
+    w[node_frame[src] + t]`` (0 for continuations): a blend that leaves just as the source
+    take enters the motion shows it briefly, but plainly (:data:`FORBID_FADE`).
     """
     from kinesics.graph.blend import smoothstep
 
     w = np.asarray(weights, dtype=float)
     k = max(int(blend_frames), 1)
-    tr = table.kind == TRANSITION
     start = shown_start(table, k)
     shares = clip_shares(w, start, table.motion_stop)
-    if tr.any() and len(w):
-        # fade[f] = sum over t < k of (1 - a_t) w[f + t] (one convolution over the store)
-        fade = np.convolve(w, (1.0 - smoothstep(k))[::-1], mode="full")[k - 1:k - 1 + len(w)]
-        e = np.flatnonzero(tr)
-        f = np.clip(np.asarray(node_frame, dtype=np.int64)[table.src[e]], 0, len(w) - 1)
-        shown = np.maximum(table.motion_stop[e] - start[e], 1)
-        shares[e] += fade[f] / shown
-    return np.clip(shares, 0.0, 1.0)
-
-
-def fade_peaks(weights: np.ndarray, node_frame: np.ndarray, table: EdgeTable,
-               blend_frames: int) -> np.ndarray:
-    """The largest share of the picture the weighted motion takes as each transition's blend
-    fades out of its source take, shape (E,) (0 for continuations): ``max_t (1 - a_t)
-    w[node_frame[src] + t]`` over the blend. A blend that leaves just as the source take
-    enters the motion shows it briefly, but plainly (:data:`FORBID_FADE`)."""
-    from kinesics.graph.blend import smoothstep
-
-    w = np.asarray(weights, dtype=float)
     peaks = np.zeros(len(table.kind))
     e = np.flatnonzero(table.kind == TRANSITION)
-    if not len(e) or not len(w):
-        return peaks
-    f = np.asarray(node_frame, dtype=np.int64)[table.src[e]]
-    out = np.zeros(len(e))
-    for t, fade in enumerate(1.0 - smoothstep(max(int(blend_frames), 1))):
-        np.maximum(out, fade * w[np.clip(f + t, 0, len(w) - 1)], out=out)
-    peaks[e] = out
-    return peaks
+    if len(e) and len(w):
+        out = 1.0 - smoothstep(k)  # the source's share of the picture through the blend
+        f = np.asarray(node_frame, dtype=np.int64)[table.src[e]]
+        # the fade-out's sum, sum over t < k of (1 - a_t) w[f + t]: one convolution
+        fade = np.convolve(w, out[::-1], mode="full")[k - 1:k - 1 + len(w)]
+        shown = np.maximum(table.motion_stop[e] - start[e], 1)
+        shares[e] += fade[np.clip(f, 0, len(w) - 1)] / shown
+        top = np.zeros(len(e))
+        for t, a in enumerate(out):  # and its peak
+            np.maximum(top, a * w[np.clip(f + t, 0, len(w) - 1)], out=top)
+        peaks[e] = top
+    return np.clip(shares, 0.0, 1.0), peaks
 
 
 def feature_transition_matrix(index: np.ndarray, n_combinations: int,
