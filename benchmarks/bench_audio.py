@@ -251,19 +251,21 @@ def bench_features(minutes_list: list[float], repeats: int) -> None:
 
 
 def bench_live_cost(audio: Audio, label: str, cfg: ProsodyConfig, block_s: float, fps: float,
-                    repeats: int) -> None:
+                    repeats: int, columns=None) -> None:
     """CPU time of one streaming session per second of audio (all threads; best of
-    ``repeats``)."""
+    ``repeats``); ``columns``: only those feature columns (a session whose client asks for no
+    raw features)."""
     n = max(1, int(round(block_s * audio.sample_rate)))
     best = math.inf
     for _ in range(repeats):
-        ex = StreamingExtractor(audio.sample_rate, fps, cfg)
+        ex = StreamingExtractor(audio.sample_rate, fps, cfg, columns=columns)
         c0 = time.process_time()
         for i in range(0, audio.n_samples, n):
             ex.push(audio.samples[i:i + n])
         best = min(best, time.process_time() - c0)
-    print(f"  [{cfg.bank}] {label:42s} {1e3 * best / audio.duration_s:6.2f} ms CPU per s of "
-          f"audio ({block_s * 1e3:.0f} ms blocks)")
+    what = "" if columns is None else f", {len(columns)} columns"
+    print(f"  [{cfg.bank}{what}] {label:42s} {1e3 * best / audio.duration_s:6.2f} ms CPU per s "
+          f"of audio ({block_s * 1e3:.0f} ms blocks)")
 
 
 def main() -> int:
@@ -279,6 +281,8 @@ def main() -> int:
     ap.add_argument("--features-only", action="store_true",
                     help="only the features-vs-Praat lines and the live cost per session")
     ap.add_argument("--src", default=None, help="the src folder to measure (default: this one)")
+    ap.add_argument("--model", default=None, metavar="MODEL",
+                    help="also the live cost with only the feature columns this model reads")
     args = ap.parse_args()
     cfg = ProsodyConfig(bank="paper")
     cfg = cfg if args.hop is None else replace(cfg, hop_s=args.hop)
@@ -302,6 +306,14 @@ def main() -> int:
     for c in cfgs.values():
         bench_live_cost(a, f"{beat[0].name} ({a.sample_rate:.0f} Hz)", c, args.block, args.fps,
                         args.repeats)
+    if args.model:
+        from kinesics.model import load_runtime
+
+        rt = load_runtime(args.model)
+        bench_live_cost(a, f"{beat[0].name} ({a.sample_rate:.0f} Hz)", rt.prosody, args.block,
+                        rt.fps, args.repeats, columns=rt.feature_columns)
+        bench_live_cost(a, f"{beat[0].name} ({a.sample_rate:.0f} Hz)", rt.prosody, args.block,
+                        rt.fps, args.repeats)
     if args.features_only:
         return 0
     bench_batch(files, cfgs, args.repeats, args.fps)

@@ -294,3 +294,41 @@ def test_loud_rises_stream_equals_batch(cfg):
     for sizes in (_random_sizes(rng), [0, 1, 0, 0, 2, 1601], [8000]):
         got, _, _ = _stream(x, sr, 30.0, sizes, cfg)
         np.testing.assert_array_equal(got.values, batch.values)
+
+
+@pytest.mark.parametrize("cfg", [ProsodyConfig(bank="rich"), RICH_CONFIGS[3],
+                                 ProsodyConfig(bank="paper", long_window_s=3.0)])
+def test_a_stream_of_some_columns_gives_those_columns_bit_for_bit(cfg, rng):
+    """``columns``: the columns asked for hold exactly the values of a stream of every column
+    (whatever group they are in: a window's statistics, the rises, the events, the integrated
+    averages); the groups not asked for are NaN, and nothing else is."""
+    from kinesics.audio import feature_names
+
+    sr = 16000.0
+    x = _speechlike(6.3, sr, rng)
+    env = np.ones(len(x))  # loud bursts: the rises' columns change too
+    for start in (0.8, 2.1, 3.9, 5.2):
+        env[int(start * sr):int((start + 0.5) * sr)] = 4.0
+    x = 0.2 * x * env
+    full, _, _ = _stream(x, sr, 30.0, [1600], cfg)
+    names = feature_names(cfg)
+    D = len(names)
+    if cfg.bank == "rich":
+        assert np.sum(np.diff(full.column("loud_rise_z050")) < 0) >= 2
+    picks = [[0], [D - 1], sorted(rng.choice(D, size=3, replace=False).tolist())]
+    if cfg.bank == "rich":
+        picks += [[names.index("pause_now_s")], [names.index("loud_rise_z050")],
+                  [names.index("since_pause_s"), names.index("loudness_500ms")]]
+    for cols in picks:
+        ex = StreamingExtractor(sr, 30.0, cfg, columns=cols)
+        got = np.concatenate([ex.push(x[a:a + 1600]).values for a in range(0, len(x), 1600)])
+        np.testing.assert_array_equal(got[:, cols], full.values[:, cols])
+        nan = np.isnan(got)
+        assert not nan[:, cols].any()
+        # a column is either computed (equal to the full stream's) or NaN throughout
+        assert np.all(nan.all(axis=0) | ~nan.any(axis=0))
+        np.testing.assert_array_equal(got[:, ~nan[0]], full.values[:, ~nan[0]])
+        if cfg.bank == "rich":
+            assert nan[0].sum() > D // 3  # most of the bank is skipped
+    with pytest.raises(AudioError, match="feature columns must lie in"):
+        StreamingExtractor(sr, 30.0, cfg, columns=[D])

@@ -463,3 +463,33 @@ def test_a_trigger_delay_starts_the_same_gestures_that_many_frames_later(runtime
     keep = s0 + 7 < len(a.gesture)
     np.testing.assert_array_equal(s7, s0[keep] + 7)
     np.testing.assert_array_equal(b.gesture[s7], a.gesture[s0[keep]])
+
+
+def test_a_session_without_raw_features_plays_the_same_frames(runtime, speech, rng):
+    """``raw_features=False`` computes only the columns the model reads (the quantizer's and
+    the gesture triggers'); the poses, decisions and gestures are those of a session that
+    computes every column, and the other columns are NaN."""
+    cols = runtime.feature_columns
+    assert set(runtime.quantizer.selected_.tolist()) <= set(cols)
+    if runtime.trigger is not None:
+        assert set(runtime.trigger.columns_read().tolist()) <= set(cols)
+    audio = speech.to_audio()
+    a = ListenerSession(runtime, "value", seed=2, sample_rate=audio.sample_rate)
+    b = ListenerSession(runtime, "value", seed=2, sample_rate=audio.sample_rate,
+                        raw_features=False)
+    fa, fb, ga = [], [], 0
+    for blk in _blocks(audio.samples, rng, 4000):
+        pa, pb = a.push_audio_block(blk), b.push_audio_block(blk)
+        np.testing.assert_array_equal(pa.rotations, pb.rotations)
+        np.testing.assert_array_equal(pa.edge, pb.edge)
+        np.testing.assert_array_equal(pa.decision, pb.decision)
+        if pa.gesture is not None:
+            np.testing.assert_array_equal(pa.gesture, pb.gesture)
+            ga += int(np.sum(pa.gesture >= 0))
+        fa.append(pa.features)
+        fb.append(pb.features)
+    fa, fb = np.concatenate(fa), np.concatenate(fb)
+    np.testing.assert_array_equal(fb[:, list(cols)], fa[:, list(cols)])
+    assert np.isnan(fb).any(axis=0).sum() > fb.shape[1] // 3 and not np.isnan(fa).any()
+    if runtime.trigger is not None and runtime.trigger.fires_:
+        assert ga > 0  # gestures played: their trigger's columns were exercised

@@ -255,6 +255,7 @@ def rise_names(config: ProsodyConfig) -> tuple[str, ...]:
     return tuple(f"loud_rise_z{int(round(100 * z)):03d}" for z in config.rise_z)
 
 
+@functools.lru_cache(maxsize=256)
 def _feature_names(cfg: ProsodyConfig) -> tuple[str, ...]:
     """:func:`feature_names` of a config (cached: a stream asks at every push)."""
     names = list(FEATURE_NAMES)
@@ -961,6 +962,25 @@ class _Segments:
         self.raw_pitch: list[np.ndarray] = []
         self.raw_intensity: list[np.ndarray] = []
         self._last: tuple[int, np.ndarray] | None = None  # last window end and its row (1, D)
+        self.need: np.ndarray | None = None  # see need_columns
+        self._rise_sums = True  # keep the loudness rises' sums (see need_columns)
+        self._skipped: np.ndarray | None = None  # columns of the groups not computed
+
+    def need_columns(self, need: np.ndarray | None) -> None:
+        """Compute only the groups of statistics columns that hold a column of ``need`` (bool
+        per column of :meth:`stats`; None: all), before the first segment. The others are
+        NaN; a column computed has the value it has when every column is (a live session
+        whose client asks for no raw features computes only what its model reads). The
+        loudness rises' sums are kept only when a rise column is needed."""
+        if self.k:
+            raise AudioError("internal: the columns to compute are set before any audio")
+        self.need = None if need is None else np.asarray(need, dtype=bool).copy()
+        self._skipped = None
+        nr = len(self.plan.rise_z) if self.plan.rich else 0
+        if self.need is not None and nr:
+            names = feature_names(self.plan.config)
+            first = names.index(rise_names(self.plan.config)[0])
+            self._rise_sums = bool(self.need[first:first + nr].any())
 
     @property
     def sums(self) -> np.ndarray:
@@ -1075,7 +1095,7 @@ class _Segments:
             g = buf[self.GAP_ENDS, c - 1:c + width]
             g[1:] = ends
             np.cumsum(g, out=g)
-            if plan.rise_z:
+            if plan.rise_z and self._rise_sums:
                 self._rises(j, c, width)
         self._n += width
         self.k += n
@@ -1149,6 +1169,7 @@ class _Segments:
         the frames' times (for the rich bank's ``pause_now_s``)."""
         k = np.asarray(k_frames, dtype=np.int64)
         rows = self._stats(k)
+        skipped = self._skipped
         if self.plan.rich and len(k):
             if times_s is None:
                 raise AudioError("internal: the rich bank needs the frames' times")
@@ -1166,6 +1187,8 @@ class _Segments:
                 since = rows[:, grow]
                 rows[:, grow] = np.where(since < look, np.minimum(since + age[:, None], look),
                                          look)
+            if skipped is not None:
+                rows[:, skipped] = np.nan  # the group was not computed: not a time of 0
         return rows
 
     def _stats(self, k: np.ndarray) -> np.ndarray:
@@ -1181,9 +1204,14 @@ class _Segments:
         todo = ku[1:] if reuse else ku
         parts = [self._last[1]] if reuse else []
         if len(todo):
-            cols = [self._window_stats(todo, w) for w in self.plan.windows]
+            take = _Take(self.need, len(todo))
+            five = len(FEATURE_NAMES)
+            cols = [self._window_stats(todo, w) if take(five) else take.nan(five)
+                    for w in self.plan.windows]
             if self.plan.rich:
-                cols += self._rich_stats(todo)
+                cols += self._rich_stats(todo, take)
+            if self.need is not None and self._skipped is None:
+                self._skipped = np.repeat(~np.asarray(take.taken), take.widths)
             parts.append(np.concatenate(cols, axis=1))
         rows = np.concatenate(parts)
         self._last = (int(ku[-1]), rows[-1:].copy())
@@ -1271,12 +1299,15 @@ class _Segments:
         slope = (a * ty - b * sy) / np.where(ok, den, 1.0)  # log2 units per frame
         return np.where(ok, slope * (12.0 / plan.dt), 0.0)
 
-    def _rich_stats(self, k: np.ndarray) -> list[np.ndarray]:
-        """The rich bank's columns (after the paper's), each ``(K, c)``, at window ends ``k``."""
+    def _rich_stats(self, k: np.ndarray, take: _Take) -> list[np.ndarray]:
+        """The rich bank's columns (after the paper's), each ``(K, c)``, at window ends ``k``;
+        a group of columns that ``take`` does not want is NaN (``take.nan``)."""
         plan, cfg = self.plan, self.plan.config
         floor = cfg.intensity_floor_db
         j1 = k * plan.m
-        cols = [self._window_stats(k, w) for w in plan.extra_windows]
+        five = len(FEATURE_NAMES)
+        cols = [self._window_stats(k, w) if take(five) else take.nan(five)
+                for w in plan.extra_windows]
 
         def voiced_window(n: int) -> np.ndarray:  # intensity_voiced_mean, _var, pitch_range
             nv, _, _, si, si2, sl, sl2 = self._voiced_stats(j1 - np.minimum(j1, n), j1)
@@ -1289,13 +1320,17 @@ class _Segments:
                              np.where(has, 24.0 * np.sqrt(np.maximum(sl2 / nv_safe - ml * ml,
                                                                      0.0)), 0.0)], axis=1)
 
-        cols += [voiced_window(n) for n in (plan.window_frames, *plan.extra_windows)]
+        cols += [voiced_window(n) if take(3) else take.nan(3)
+                 for n in (plan.window_frames, *plan.extra_windows)]
         # look-back: never before lo; searches run over the kept sums (trim keeps lo and more)
         lo = np.maximum(j1 - plan.lookback_frames, 0)
         cv = self.sums[self.VOICED]
         c1 = self._at(self.VOICED, j1)
         c_lo = self._at(self.VOICED, lo)
         for n in plan.speech_frames:  # the last n voiced frames, at most back to lo
+            if not take(3):
+                cols.append(take.nan(3))
+                continue
             j0 = np.maximum(np.searchsorted(cv, c1 - n, side="left") + self.base, lo)
             nv, sp, sp2, si, _, _, _ = self._voiced_stats(j0, j1)
             mean, var = self._pitch_stats(k, nv, sp, sp2)
@@ -1304,8 +1339,10 @@ class _Segments:
             cols.append(np.stack([mean, var, np.where(has, _INTENSITY_CENTRE_DB + mi, floor)],
                                  axis=1))
         for n in plan.slope_frames:
-            cols.append(self._slope(j1 - np.minimum(j1, n), j1, n)[:, None])
-        if plan.loud_frames:  # brief loudness against the speaker's level (lookback_s)
+            cols.append(self._slope(j1 - np.minimum(j1, n), j1, n)[:, None] if take(1)
+                        else take.nan(1))
+        n_loud = len(plan.loud_frames)
+        if n_loud and take(n_loud):  # brief loudness against the speaker's level
             at1 = self._at([self.VOICED, self.V_INT], j1)
             nl, il = at1 - self._at([self.VOICED, self.V_INT], lo)
             level = np.where(nl > 0, il / np.where(nl > 0, nl, 1.0), floor - _INTENSITY_CENTRE_DB)
@@ -1315,14 +1352,23 @@ class _Segments:
                 now = np.where(nv > 0, iv / np.where(nv > 0, nv, 1.0),
                                floor - _INTENSITY_CENTRE_DB)
                 cols.append((now - level)[:, None])
+        elif n_loud:
+            cols.append(take.nan(n_loud))
         # events: the last voiced frame is jv - 1, the start of its run js
         spoke = c1 > c_lo
         for i in range(len(plan.rise_z)):  # time since the last rise (lookback_s if none)
+            if not take(1):
+                cols.append(take.nan(1))
+                continue
             rr = self.N_SUMS_RICH + 2 * i + 1
             r1 = self._at(rr, j1)
             rose = r1 > self._at(rr, lo)
             jr = np.searchsorted(self.sums[rr], r1, side="left") + self.base - 1
             cols.append(np.where(rose, (j1 - jr) * plan.dt, cfg.lookback_s)[:, None])
+        n_ev = len(EVENT_NAMES) + (len(AFTER_PAUSE_NAMES) if plan.after_pause else 0)
+        if not take(n_ev):  # the events and the after-pause columns share their searches
+            cols.append(take.nan(n_ev))
+            return cols
         jv = np.maximum(np.searchsorted(cv, c1, side="left") + self.base, lo)
         last = np.maximum(jv - 1, lo)  # the last voiced frame (lo when there is none)
         gaps = self._at(self.GAP_ENDS, last)
@@ -1364,6 +1410,28 @@ class _Segments:
 
     def _medians_at(self, k: np.ndarray) -> np.ndarray:
         return np.asarray(self.medians, dtype=np.float64)[k - self.median_base]
+
+
+class _Take:
+    """Walks the statistics columns group by group for :meth:`_Segments.stats`: ``take(w)``
+    says whether any of the next ``w`` columns is needed (all are when ``need`` is None) and
+    moves past them; ``nan(w)`` is the block that stands for a group not computed."""
+
+    def __init__(self, need: np.ndarray | None, n_rows: int):
+        self.need, self.n_rows, self.at = need, n_rows, 0
+        self.widths: list[int] = []  # the groups walked, and whether each was taken
+        self.taken: list[bool] = []
+
+    def __call__(self, width: int) -> bool:
+        a = self.at
+        self.at += width
+        ok = self.need is None or bool(self.need[a:a + width].any())
+        self.widths.append(width)
+        self.taken.append(ok)
+        return ok
+
+    def nan(self, width: int) -> np.ndarray:
+        return np.full((self.n_rows, width), np.nan)
 
 
 class _RunningMedian:

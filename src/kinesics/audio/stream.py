@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from kinesics.audio.features import FeatureTrack, n_frames_for, samples_at_frames
@@ -31,6 +33,12 @@ class StreamingExtractor:
         Defaults to ``ProsodyConfig()``.
     channel : int or None
         For multi-channel blocks ``(n, C)``: ``None`` mixes down, an index picks a channel.
+    columns : sequence of int or None
+        Compute only these feature columns (indices into :func:`~kinesics.audio.
+        feature_names` of the config) and what they are made from; every column of a group
+        none of which is asked for is NaN. The columns computed hold the values they have
+        when all are (a live session whose client asks for no raw features computes only what
+        its model reads). None: all.
     keep_raw : bool
         Also keep the raw Praat pitch and intensity for :meth:`raw` (the values
         :func:`~kinesics.audio.prosody_frames` gives, which sit on the audio's own time axis and
@@ -52,7 +60,8 @@ class StreamingExtractor:
     """
 
     def __init__(self, sample_rate: float, fps: float, config: ProsodyConfig | None = None,
-                 channel: int | None = None, keep_raw: bool = False):
+                 channel: int | None = None, keep_raw: bool = False,
+                 columns: Sequence[int] | None = None):
         self.config = config or ProsodyConfig()
         self.fps = _check_fps(fps)
         self._plan = _plan_for(_check_rate(sample_rate, None), self.config)
@@ -71,6 +80,24 @@ class StreamingExtractor:
         self._next_frame = 0
         self._integrator = (integrator_for(self.config, self.fps)
                             if self.config.bank == "rich" else None)
+        self._n_columns = len(feature_names(self.config))
+        if columns is not None:
+            self._need_columns(columns)
+
+    def _need_columns(self, columns: Sequence[int]) -> None:
+        """Set up :attr:`_seg` and the integrator for the columns asked for (``columns``)."""
+        D = self._n_columns
+        cols = np.asarray(list(columns), dtype=np.int64).reshape(-1)
+        if cols.size and (cols.min() < 0 or cols.max() >= D):
+            raise AudioError(f"feature columns must lie in 0..{D - 1}, got {cols.tolist()}")
+        n_int = self._integrator.n_columns if self._integrator is not None else 0
+        need = np.zeros(D - n_int, dtype=bool)
+        need[cols[cols < D - n_int]] = True
+        if np.any(cols >= D - n_int):
+            need[self._integrator.cols] = True  # what the integrated columns average
+        else:
+            self._integrator = None
+        self._seg.need_columns(need)
 
     # ---------------------------------------------------------------- properties
     @property
@@ -223,6 +250,9 @@ class StreamingExtractor:
         values = self._seg.stats(kf, np.arange(first, t) / self.fps)
         if self._integrator is not None:
             values = np.concatenate([values, self._integrator.push(values)], axis=1)
+        elif values.shape[1] < self._n_columns:  # integrated columns not asked for
+            values = np.concatenate([values, np.full((len(values), self._n_columns
+                                                      - values.shape[1]), np.nan)], axis=1)
         self._next_frame = t
         self._seg.trim(int(kf[-1]))
         return FeatureTrack._made(values, feature_names(self.config), self.fps,

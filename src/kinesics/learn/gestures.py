@@ -626,6 +626,12 @@ class NodTrigger:
         self._check()
         return tree_predict(self.tree_, features)
 
+    def columns_read(self) -> np.ndarray:
+        """The feature columns :meth:`probability` reads (its tree's splits), ascending."""
+        self._check()
+        t = self.tree_
+        return np.unique(t["feature"][t["left"] >= 0]).astype(np.int64)
+
     def fire(self, features: np.ndarray, last: int = -10**9) -> tuple[np.ndarray, int]:
         """Frames (0-based within ``features``) where a nod starts, and the new ``last``
         (relative to the same frame numbers)."""
@@ -853,6 +859,11 @@ class GestureTriggers:
     def firing(self) -> dict[str, NodTrigger]:
         """The triggers that can fire, by kind."""
         return {k: t for k, t in self.triggers.items() if t.fires_}
+
+    def columns_read(self) -> np.ndarray:
+        """The feature columns the firing triggers read, ascending."""
+        return np.unique(np.concatenate([np.zeros(0, dtype=np.int64)] + [
+            t.columns_read() for t in self.firing().values()])).astype(np.int64)
 
     @property
     def refractory_frames_(self) -> int:

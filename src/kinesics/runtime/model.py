@@ -309,6 +309,17 @@ class RuntimeModel:
         q = self.quantizer
         return q.encode(q.transform(x))
 
+    @cached_property
+    def feature_columns(self) -> tuple[int, ...]:
+        """The raw feature columns a session's choices and gestures read (indices into
+        :attr:`feature_names`): the quantizer's selected dimensions and the firing gesture
+        triggers' splits. A session computes only these when no one wants the raw features
+        (``ListenerSession(raw_features=False)``); its frames are the same."""
+        cols = np.asarray(self.quantizer.selected_, dtype=np.int64).reshape(-1)
+        if self.trigger is not None:
+            cols = np.concatenate([cols, self.trigger.columns_read()])
+        return tuple(int(c) for c in np.unique(cols))
+
     def describe(self) -> dict[str, Any]:
         """What a driver or a health check wants to know (JSON-ready)."""
         return {"fps": self.fps, "joints": self.skeleton.n_joints, "nodes": self.table.n_nodes,

@@ -203,11 +203,16 @@ class ListenerSession:
     keep_decisions : int
         Keep a log of the last this many decisions (:attr:`decisions`; 0: none; at most
         :data:`MAX_DECISION_LOG`).
+    raw_features : bool
+        Compute every raw voice feature (the frames' ``features``). False: only those the
+        model reads (:attr:`RuntimeModel.feature_columns`), the others NaN; the frames'
+        poses and decisions are the same, at about half the CPU of the voice features.
     """
 
     def __init__(self, runtime: RuntimeModel, policy: str | Policy | ChoiceRule = "value",
                  seed: int = 0, *, sample_rate: float = 16000.0, channel: int | None = None,
-                 start_node: int | None = None, keep_decisions: int = 0):
+                 start_node: int | None = None, keep_decisions: int = 0,
+                 raw_features: bool = True):
         if not isinstance(runtime, RuntimeModel):
             raise KinesicsError(f"a ListenerSession plays a RuntimeModel (ListenerModel."
                                 f"compile()), got {type(runtime).__name__}")
@@ -222,6 +227,7 @@ class ListenerSession:
         self.runtime = runtime
         self._values, self._rule, self.policy_name = runtime.policy(policy)
         self._args = (int(seed), float(sample_rate), channel, start_node, keep)
+        self._columns = None if raw_features else runtime.feature_columns
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -343,7 +349,8 @@ class ListenerSession:
         """:meth:`push_audio`, returning the frames as one :class:`FrameBlock`."""
         if self._extractor is None:
             self._extractor = StreamingExtractor(self._sample_rate, self.runtime.fps,
-                                                 self.runtime.prosody, channel=self._channel)
+                                                 self.runtime.prosody, channel=self._channel,
+                                                 columns=self._columns)
         track = self._extractor.push(samples)
         return self.push_features(track.values)
 

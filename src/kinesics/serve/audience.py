@@ -209,8 +209,13 @@ class AudienceStream:
             ex = self._extractors.get(key)
             if ex is None:
                 fps, prosody = key
+                # the columns the group's models read, unless the client wants them all
+                cols = None if self.start.raw_features else sorted(
+                    {c for members in by_rt.values() for i in members
+                     for c in self.characters[i][0].runtime.feature_columns})
                 ex = self._extractors[key] = StreamingExtractor(
-                    self.start.sample_rate, fps, prosody, channel=self.start.channel)
+                    self.start.sample_rate, fps, prosody, channel=self.start.channel,
+                    columns=cols)
             x = ex.push(samples).values
             for members in by_rt.values():
                 sh = None

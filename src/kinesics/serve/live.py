@@ -479,9 +479,11 @@ class LiveModel:
         if self.pool is not None and not local:
             s = self.pool.open(sid, start, KEEP_DECISIONS)
         else:
+            # the play session's watchers may ask for the raw features at any time
             s = ListenerSession(self.runtime, start.policy, start.seed,
                                 sample_rate=start.sample_rate, channel=start.channel,
-                                keep_decisions=KEEP_DECISIONS)
+                                keep_decisions=KEEP_DECISIONS,
+                                raw_features=start.raw_features or play)
         ls = LiveSession(self, sid, start, s)
         if play:
             ls.mode = "play"

@@ -9,12 +9,14 @@ processes (the one with the fewest sessions when it opens), each with its own co
 runtime model. The loop sends a block's samples to the session's worker and gets its frames
 back; value swaps after a refinement go to every worker.
 
-Pipe protocol (the child's stdin/stdout, no pickle): each message is a 4-byte little-endian
-length, a JSON header, then the raw little-endian payloads the header announces. A worker
-answers requests in order, so the parent matches replies to requests by order alone. Requests
-of one session are issued one after another (the next block only after the frames of the
-previous one), and a value swap written before a block's request applies from that block's
-first decision on, as :meth:`~kinesics.runtime.ListenerSession.swap_values` does in process.
+Pipe protocol (the child's stdin/stdout, no pickle): a message is a JSON header and then raw
+little-endian payloads, each part after its 4-byte little-endian length; a reply also has its
+whole length in front, so the loop reads it in one go (one read, not two per part: a tenth of
+the loop's time at 100 sessions went to those small reads). A worker answers requests in
+order, so the parent matches replies to requests by order alone. Requests of one session
+are issued one after another (the next block only after the frames of the previous one), and
+a value swap written before a block's request applies from that block's first decision on,
+as :meth:`~kinesics.runtime.ListenerSession.swap_values` does in process.
 """
 
 from __future__ import annotations
@@ -46,6 +48,17 @@ def _pack(header: dict, payloads: list[bytes] = ()) -> bytes:
     for p in payloads:
         parts += [_LEN.pack(len(p)), p]
     return b"".join(parts)
+
+
+def _unpack(message: bytes) -> tuple[dict, list[memoryview]]:
+    """Inverse of :func:`_pack` (the payloads as views of ``message``)."""
+    view = memoryview(message)
+    parts, i = [], 0
+    while i < len(view):
+        (n,) = _LEN.unpack_from(view, i)
+        parts.append(view[i + 4:i + 4 + n])
+        i += 4 + n
+    return json.loads(bytes(parts[0])), parts[1:]
 
 
 class _Worker:
@@ -82,21 +95,21 @@ class _Worker:
             sys.executable, "-c", "from kinesics.serve.workers import main; main()",
             str(model_path), stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
             limit=1 << 26)
-        hello = json.loads(await self._read())
+        hello, _ = _unpack(await self._read())
         if not hello.get("ok"):
             raise KinesicsError(f"session worker {self.index} could not load "
                                 f"{model_path}: {hello.get('error')}")
         self.reader = asyncio.create_task(self._read_loop(), name=f"kinesics-worker{self.index}")
 
     async def _read(self) -> bytes:
+        """One reply: its header and payloads in one read (:func:`_send`)."""
         (n,) = _LEN.unpack(await self.proc.stdout.readexactly(4))
         return await self.proc.stdout.readexactly(n)
 
     async def _read_loop(self) -> None:
         try:
             while True:
-                head = json.loads(await self._read())
-                payloads = [await self._read() for _ in range(head.get("payloads", 0))]
+                head, payloads = _unpack(await self._read())
                 fut, _ = self.pending.popleft()
                 if not fut.done():
                     fut.set_result((head, payloads))
@@ -230,8 +243,10 @@ def _recv(fh) -> bytes:
 
 
 def _send(out, header: dict, payloads: list[bytes] = ()) -> None:
-    header = {**header, "payloads": len(payloads)}
-    out.write(_pack(header, payloads))
+    """A reply to the parent, as one length-prefixed message (read in one go)."""
+    message = _pack(header, payloads)
+    out.write(_LEN.pack(len(message)))
+    out.write(message)
 
 
 def freeze_heap() -> None:
@@ -284,7 +299,8 @@ def main() -> None:  # pragma: no cover - runs in the child (tested through Work
                 sessions[sid] = ListenerSession(rt, head["policy"], int(head["seed"]),
                                                 sample_rate=float(head["sample_rate"]),
                                                 channel=head["channel"],
-                                                keep_decisions=int(head["keep"]))
+                                                keep_decisions=int(head["keep"]),
+                                                raw_features=bool(head.get("features", True)))
                 if not head.get("features", True):
                     no_features.add(sid)
             elif op == "close":
