@@ -549,6 +549,39 @@ def test_a_very_bad_on_a_turned_joint_spreads_from_the_turned_frames_only(intere
     assert not set(alone) - set(plain) <= set(np.flatnonzero(w > 0))
 
 
+def test_a_very_bad_on_shaking_spreads_by_the_shaking_only(interest_model, monkeypatch):
+    """A "very bad" whose seen frames include frames that shake unusually (a broken stretch)
+    spreads to alike shaking only, not by the frame distance: the seen frames that do not
+    shake (around the stretch) reach nothing alike. "bad" is about the posture: every seen
+    frame spreads."""
+    import kinesics.model as km
+    from kinesics.model import Refinement
+
+    monkeypatch.setattr(km, "UNUSUAL_MATCH", 0.0)  # the same shaking: no frame but the seen
+    model, path = interest_model
+    m = ListenerModel.load(path)
+    m.prepare_refine()
+    T, J = len(m.train_index_), m.graph_.frames.rotations.shape[1]
+    m._sig = np.zeros((T, J))
+    m._pose_sig = np.zeros((T, J))
+    t = m.table_
+    e = int(np.argmax(t.motion_stop - t.motion_start))
+    plain = tuple(range(int(t.motion_start[e]), int(t.motion_stop[e])))  # ordinary motion
+    r = Refinement("very_bad", 0, "everywhere", plain, (1.0,) * len(plain), -1)
+    alone = set(np.flatnonzero(m._alike_weights(r) > 0))
+    assert len(alone) > len(plain)
+    shaking = (10, 11, 12)
+    m._sig[list(shaking), 0] = 6.0
+    both = replace(r, frames=shaking + plain, weights=(1.0,) * (len(shaking) + len(plain)))
+    got = set(np.flatnonzero(m._alike_weights(both) > 0))
+    assert got == set(plain) | set(shaking)  # (UNUSUAL_MATCH 0: no other frame shakes alike)
+    far = np.setdiff1d(np.arange(T), both.frames)[::9]
+    m._sig[far, 0] = 6.0  # frames elsewhere that shake as much: those are alike
+    assert set(np.flatnonzero(m._alike_weights(both) > 0)) == got | set(far.tolist())
+    bad = set(np.flatnonzero(m._alike_weights(replace(both, label="bad")) > 0))
+    assert len(bad - set(both.frames) - set(far.tolist())) > 0  # the plain frames spread
+
+
 def test_no_session_starts_in_a_dead_end_of_forbidden_motion(interest_model):
     """A take's first node (entered by no edge) whose every out-edge is forbidden is a dead
     end (its motion still plays if the character is there): sessions no longer start there,

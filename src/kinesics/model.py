@@ -816,8 +816,16 @@ class ListenerModel:
             # arm), the label is about that joint: the seen frames without the turn (the
             # reaction window's start, before it) are the posture it came with, and reach
             # nothing alike (measured over 8 watcher seeds: they spread to 130-640 frames of
-            # clean motion, and one seed's posture fell from 0.69 to 0.50)
-            probe = _evenly(odd if len(odd) else seen, MAX_ALIKE_SEEN)
+            # clean motion, and one seed's posture fell from 0.69 to 0.50); and for "very
+            # bad" on shaking frames (a broken stretch) no seen frame spreads by the frame
+            # distance, which says nothing of shaking (shaking frames differ frame by frame;
+            # the shaking spreads below): measured over 8 seeds on two captures, the seen
+            # frames around a stretch spread to 670-1,050 frames of clean idle motion and
+            # posture fell to 0.50 on some seeds; the shaking frames alone, probing, reached
+            # 490-580 at a stretch's ends, where the shaking measure ramps
+            shaken = r.label == "very_bad" and len(hot) > 0
+            probe = _evenly(odd if len(odd) else seen[:0] if shaken else seen,
+                            MAX_ALIKE_SEEN)
             left = feats.left_rows(probe)
             near = np.empty((len(probe), T), dtype=bool)
             for a in range(0, T, 65536):  # blocks: memory bounded at any corpus size

@@ -380,7 +380,8 @@ def test_shown_frames_and_clip_shares():
 
 def test_shown_reach_counts_what_a_blend_fades_out_of():
     """A transition's share of a motion counts the source frames its blend fades out of
-    (weighted 1 - a); its fade peak is the largest such weight, as shown_frames draws it."""
+    (weighted 1 - a); its fade peak is the largest share of the picture the motion takes as
+    the blend fades out of it or into it, as shown_frames draws it."""
     from kinesics.graph.blend import smoothstep
     from kinesics.learn.value import shown_frames, shown_reach
 
@@ -399,6 +400,15 @@ def test_shown_reach_counts_what_a_blend_fades_out_of():
     for e in (2, 3):
         fa, wa, fb, wb = shown_frames(node_frame, table, 1, np.full(4, e), np.arange(4))
         assert peaks[e] == pytest.approx(np.max(wb * w[fb]))
+    # fading in: the destination's first frame shown in the blend (weight a), e2's frame 0
+    w = np.zeros(9)
+    w[0] = 1.0
+    peaks = shown_reach(w, node_frame, table, 1)[1]
+    np.testing.assert_allclose(peaks, [0, 0, a, a])  # e2 and e3 both blend into node 0
+    for e in (2, 3):
+        fa, wa, fb, wb = shown_frames(node_frame, table, 1, np.full(4, e), np.arange(4))
+        into = np.where(np.arange(4) < 1, wa, 0.0) * w[fa]  # the blend frames only
+        assert peaks[e] == pytest.approx(max(np.max(wb * w[fb]), np.max(into)))
     assert np.all(shown_reach(np.ones(9), node_frame, table, 1)[0] <= 1.0)
 
 

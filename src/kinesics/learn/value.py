@@ -66,10 +66,10 @@ FORBID_SHARE = 0.5
 FORBID_SECONDS = 0.3
 
 #: ... or, for a transition, whose blend fades out of its source take through the labelled
-#: motion while that is still at least this share of the picture (:func:`shown_reach`): a
-#: shaking stretch at a fifth of the picture still shakes (measured: the last shaking frames
-#: on screen after a jerky stretch was forbidden were such fades, at 0.01-0.2 of the
-#: picture, on transitions whose share of the motion was 0.01-0.03).
+#: motion, or into its destination through it, while that is at least this share of the
+#: picture (:func:`shown_reach`): a shaking stretch at a fifth of the picture still shakes
+#: (measured: the last shaking frames on screen after a jerky stretch was forbidden were such
+#: fades, at 0.01-0.4 of the picture, on transitions whose share of the motion was 0.01-0.2).
 FORBID_FADE = 0.1
 
 #: The sweeps apply ``P`` as per-edge coefficients while these number at most this many
@@ -251,9 +251,11 @@ def shown_reach(weights: np.ndarray, node_frame: np.ndarray, table: EdgeTable,
     edge shows (see :func:`shown_frames`): its motion, a transition's blend frames before it,
     and, faded out over the blend (weight ``1 - a``), the source frames the blend leaves: a
     blend out of a node just before the motion shows it as it fades. ``peaks``: the largest
-    share of the picture the motion takes in that fade-out, ``max_t (1 - a_t)
-    w[node_frame[src] + t]`` (0 for continuations): a blend that leaves just as the source
-    take enters the motion shows it briefly, but plainly (:data:`FORBID_FADE`).
+    share of the picture the motion takes as the blend fades, out of the source, ``max_t
+    (1 - a_t) w[node_frame[src] + t]``, or into the destination's first shown frames, ``max_t
+    a_t w[start + t]`` (0 for continuations): a blend that leaves just as the source take
+    enters the motion, or arrives just as the destination leaves it, shows it briefly, but
+    plainly (:data:`FORBID_FADE`).
     """
     from kinesics.graph.blend import smoothstep
 
@@ -273,6 +275,10 @@ def shown_reach(weights: np.ndarray, node_frame: np.ndarray, table: EdgeTable,
         top = np.zeros(len(e))
         for t, a in enumerate(out):  # and its peak
             np.maximum(top, a * w[np.clip(f + t, 0, len(w) - 1)], out=top)
+        # the same as the blend fades in: the destination's first frames, plainer each frame
+        s0 = start[e]
+        for t, a in enumerate(1.0 - out):
+            np.maximum(top, a * w[np.clip(s0 + t, 0, len(w) - 1)], out=top)
         peaks[e] = top
     return np.clip(shares, 0.0, 1.0), peaks
 
