@@ -1,7 +1,7 @@
 """Benchmark of the prosody features: batch speed (x real time) and streaming cost per block.
 
 Run: ``.venv/bin/python benchmarks/bench_audio.py [--repeats 3] [--hop 0.5] [--block 0.1]
-[--long-min 10] [--features-min 1 60] [--features-only] [--src DIR]``
+[--long-min 10] [--features-min 1 60] [--features-only] [--src DIR] [--model M]``
 
 ``kinesics features`` against plain Praat (issue 19): the shared 16 kHz speech (beat, zeggs,
 emodb) is joined and looped to each of ``--features-min`` minutes in a temporary WAV (16-bit,
@@ -11,7 +11,9 @@ two calls), (b) ``python -m kinesics features F.wav --out F.csv`` in a child pro
 wall time, start-up and CSV included; CPU time and peak RSS from ``wait4``). The best of each
 and their ratio are printed (bar: <= 3x at 60 minutes, memory flat in the length). The live
 cost of one session is the streaming extractor's process CPU time per second of audio in
-100 ms blocks. ``--src`` measures another checkout's ``src`` (e.g. the previous version).
+100 ms blocks; with ``--model M``, also with only the feature columns that model reads (a live
+session whose client asks for no raw features) beside every column of its own settings.
+``--src`` measures another checkout's ``src`` (e.g. the previous version).
 
 Targets (issue 3): batch >= 200x real time on the shared speech (the paper bank), >= 150x with
 the rich bank (``ProsodyConfig(bank="rich")``); streaming 100 ms blocks cost <= 2 ms median and
@@ -264,8 +266,9 @@ def bench_live_cost(audio: Audio, label: str, cfg: ProsodyConfig, block_s: float
             ex.push(audio.samples[i:i + n])
         best = min(best, time.process_time() - c0)
     what = "" if columns is None else f", {len(columns)} columns"
-    print(f"  [{cfg.bank}{what}] {label:42s} {1e3 * best / audio.duration_s:6.2f} ms CPU per s "
-          f"of audio ({block_s * 1e3:.0f} ms blocks)")
+    tag = f"[{cfg.bank}{what}]"
+    print(f"  {tag:18s} {label:36s} {1e3 * best / audio.duration_s:6.2f} ms CPU per s of "
+          f"audio ({block_s * 1e3:.0f} ms blocks)")
 
 
 def main() -> int:
