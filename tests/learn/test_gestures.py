@@ -248,6 +248,34 @@ def test_a_cue_that_shows_after_the_onset_is_learned_within_late_s():
     assert np.all((fired - truth >= 0) & (fired - truth <= 6))
 
 
+def test_a_trigger_fires_only_from_min_fire_probability(monkeypatch):
+    """The firing threshold is the best training F1 among the tree's probabilities of at least
+    MIN_FIRE_PROBABILITY: a leaf under it (frames that hold onsets less often than the takes
+    on average, the tree being class-balanced) is never fired, even where entering it would
+    win the training F1; a tree with no leaf that sure fires at its surest."""
+    import kinesics.learn.gestures as G
+
+    T = 3000
+    p = np.zeros(T)
+    sure = np.arange(100, 1500, 140)  # 10 onsets with a sure leaf just before them
+    weak = np.arange(1600, 2900, 130)  # 10 onsets at the start of a weak leaf's stretches
+    for a in sure:
+        p[a - 3:a + 1] = 0.9
+    for a in weak:
+        p[a:a + 60] = 0.3
+    onsets = np.sort(np.r_[sure, weak])
+    trig = NodTrigger()
+    trig.refractory_frames_, trig.onsets_, trig.delay_frames_ = 24, True, 0
+    f1, thr = trig._choose_threshold([p], [onsets], FPS)
+    assert thr == pytest.approx(0.9) and f1 == pytest.approx(2 * 10 / (10 + 20))
+    monkeypatch.setattr(G, "MIN_FIRE_PROBABILITY", 0.0)  # the training F1 alone
+    f1_all, thr_all = trig._choose_threshold([p], [onsets], FPS)
+    assert thr_all == pytest.approx(0.3) and f1_all > f1  # would take the weak leaf in
+    monkeypatch.setattr(G, "MIN_FIRE_PROBABILITY", 0.95)  # no leaf that sure: the surest
+    assert trig._choose_threshold([p], [onsets], FPS)[1] == pytest.approx(0.9)
+    assert trig._choose_threshold([np.zeros(T)], [onsets], FPS)[1] is None
+
+
 def test_a_trigger_without_nods_never_fires():
     x = np.zeros((300, 2))
     trig = NodTrigger().fit([x], [np.zeros(0, dtype=int)], FPS)

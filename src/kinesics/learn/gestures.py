@@ -365,6 +365,17 @@ class GestureLibrary:
 #: Rows up to which :func:`tree_predict` walks the tree row by row.
 _FEW_ROWS = 16
 
+#: A trigger fires only from this probability of its (class-balanced) tree, where 0.5 means
+#: frames that hold gesture onsets as often as the takes do on average (unless no leaf
+#: reaches it: then at its surest leaf). A lower threshold can win the training takes' F1 by
+#: entering a stretch that often begins with an onset, but such a leaf fires by chance on new
+#: voices, and each firing blocks the real cue for the refractory time (measured: the demo's
+#: anger listener, seed 2, fired from 0.22 and scored nod F1 0.52 on new speech, 0.60 with
+#: this floor; exercise seed 1 0.79 -> 0.89). Not 0.5: a lasting cue that the tree splits on
+#: a noisy column leaves a part of it just under 0.5, and the trigger then fired again inside
+#: the one cue (tests/learn/test_gestures.py).
+MIN_FIRE_PROBABILITY = 0.4
+
 
 def tree_predict(tree: dict[str, np.ndarray], x: np.ndarray) -> np.ndarray:
     """Probability of the positive class of a fitted decision tree stored as arrays.
@@ -559,15 +570,8 @@ class NodTrigger:
                       "feature": cols[np.maximum(t.feature, 0)].astype(np.int64),
                       "threshold": t.threshold.astype(float), "value": prob.astype(float),
                       "depth": np.array(int(clf.get_depth()))}
-        # the firing threshold with the best pooled F1 over the training takes
         probs = [tree_predict(self.tree_, x) for x in features]
-        cands = np.unique(np.concatenate(probs))
-        best: tuple[float, float | None] = (float("nan"), None)
-        for c in cands[cands > 0]:
-            f1 = self._pooled_f1(probs, all_on, float(c), fps)
-            if best[1] is None or f1 > best[0] + 1e-12:
-                best = (f1, float(c))
-        self.train_f1_, self.threshold_ = best
+        self.train_f1_, self.threshold_ = self._choose_threshold(probs, all_on, fps)
         if self.threshold_ is not None:
             self.delay_frames_ = self._learn_delay(probs, all_on, fps)
             self.train_f1_ = self._pooled_f1(probs, all_on, self.threshold_, fps)
@@ -595,6 +599,24 @@ class NodTrigger:
             offs.append(near[np.abs(near) <= cap])
         offs = np.concatenate(offs) if offs else np.zeros(0)
         return int(np.clip(round(float(np.median(offs))), 0, cap)) if len(offs) else 0
+
+    def _choose_threshold(self, probs, onsets, fps) -> tuple[float, float | None]:
+        """``(F1, threshold)``: the firing threshold with the best pooled F1 over the
+        training takes' probabilities ``probs``, among those of at least
+        :data:`MIN_FIRE_PROBABILITY` (the largest when none is); ``(nan, None)`` when no
+        frame has a probability above 0."""
+        cands = np.unique(np.concatenate(probs))
+        cands = cands[cands > 0]
+        if np.any(cands >= MIN_FIRE_PROBABILITY):
+            cands = cands[cands >= MIN_FIRE_PROBABILITY]
+        else:
+            cands = cands[-1:]
+        best: tuple[float, float | None] = (float("nan"), None)
+        for c in cands:
+            f1 = self._pooled_f1(probs, onsets, float(c), fps)
+            if best[1] is None or f1 > best[0] + 1e-12:
+                best = (f1, float(c))
+        return best
 
     def _pooled_f1(self, probs, onsets, threshold, fps) -> float:
         tp = nd = nt = 0.0
