@@ -517,17 +517,11 @@ def test_a_label_on_a_joint_turned_away_reaches_that_turn_in_other_poses(interes
     assert not np.any(m._alike_weights(replace(r, label="bad"))[elsewhere] > 0)
 
 
-def test_a_very_bad_on_a_turned_joint_spreads_from_the_turned_frames_only(interest_model,
-                                                                        monkeypatch):
-    """A "very bad" whose seen frames include frames with a joint turned unusually far spreads
-    by the frame distance from those frames only: the seen frames before the turn (the
-    posture it came with) reach nothing alike. Without a turned frame, every seen frame
-    spreads, as before."""
-    import kinesics.model as km
+def _plain_very_bad(path):
+    """A model ready to refine, with nothing shaking or turned far, and a "very bad"
+    everywhere on its longest edge's frames (ordinary motion): ``(model, frames, refinement)``."""
     from kinesics.model import Refinement
 
-    monkeypatch.setattr(km, "UNUSUAL_MATCH", 0.0)  # the same turn: no frame but the seen
-    model, path = interest_model
     m = ListenerModel.load(path)
     m.prepare_refine()
     T, J = len(m.train_index_), m.graph_.frames.rotations.shape[1]
@@ -535,8 +529,20 @@ def test_a_very_bad_on_a_turned_joint_spreads_from_the_turned_frames_only(intere
     m._pose_sig = np.zeros((T, J))
     t = m.table_
     e = int(np.argmax(t.motion_stop - t.motion_start))
-    plain = tuple(range(int(t.motion_start[e]), int(t.motion_stop[e])))  # ordinary motion
-    r = Refinement("very_bad", 0, "everywhere", plain, (1.0,) * len(plain), -1)
+    plain = tuple(range(int(t.motion_start[e]), int(t.motion_stop[e])))
+    return m, plain, Refinement("very_bad", 0, "everywhere", plain, (1.0,) * len(plain), -1)
+
+
+def test_a_very_bad_on_a_turned_joint_spreads_from_the_turned_frames_only(interest_model,
+                                                                        monkeypatch):
+    """A "very bad" whose seen frames include frames with a joint turned unusually far spreads
+    by the frame distance from those frames only: the seen frames before the turn (the
+    posture it came with) reach nothing alike. Without a turned frame, every seen frame
+    spreads, as before."""
+    import kinesics.model as km
+
+    monkeypatch.setattr(km, "UNUSUAL_MATCH", 0.0)  # the same turn: no frame but the seen
+    m, plain, r = _plain_very_bad(interest_model[1])
     alone = np.flatnonzero(m._alike_weights(r) > 0)
     assert len(alone) > len(plain)  # ordinary seen frames spread when nothing is turned
     turned = (10, 11, 12)  # a head turned far, elsewhere in the capture
@@ -555,19 +561,10 @@ def test_a_very_bad_on_shaking_spreads_by_the_shaking_only(interest_model, monke
     shake (around the stretch) reach nothing alike. "bad" is about the posture: every seen
     frame spreads."""
     import kinesics.model as km
-    from kinesics.model import Refinement
 
     monkeypatch.setattr(km, "UNUSUAL_MATCH", 0.0)  # the same shaking: no frame but the seen
-    model, path = interest_model
-    m = ListenerModel.load(path)
-    m.prepare_refine()
-    T, J = len(m.train_index_), m.graph_.frames.rotations.shape[1]
-    m._sig = np.zeros((T, J))
-    m._pose_sig = np.zeros((T, J))
-    t = m.table_
-    e = int(np.argmax(t.motion_stop - t.motion_start))
-    plain = tuple(range(int(t.motion_start[e]), int(t.motion_stop[e])))  # ordinary motion
-    r = Refinement("very_bad", 0, "everywhere", plain, (1.0,) * len(plain), -1)
+    m, plain, r = _plain_very_bad(interest_model[1])
+    T = len(m.train_index_)
     alone = set(np.flatnonzero(m._alike_weights(r) > 0))
     assert len(alone) > len(plain)
     shaking = (10, 11, 12)

@@ -804,7 +804,9 @@ class ListenerModel:
         odd = seen[dev[seen].max(axis=1) > 0] if r.label == "very_bad" else seen[:0]
         feats = self._frame_features()
         radius = ALIKE_FACTOR * float(self.graph_.stats.get("threshold", 0.0))
-        if radius > 0 and len(seen):
+        shaken = r.label == "very_bad" and len(hot) > 0
+        probe = _evenly(odd if len(odd) else seen[:0] if shaken else seen, MAX_ALIKE_SEEN)
+        if radius > 0 and len(probe):
             # alike frames of at most MAX_ALIKE_SEEN seen frames, evenly spaced (neighbouring
             # frames of one clip are alike to much the same frames); a seen frame alike to
             # more than MAX_ALIKE_SHARE of the capture is ordinary motion that says nothing of
@@ -823,9 +825,6 @@ class ListenerModel:
             # frames around a stretch spread to 670-1,050 frames of clean idle motion and
             # posture fell to 0.50 on some seeds; the shaking frames alone, probing, reached
             # 490-580 at a stretch's ends, where the shaking measure ramps
-            shaken = r.label == "very_bad" and len(hot) > 0
-            probe = _evenly(odd if len(odd) else seen[:0] if shaken else seen,
-                            MAX_ALIKE_SEEN)
             left = feats.left_rows(probe)
             near = np.empty((len(probe), T), dtype=bool)
             for a in range(0, T, 65536):  # blocks: memory bounded at any corpus size

@@ -245,7 +245,7 @@ def shown_start(table: EdgeTable, blend_frames: int) -> np.ndarray:
 def shown_reach(weights: np.ndarray, node_frame: np.ndarray, table: EdgeTable,
                 blend_frames: int) -> tuple[np.ndarray, np.ndarray]:
     """How much of what each edge shows is the weighted motion, and how plainly its blend
-    shows it as it fades out: ``(shares, peaks)``, both shape (E,).
+    shows it as it fades: ``(shares, peaks)``, both shape (E,).
 
     ``shares`` (in [0, 1]): the mean of per-frame ``weights`` (shape (T,)) over the frames the
     edge shows (see :func:`shown_frames`): its motion, a transition's blend frames before it,
@@ -277,7 +277,7 @@ def shown_reach(weights: np.ndarray, node_frame: np.ndarray, table: EdgeTable,
             np.maximum(top, a * w[np.clip(f + t, 0, len(w) - 1)], out=top)
         # the same as the blend fades in: the destination's first frames, plainer each frame
         s0 = start[e]
-        for t, a in enumerate(1.0 - out):
+        for t, a in enumerate(smoothstep(k)):
             np.maximum(top, a * w[np.clip(s0 + t, 0, len(w) - 1)], out=top)
         peaks[e] = top
     return np.clip(shares, 0.0, 1.0), peaks
